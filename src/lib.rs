@@ -1,0 +1,11 @@
+//! time-to-label: make and curate 3D pseudo-labels for cars in driving sequences, refined
+//! with lidar and temporal consistency (Time-to-Label, see `ARCHITECTURE.md`).
+
+pub mod ego;
+pub mod error;
+pub mod fsutil;
+pub mod geometry;
+pub mod info;
+pub mod kitti;
+
+pub use error::{Error, ParseKind, Result};

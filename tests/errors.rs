@@ -1,0 +1,266 @@
+//! One test per kind of malformed input: each asserts the specific error and its location.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::Path;
+use time_to_label::error::{Error, ParseKind};
+use time_to_label::kitti::labels::{read_label_02, read_label_2};
+use time_to_label::kitti::{Calib, Dataset, FrameIdx};
+
+const CALIB: &str = "P0: 721.5 0 609.5 0 0 721.5 172.8 0 0 0 1 0\n\
+P1: 721.5 0 609.5 -387.5 0 721.5 172.8 0 0 0 1 0\n\
+P2: 721.5 0 609.5 44.8 0 721.5 172.8 0.21 0 0 1 0.0027\n\
+P3: 721.5 0 609.5 -339.5 0 721.5 172.8 2.19 0 0 1 0.0027\n\
+R_rect 0.9999 0.0098 -0.0074 -0.0098 0.9999 -0.0042 0.0074 0.0043 0.9999\n\
+Tr_velo_cam 0.0075 -0.9999 -0.0006 -0.0040 0.0148 0.0007 -0.9998 -0.0763 0.9998 0.0075 0.0148 -0.2717\n\
+Tr_imu_velo 0.9999 0.0007 -0.0020 -0.8086 -0.0007 0.9998 -0.0148 0.3195 0.0020 0.0148 0.9998 -0.7997\n";
+
+const LINE: &str =
+    "0 0 Car 0 0 -1.79 296.74 161.75 455.22 292.37 2.00 1.82 4.43 -4.55 1.85 13.41 -2.11";
+
+fn write(dir: &Path, rel: &str, text: &str) -> std::path::PathBuf {
+    let p = dir.join(rel);
+    std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn oxts_lines(n: usize) -> String {
+    let line = "49.011 8.4228 112.8 0.02 0.00001 -1.22 -3.3 1.1 3.5 0.03 -0.03 -0.29 0.03 9.99 -0.30 -0.19 9.99 -0.01 0.02 0.14 -0.01 0.02 0.14 0.49 0.06 4 10 4 4 0\n";
+    line.repeat(n)
+}
+
+#[test]
+fn wrong_column_count() {
+    let t = tempfile::tempdir().unwrap();
+    let p = write(
+        t.path(),
+        "l.txt",
+        &format!("{LINE}\n{LINE} 0.5 extra-not-a-number\n0 1 Car 0 0\n"),
+    );
+    match read_label_02(&p, None) {
+        Err(Error::Parse {
+            path,
+            line: 2,
+            kind: ParseKind::NotANumber { column: 19, .. },
+        }) => assert_eq!(path, p),
+        other => panic!("{other:?}"),
+    }
+    let p = write(t.path(), "m.txt", &format!("{LINE}\n0 1 Car 0 0\n"));
+    let e = read_label_02(&p, None).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::Parse {
+                line: 2,
+                kind: ParseKind::ColumnCount { found: 5, .. },
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("m.txt:2: expected 17 or 18"), "{e}");
+}
+
+#[test]
+fn not_a_number() {
+    let t = tempfile::tempdir().unwrap();
+    let p = write(
+        t.path(),
+        "000000.txt",
+        "Car 0.00 0 -1.57 599.41 156.40 629.75 189.25 2.85 2.63 abc 0.47 1.49 69.44 -1.56\n",
+    );
+    let e = read_label_2(&p).unwrap_err();
+    assert!(
+        matches!(&e, Error::Parse { line: 1, kind: ParseKind::NotANumber { column: 11, token }, .. } if token == "abc"),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn nan_and_infinity() {
+    let t = tempfile::tempdir().unwrap();
+    let p = write(
+        t.path(),
+        "l.txt",
+        &format!("{LINE}\n{LINE}\n{}\n", LINE.replace("13.41", "inf")),
+    );
+    let e = read_label_02(&p, None).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::Parse {
+                line: 3,
+                kind: ParseKind::NotFinite { column: 16, .. },
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    let poses = write(t.path(), "poses.txt", "1 0 0 0 0 1 0 0 0 0 1 NaN\n");
+    let e = time_to_label::ego::read_poses_file(&poses).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::Parse {
+                line: 1,
+                kind: ParseKind::NotFinite { column: 12, .. },
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    let ox = write(
+        t.path(),
+        "oxts.txt",
+        &oxts_lines(2).replacen("112.8", "nan", 2),
+    );
+    let e = time_to_label::kitti::oxts::read_oxts_file(&ox).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::Parse {
+                line: 1,
+                kind: ParseKind::NotFinite { column: 3, .. },
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn velodyne_size_not_a_multiple_of_16() {
+    let t = tempfile::tempdir().unwrap();
+    let p = t.path().join("000000.bin");
+    std::fs::write(&p, vec![0u8; 16 * 3 + 5]).unwrap();
+    let e = time_to_label::kitti::velodyne::read_velodyne(&p).unwrap_err();
+    match &e {
+        Error::Velodyne { path, what } => {
+            assert_eq!(path, &p);
+            assert!(what.contains("53 bytes is not a multiple of 16"), "{what}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // And a NaN coordinate names its record.
+    let mut bytes = vec![0u8; 32];
+    bytes[16..20].copy_from_slice(&f32::NAN.to_le_bytes());
+    std::fs::write(&p, bytes).unwrap();
+    let e = time_to_label::kitti::velodyne::read_velodyne(&p).unwrap_err();
+    assert!(e.to_string().contains("record 1"), "{e}");
+}
+
+#[test]
+fn missing_calibration_key() {
+    let t = tempfile::tempdir().unwrap();
+    let p = write(
+        t.path(),
+        "0000.txt",
+        &CALIB.replace("Tr_velo_cam", "Tr_cam_velo"),
+    );
+    match Calib::read(&p) {
+        Err(Error::MissingKey {
+            path,
+            key: "Tr_velo_to_cam",
+            tried,
+        }) => {
+            assert_eq!(path, p);
+            assert!(tried.contains("Tr_velo_cam"));
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn frames_out_of_order() {
+    let t = tempfile::tempdir().unwrap();
+    let p = write(
+        t.path(),
+        "l.txt",
+        &format!("{}\n{LINE}\n", LINE.replacen("0 0 Car", "5 0 Car", 1)),
+    );
+    match read_label_02(&p, None) {
+        Err(Error::Parse {
+            line: 2,
+            kind:
+                ParseKind::FramesOutOfOrder {
+                    previous: 5,
+                    found: 0,
+                },
+            ..
+        }) => {}
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn label_on_a_frame_the_sequence_does_not_have() {
+    // A tracking sequence with 3 oxts packets and a label on frame 7.
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path();
+    write(root, "training/calib/0000.txt", CALIB);
+    write(root, "training/oxts/0000.txt", &oxts_lines(3));
+    write(
+        root,
+        "training/label_02/0000.txt",
+        &format!("{LINE}\n{}\n", LINE.replacen("0 0 Car", "7 0 Car", 1)),
+    );
+    let ds = Dataset::open(root).unwrap();
+    let seq = ds.sequence("0000").unwrap();
+    match seq.ground_truth_all() {
+        Err(Error::Parse {
+            line: 2,
+            kind:
+                ParseKind::FrameOutOfRange {
+                    frame: 7,
+                    frames: 3,
+                },
+            path,
+        }) => {
+            assert!(path.ends_with("label_02/0000.txt"));
+        }
+        other => panic!("{other:?}"),
+    }
+    // `ttl info` reports it as a problem.
+    let r = time_to_label::info::inspect(&ds);
+    let problems: Vec<_> = r.problems().collect();
+    assert_eq!(problems.len(), 1, "{problems:?}");
+    assert!(
+        problems[0].contains("0000.txt:2: frame 7 is past the end"),
+        "{}",
+        problems[0]
+    );
+}
+
+#[test]
+fn missing_optional_inputs_turn_off_what_needs_them() {
+    // Labels and calibration only: no oxts, no poses, no scans, no images.
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path();
+    write(root, "training/calib/0000.txt", CALIB);
+    write(root, "training/label_02/0000.txt", &format!("{LINE}\n"));
+    let ds = Dataset::open(root).unwrap();
+    let seq = ds.sequence("0000").unwrap();
+    let frame = seq.frame(FrameIdx(0));
+    assert!(frame.points().unwrap().is_none());
+    assert!(frame.image().unwrap().is_none());
+    assert_eq!(frame.ground_truth().unwrap().len(), 1);
+    let e = seq
+        .ego_poses(time_to_label::ego::PoseSource::Oxts, None)
+        .unwrap_err();
+    assert!(e.to_string().contains("has no oxts"), "{e}");
+    let r = time_to_label::info::inspect(&ds);
+    assert_eq!(r.problems().count(), 0);
+    // A detection set without a file for this sequence is "none", not a crash.
+    let mut ds = ds;
+    std::fs::create_dir_all(root.join("dets")).unwrap();
+    ds.add_detections("empty", root.join("dets")).unwrap();
+    let seq = ds.sequence("0000").unwrap();
+    assert!(seq.detections(&ds.detection_sets[0]).unwrap().is_none());
+}
+
+#[test]
+fn not_a_dataset() {
+    let t = tempfile::tempdir().unwrap();
+    let e = Dataset::open(t.path()).unwrap_err();
+    assert!(e.to_string().contains("not a KITTI dataset"), "{e}");
+}

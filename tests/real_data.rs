@@ -1,0 +1,322 @@
+//! Tests of the data layer on the real KITTI files in `../shared/data/kitti`.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod common;
+
+use nalgebra::Point3;
+use std::collections::BTreeMap;
+use time_to_label::ego::{EgoPoses, PoseSource};
+use time_to_label::geometry::{ImageSize, project_box_unclipped};
+use time_to_label::kitti::labels::{LabelFormat, read_label_02, read_label_2};
+use time_to_label::kitti::{Dataset, FrameIdx, ObjectClass};
+
+#[test]
+fn projected_3d_boxes_match_labelled_2d_boxes() {
+    let Some(k) = common::kitti() else { return };
+    let ds = Dataset::open(&k.join("tracking")).unwrap();
+    let mut ious = Vec::new();
+    for name in (0..21).map(|i| format!("training/{i:04}")) {
+        let seq = ds.sequence(&name).unwrap();
+        let calib = seq.calib(FrameIdx(0)).unwrap();
+        // Sequences 0014–0017 have 1224×370 images; the others 1242×375.
+        let size = match seq.name.as_str() {
+            "0014" | "0015" | "0016" | "0017" => ImageSize {
+                width: 1224,
+                height: 370,
+            },
+            _ => ImageSize::KITTI,
+        };
+        for l in seq.ground_truth_all().unwrap().iter() {
+            if l.class != ObjectClass::Car || l.occluded != 0 || l.truncated != 0.0 {
+                continue;
+            }
+            let Some(r) = project_box_unclipped(calib.p2(), &l.box3d) else {
+                continue;
+            };
+            let inside = r.x1 >= 0.0
+                && r.y1 >= 0.0
+                && r.x2 <= size.width as f64
+                && r.y2 <= size.height as f64;
+            if inside {
+                ious.push(r.iou(&l.bbox));
+            }
+        }
+    }
+    let median = common::quantile(&ious, 0.5);
+    let p5 = common::quantile(&ious, 0.05);
+    println!(
+        "projected-box IoU over {} cars: median {median:.4}, 5th percentile {p5:.4}",
+        ious.len()
+    );
+    assert!(ious.len() > 1000, "only {} cars", ious.len());
+    assert!(median >= 0.85, "median {median}");
+}
+
+/// World positions (frame 0's camera) per ground-truth Car track.
+fn car_tracks_world(ds: &Dataset, seq: &str, poses: &EgoPoses) -> BTreeMap<u32, Vec<Point3<f64>>> {
+    let s = ds.sequence(seq).unwrap();
+    let mut tracks: BTreeMap<u32, Vec<Point3<f64>>> = BTreeMap::new();
+    for l in s.ground_truth_all().unwrap().iter() {
+        let (Some(t), Some(f)) = (l.track_id, l.frame) else {
+            continue;
+        };
+        if l.class != ObjectClass::Car {
+            continue;
+        }
+        // the box centre, not its bottom
+        let mut c = l.box3d.location;
+        c.y -= l.box3d.dims.h / 2.0;
+        tracks
+            .entry(t.0)
+            .or_default()
+            .push(poses.to_world(f.0 as usize, &c).unwrap());
+    }
+    tracks
+}
+
+fn median_point(ps: &[Point3<f64>]) -> Point3<f64> {
+    let m =
+        |f: fn(&Point3<f64>) -> f64| common::quantile(&ps.iter().map(f).collect::<Vec<_>>(), 0.5);
+    Point3::new(m(|p| p.x), m(|p| p.y), m(|p| p.z))
+}
+
+/// Max ground-plane (x–z) distance of a track's positions from their median.
+fn spread(ps: &[Point3<f64>]) -> f64 {
+    let med = median_point(ps);
+    ps.iter()
+        .map(|p| ((p.x - med.x).powi(2) + (p.z - med.z).powi(2)).sqrt())
+        .fold(0.0, f64::max)
+}
+
+/// Parked cars: tracks seen in at least 10 frames whose camera-frame positions move a lot
+/// (the ego car passes them) but whose net world displacement, judged by the *other* pose
+/// source, is small. Returns (track, spread with `poses`).
+fn parked_spreads(ds: &Dataset, seq: &str, poses: &EgoPoses, judge: &EgoPoses) -> Vec<(u32, f64)> {
+    let world = car_tracks_world(ds, seq, poses);
+    let judged = car_tracks_world(ds, seq, judge);
+    world
+        .iter()
+        .filter(|(id, ps)| ps.len() >= 10 && spread(&judged[id]) < 2.0)
+        .map(|(id, ps)| (*id, spread(ps)))
+        .collect()
+}
+
+#[test]
+fn parked_cars_stay_put_with_oxts_and_orbslam_poses() {
+    let Some(k) = common::kitti() else { return };
+    let ds = Dataset::open(&k.join("tracking")).unwrap();
+    let s0 = ds.sequence("0000").unwrap();
+    let oxts = s0.ego_poses(PoseSource::Oxts, None).unwrap();
+    let orb = s0.ego_poses(PoseSource::Poses, None).unwrap();
+    let ego_path = oxts.path_length();
+    println!(
+        "sequence 0000: ego path {ego_path:.1} m (oxts), {:.1} m (ORB-SLAM3)",
+        orb.path_length()
+    );
+    assert!((60.0..80.0).contains(&ego_path));
+    let parked = parked_spreads(&ds, "0000", &oxts, &orb);
+    println!("0000 oxts: parked cars (track, max distance from median, m): {parked:.3?}");
+    assert!(parked.len() >= 3, "{parked:?}");
+    let with_orb: Vec<(u32, f64)> = parked_spreads(&ds, "0000", &orb, &oxts);
+    println!("0000 ORB-SLAM3: the same cars: {with_orb:.3?}");
+    for (id, s) in &parked {
+        assert!(*s < 0.5, "track {id} spreads {s} m with oxts");
+    }
+    // ORB-SLAM3 on other sequences where the ego car drives, judged against itself only
+    // through tracks that are long and whose world spread stays small.
+    let mut worst = Vec::new();
+    for seq in ["0001", "0003", "0005", "0011", "0020"] {
+        let s = ds.sequence(seq).unwrap();
+        let orb = s.ego_poses(PoseSource::Poses, None).unwrap();
+        let ident = EgoPoses {
+            source: PoseSource::Poses,
+            t_cam0_cami: vec![nalgebra::Matrix4::identity(); orb.t_cam0_cami.len()],
+        };
+        let world = car_tracks_world(&ds, seq, &orb);
+        let cam = car_tracks_world(&ds, seq, &ident);
+        // parked: seen ≥ 10 frames, moves ≥ 10 m through the camera frame, and its world
+        // positions stay within 1.5 m of the median in 90 % of the frames (robust to the
+        // bound under test).
+        let parked: Vec<(u32, f64)> = world
+            .iter()
+            .filter(|(id, ps)| {
+                let med = median_point(ps);
+                let d: Vec<f64> = ps
+                    .iter()
+                    .map(|p| ((p.x - med.x).powi(2) + (p.z - med.z).powi(2)).sqrt())
+                    .collect();
+                ps.len() >= 10 && spread(&cam[id]) > 10.0 && common::quantile(&d, 0.9) < 1.5
+            })
+            .map(|(id, ps)| (*id, spread(ps)))
+            .collect();
+        let spreads: Vec<f64> = parked.iter().map(|p| p.1).collect();
+        assert!(parked.len() >= 3, "{seq}: {parked:?}");
+        let max = spreads.iter().copied().fold(0.0, f64::max);
+        let med = common::quantile(&spreads, 0.5);
+        println!(
+            "{seq} ORB-SLAM3: ego path {:.1} m, {} parked cars, spread from median: median {med:.3} m, max {max:.3} m",
+            orb.path_length(),
+            parked.len()
+        );
+        worst.push(max);
+        // Measured bounds; ORB-SLAM3's scale is a few per cent off (73.9 m against the oxts
+        // 69.4 m on 0000), so a parked car smears along the path while the ego car passes.
+        assert!(med < 1.0, "{seq}: median spread {med} m");
+        assert!(max < 2.5, "{seq}: a parked car spreads {max} m");
+    }
+}
+
+#[test]
+fn object_cars_within_40m_hold_lidar_points() {
+    let Some(k) = common::kitti() else { return };
+    let ds = Dataset::open(&k.join("object")).unwrap();
+    let seq = &ds.sequences[0];
+    let (mut near, mut hit) = (0, 0);
+    for f in seq.frames().unwrap() {
+        let frame = seq.frame(f);
+        let calib = frame.calib().unwrap();
+        let points = frame.points().unwrap().unwrap();
+        let cam: Vec<Point3<f64>> = points
+            .iter()
+            .map(|p| calib.velo_to_cam(&Point3::new(p.x as f64, p.y as f64, p.z as f64)))
+            .collect();
+        for l in frame.ground_truth().unwrap() {
+            if l.class != ObjectClass::Car || l.box3d.location.z > 40.0 {
+                continue;
+            }
+            near += 1;
+            let n = cam.iter().filter(|p| l.box3d.contains(p)).count();
+            println!(
+                "sample {f}: car at {:.1} m holds {n} points",
+                l.box3d.location.z
+            );
+            if n >= 10 {
+                hit += 1;
+            }
+        }
+    }
+    assert!(near >= 1);
+    assert!(hit as f64 >= 0.9 * near as f64, "{hit} of {near}");
+}
+
+#[test]
+fn every_shared_label_file_round_trips() {
+    let Some(k) = common::kitti() else { return };
+    let mut files = 0;
+    let check = |path: &std::path::Path, written: &str| {
+        let orig = std::fs::read_to_string(path).unwrap();
+        let a: Vec<Vec<&str>> = orig
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| l.split_whitespace().collect())
+            .collect();
+        let b: Vec<Vec<&str>> = written
+            .lines()
+            .map(|l| l.split_whitespace().collect())
+            .collect();
+        assert_eq!(a, b, "{}", path.display());
+    };
+    for dir in [
+        "tracking/training/label_02",
+        "detections/pvrcnn/training",
+        "detections/second_iou/training",
+    ] {
+        for e in std::fs::read_dir(k.join(dir)).unwrap() {
+            let p = e.unwrap().path();
+            let labels = read_label_02(&p, None).unwrap();
+            check(
+                &p,
+                &time_to_label::kitti::labels::format_labels(&labels, LabelFormat::Tracking),
+            );
+            files += 1;
+        }
+    }
+    for e in std::fs::read_dir(k.join("object/training/label_2")).unwrap() {
+        let p = e.unwrap().path();
+        let labels = read_label_2(&p).unwrap();
+        check(
+            &p,
+            &time_to_label::kitti::labels::format_labels(&labels, LabelFormat::Object),
+        );
+        files += 1;
+    }
+    // And through the atomic writer on disk.
+    let tmp = tempfile::tempdir().unwrap();
+    let src = k.join("tracking/training/label_02/0004.txt");
+    let out = tmp.path().join("0004.txt");
+    time_to_label::kitti::labels::write_label_02(&out, &read_label_02(&src, None).unwrap())
+        .unwrap();
+    assert_eq!(
+        std::fs::read(&src).unwrap(),
+        std::fs::read(&out).unwrap(),
+        "byte-identical"
+    );
+    println!("{files} label files round-trip field-identical");
+    assert_eq!(files, 21 + 3 + 3 + 3);
+}
+
+#[test]
+fn all_detection_sets_read() {
+    let Some(k) = common::kitti() else { return };
+    use time_to_label::kitti::detections::{DetectionFormat, read_detections};
+    let cases = [
+        (
+            "detections/pointrcnn_ab3dmot/training/Car/0000.txt",
+            DetectionFormat::Ab3dmotCsv,
+        ),
+        (
+            "detections/rrc_2d_deepfusionmot/training/Car/0000.txt",
+            DetectionFormat::Csv2d,
+        ),
+        (
+            "detections/pvrcnn/training/0000.txt",
+            DetectionFormat::KittiTracking,
+        ),
+        (
+            "detections/second_iou/training/0016.txt",
+            DetectionFormat::KittiTracking,
+        ),
+    ];
+    for (p, fmt) in cases {
+        let (f, d) = read_detections(&k.join(p)).unwrap();
+        assert_eq!(f, fmt, "{p}");
+        assert!(d.len() > 100, "{p}: {}", d.len());
+        if let time_to_label::kitti::detections::Detections::Boxes3d(v) = d {
+            assert!(
+                v.iter()
+                    .all(|l| l.box3d.rotation_y.abs() <= std::f64::consts::PI),
+                "{p}: angles wrapped"
+            );
+        }
+    }
+    // The dataset API serves named detection sets per frame.
+    let mut ds = Dataset::open(&k.join("tracking")).unwrap();
+    ds.add_detections(
+        "pointrcnn",
+        k.join("detections/pointrcnn_ab3dmot/training/Car"),
+    )
+    .unwrap();
+    let seq = ds.sequence("0000").unwrap();
+    let d = seq
+        .frame(FrameIdx(0))
+        .detections(&ds.detection_sets[0])
+        .unwrap()
+        .unwrap();
+    assert!(!d.is_empty());
+}
+
+#[test]
+fn info_finds_no_false_problems() {
+    let Some(k) = common::kitti() else { return };
+    for sub in ["tracking", "object", "raw"] {
+        let ds = Dataset::open(&k.join(sub)).unwrap();
+        let r = time_to_label::info::inspect(&ds);
+        let problems: Vec<_> = r.problems().collect();
+        assert!(problems.is_empty(), "{sub}: {problems:?}");
+    }
+    let ds = Dataset::open(&k.join("tracking")).unwrap();
+    let r = time_to_label::info::inspect(&ds);
+    assert_eq!(r.sequences.len(), 21 + 29);
+    assert_eq!(r.objects()["Car"], 27300);
+    assert_eq!(r.sequences[0].frames, 154);
+}
