@@ -3,6 +3,7 @@
 
 pub mod ego;
 pub mod error;
+pub mod eval;
 pub mod fsutil;
 pub mod geometry;
 pub mod info;

@@ -41,6 +41,50 @@ enum Command {
         #[arg(long)]
         json: PathBuf,
     },
+    /// KITTI object evaluation (AP 2D, BEV, 3D, AOS; Easy/Moderate/Hard; R11 and R40) in the
+    /// settings iou_0.7, iou_0.5 (official: 2D/AOS 0.7, BEV/3D 0.5) and iou_0.5_all, with
+    /// the numbers the official devkit's Python port prints.
+    Eval(EvalArgs),
+}
+
+/// Options of `ttl eval`.
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// Ground truth: a label_2 folder (per frame), a label_02 folder (per sequence), or a
+    /// dataset root holding one of them.
+    #[arg(long)]
+    gt: PathBuf,
+    /// Detections, laid out like the ground truth (KITTI format with score, or AB3DMOT
+    /// CSV per sequence). Repeat for several sets: one table row each.
+    #[arg(long, required = true)]
+    det: Vec<PathBuf>,
+    /// The class to evaluate (compared case-insensitively; Van is ignored for Car).
+    #[arg(long, default_value = "Car")]
+    class: String,
+    /// Sequences to evaluate (tracking layout); repeat or comma-separate. Default: all.
+    #[arg(long, value_delimiter = ',')]
+    seq: Vec<String>,
+    /// Count a ground-truth frame (or sequence) without a detection file as no detections.
+    #[arg(long)]
+    missing_as_empty: bool,
+    /// Write the results as JSON: {"Car": {"iou_0.7": {"2d": {"r11": [e, m, h], "r40":
+    /// [e, m, h]}, "bev": …, "3d": …, "aos": …}, "iou_0.5": …, "iou_0.5_all": …}}; with
+    /// several --det, an object keyed by each set's name.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// The overlap setting of the several-sets table.
+    #[arg(long, value_enum, default_value = "iou-0.5")]
+    table_setting: SettingArg,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum SettingArg {
+    #[value(name = "iou-0.7")]
+    Iou07,
+    #[value(name = "iou-0.5")]
+    Iou05,
+    #[value(name = "iou-0.5-all")]
+    Iou05All,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -121,5 +165,53 @@ fn run(cli: Cli) -> Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Command::Eval(args) => run_eval(args),
     }
+}
+
+fn set_name(p: &std::path::Path) -> String {
+    let comps: Vec<String> = p
+        .components()
+        .rev()
+        .take(2)
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    comps.into_iter().rev().collect::<Vec<_>>().join("/")
+}
+
+fn run_eval(args: EvalArgs) -> Result<ExitCode> {
+    use time_to_label::eval::{self, OverlapSetting, input::LoadOptions};
+    let opts = LoadOptions {
+        sequences: args.seq.clone(),
+        missing_as_empty: args.missing_as_empty,
+    };
+    let mut rows = Vec::new();
+    for det in &args.det {
+        let r = eval::evaluate_dirs(&args.gt, det, &args.class, &opts)?;
+        rows.push((set_name(det), r));
+    }
+    if rows.len() == 1 {
+        print!("{}", rows[0].1.format_table());
+    } else {
+        let setting = match args.table_setting {
+            SettingArg::Iou07 => OverlapSetting::Iou07,
+            SettingArg::Iou05 => OverlapSetting::Iou05,
+            SettingArg::Iou05All => OverlapSetting::Iou05All,
+        };
+        print!("{}", eval::format_sets_table(&rows, setting, true));
+        println!();
+        print!("{}", eval::format_sets_table(&rows, setting, false));
+    }
+    if let Some(out) = args.json {
+        let one = |r: &eval::ClassResult| serde_json::json!({ r.class.clone(): r.to_json() });
+        let doc = if rows.len() == 1 {
+            one(&rows[0].1)
+        } else {
+            serde_json::Value::Object(rows.iter().map(|(n, r)| (n.clone(), one(r))).collect())
+        };
+        let text = serde_json::to_string_pretty(&doc)
+            .map_err(|e| Error::Usage(format!("cannot serialise the results: {e}")))?;
+        fsutil::write_atomic(&out, text.as_bytes())?;
+    }
+    Ok(ExitCode::SUCCESS)
 }
