@@ -72,9 +72,24 @@ struct EvalArgs {
     /// several --det, an object keyed by each set's name.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Restrict AP to ground-truth tracks of one motion state (tracking layout; see
+    /// ARCHITECTURE.md for the rule): others are ignored and detections matched to them
+    /// dropped.
+    #[arg(long, value_enum)]
+    only: Option<OnlyArg>,
+    /// A refinement report (report/SSSS.json) or a folder of them: print the motion table
+    /// (precision and boxes per state, undecided boxes); also in the JSON under "motion".
+    #[arg(long)]
+    motion: Option<PathBuf>,
     /// The overlap setting of the several-sets table.
     #[arg(long, value_enum, default_value = "iou-0.5")]
     table_setting: SettingArg,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum OnlyArg {
+    Static,
+    Moving,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -185,10 +200,27 @@ fn run_eval(args: EvalArgs) -> Result<ExitCode> {
         sequences: args.seq.clone(),
         missing_as_empty: args.missing_as_empty,
     };
+    let truth = if args.only.is_some() || args.motion.is_some() {
+        Some(eval::tracking_truth(&args.gt, &args.seq)?)
+    } else {
+        None
+    };
+    let keep = args.only.map(|o| match o {
+        OnlyArg::Static => eval::motion::MotionState::Static,
+        OnlyArg::Moving => eval::motion::MotionState::Moving,
+    });
     let mut rows = Vec::new();
     for det in &args.det {
-        let r = eval::evaluate_dirs(&args.gt, det, &args.class, &opts)?;
+        let r = match (keep, &truth) {
+            (Some(k), Some(t)) => {
+                eval::evaluate_dirs_stratified(&args.gt, det, &args.class, &opts, k, t)?
+            }
+            _ => eval::evaluate_dirs(&args.gt, det, &args.class, &opts)?,
+        };
         rows.push((set_name(det), r));
+    }
+    if let Some(k) = keep {
+        println!("AP over ground-truth {k:?} tracks only");
     }
     if rows.len() == 1 {
         print!("{}", rows[0].1.format_table());
@@ -202,13 +234,29 @@ fn run_eval(args: EvalArgs) -> Result<ExitCode> {
         println!();
         print!("{}", eval::format_sets_table(&rows, setting, false));
     }
+    let motion = match (&args.motion, &truth) {
+        (Some(p), Some(t)) => {
+            let reports = eval::motion::read_reports(p)?;
+            let table = eval::motion_table(&reports, t, &args.class)?;
+            println!();
+            print!("{}", table.format());
+            Some(table)
+        }
+        _ => None,
+    };
     if let Some(out) = args.json {
         let one = |r: &eval::ClassResult| serde_json::json!({ r.class.clone(): r.to_json() });
-        let doc = if rows.len() == 1 {
+        let mut doc = if rows.len() == 1 {
             one(&rows[0].1)
         } else {
             serde_json::Value::Object(rows.iter().map(|(n, r)| (n.clone(), one(r))).collect())
         };
+        if let (Some(m), Some(obj)) = (&motion, doc.as_object_mut()) {
+            obj.insert("motion".into(), serde_json::to_value(m).unwrap_or_default());
+        }
+        if let (Some(k), Some(obj)) = (keep, doc.as_object_mut()) {
+            obj.insert("only".into(), serde_json::to_value(k).unwrap_or_default());
+        }
         let text = serde_json::to_string_pretty(&doc)
             .map_err(|e| Error::Usage(format!("cannot serialise the results: {e}")))?;
         fsutil::write_atomic(&out, text.as_bytes())?;

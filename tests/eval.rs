@@ -145,3 +145,163 @@ fn cli_json_shape_missing_files_and_several_sets() {
         "{text}"
     );
 }
+
+#[test]
+fn motion_table_and_stratified_ap_on_real_tracks() {
+    use time_to_label::eval::motion::{
+        self, MotionReport, MotionState, ReportObservation, ReportTrack,
+    };
+    use time_to_label::kitti::ObjectClass;
+    let Some(k) = common::kitti() else { return };
+    let gt_dir = k.join("tracking/training/label_02");
+    let seqs = vec!["0000".to_string(), "0001".to_string(), "0005".to_string()];
+    let truth = time_to_label::eval::tracking_truth(&gt_dir, &seqs).unwrap();
+    assert_eq!(truth.len(), 3);
+    // A report that is the ground truth itself: every decided box is right.
+    let mut reports = Vec::new();
+    let mut counts = [0usize; 3];
+    for (seq, t) in &truth {
+        let states = motion::gt_states(&t.labels, &t.poses, &ObjectClass::Car);
+        for s in states.values() {
+            counts[*s as usize] += 1;
+        }
+        let mut tracks: std::collections::BTreeMap<u32, ReportTrack> = Default::default();
+        for l in t.labels.iter().filter(|l| l.class == ObjectClass::Car) {
+            let id = l.track_id.unwrap();
+            let tr = tracks.entry(id.0).or_insert(ReportTrack {
+                id: id.0,
+                state: states[&id],
+                observations: vec![],
+            });
+            tr.observations.push(ReportObservation {
+                frame: l.frame.unwrap(),
+                refined: l.box3d,
+            });
+        }
+        reports.push(MotionReport {
+            sequence: seq.clone(),
+            tracks: tracks.into_values().collect(),
+        });
+    }
+    println!(
+        "ground-truth Car tracks in 0000, 0001, 0005: {} static, {} moving, {} ambiguous",
+        counts[0], counts[1], counts[2]
+    );
+    assert!(counts[0] >= 20 && counts[1] >= 10, "{counts:?}");
+    let table = time_to_label::eval::motion_table(&reports, &truth, "Car").unwrap();
+    assert_eq!(table.static_.precision, 100.0);
+    assert_eq!(table.moving.precision, 100.0);
+    assert!(
+        table.static_.boxes > 500 && table.moving.boxes > 300,
+        "{table:?}"
+    );
+    assert_eq!(table.static_.unmatched + table.moving.unmatched, 0);
+    // Calling everything static: static precision is the share of static boxes.
+    let all_static: Vec<MotionReport> = reports
+        .iter()
+        .map(|r| MotionReport {
+            sequence: r.sequence.clone(),
+            tracks: r
+                .tracks
+                .iter()
+                .map(|t| ReportTrack {
+                    state: MotionState::Static,
+                    ..t.clone()
+                })
+                .collect(),
+        })
+        .collect();
+    let t2 = time_to_label::eval::motion_table(&all_static, &truth, "Car").unwrap();
+    let expect =
+        100.0 * table.static_.boxes as f64 / (table.static_.boxes + table.moving.boxes) as f64;
+    assert!((t2.static_.precision - expect).abs() < 1e-9, "{t2:?}");
+    assert_eq!(t2.moving.boxes, 0);
+
+    // Through the CLI: the report folder, the table and the JSON "motion" key.
+    let tmp = tempfile::tempdir().unwrap();
+    let rep = tmp.path().join("report");
+    std::fs::create_dir_all(&rep).unwrap();
+    for r in &reports {
+        std::fs::write(
+            rep.join(format!("{}.json", r.sequence)),
+            serde_json::to_string(r).unwrap(),
+        )
+        .unwrap();
+    }
+    let json = tmp.path().join("m.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(["eval", "--gt"])
+        .arg(&gt_dir)
+        .arg("--det")
+        .arg(k.join("detections/pvrcnn/training"))
+        .args(["--seq", "0000,0001", "--motion"])
+        .arg(tmp.path())
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    // The report holds 0005, which is not among --seq: a clear error.
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("sequence 0005"), "{err}");
+    std::fs::remove_file(rep.join("0005.json")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(["eval", "--gt"])
+        .arg(&gt_dir)
+        .arg("--det")
+        .arg(k.join("detections/pvrcnn/training"))
+        .args(["--seq", "0000,0001", "--motion"])
+        .arg(tmp.path())
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("motion state") && text.contains("100.00 %"),
+        "{text}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["motion"]["static"]["precision"], 100.0);
+
+    // Stratified AP of the lidar detections: static and moving differ from the whole.
+    let opts = LoadOptions {
+        sequences: vec!["0000".into(), "0001".into()],
+        missing_as_empty: false,
+    };
+    let det = k.join("detections/pvrcnn/training");
+    let all = evaluate_dirs(&gt_dir, &det, "Car", &opts).unwrap();
+    let st = time_to_label::eval::evaluate_dirs_stratified(
+        &gt_dir,
+        &det,
+        "Car",
+        &opts,
+        MotionState::Static,
+        &truth,
+    )
+    .unwrap();
+    let mv = time_to_label::eval::evaluate_dirs_stratified(
+        &gt_dir,
+        &det,
+        "Car",
+        &opts,
+        MotionState::Moving,
+        &truth,
+    )
+    .unwrap();
+    let m = |r: &time_to_label::eval::ClassResult| r.settings[1].1.bev.r40[1];
+    println!(
+        "pvrcnn 0000+0001 AP BEV@0.5 R40 Moderate: all {:.2}, static only {:.2}, moving only {:.2}",
+        m(&all),
+        m(&st),
+        m(&mv)
+    );
+    assert!(m(&st) > 0.0 && m(&mv) > 0.0);
+    assert!((m(&st) - m(&all)).abs() > 1e-6 && (m(&mv) - m(&all)).abs() > 1e-6);
+}

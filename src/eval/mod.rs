@@ -3,6 +3,7 @@
 
 pub mod ap;
 pub mod input;
+pub mod motion;
 
 pub use ap::{
     ApTriple, ClassResult, Difficulty, EvalFrame, OverlapSetting, SettingResult, evaluate_class,
@@ -72,3 +73,93 @@ pub fn format_sets_table(
 
 #[cfg(test)]
 mod tests;
+
+use crate::ego::{EgoPoses, PoseSource};
+use crate::kitti::labels::{Label, ObjectClass, read_label_02};
+use motion::MotionState;
+use std::collections::BTreeMap;
+
+/// One sequence's ground-truth tracks and ego poses (for motion metrics).
+#[derive(Debug, Clone)]
+pub struct SequenceTruth {
+    /// All ground-truth labels of the sequence.
+    pub labels: Vec<Label>,
+    /// Its ego poses (oxts where the dataset has them, else its first poses file).
+    pub poses: EgoPoses,
+}
+
+/// Loads the ground-truth tracks and ego poses of every (requested) sequence of a tracking
+/// ground-truth folder. The poses come from the split folder around `label_02`: its oxts
+/// where present, else its first `ego_poses*` folder.
+pub fn tracking_truth(gt: &Path, sequences: &[String]) -> Result<BTreeMap<String, SequenceTruth>> {
+    let input::LabelDir::PerSequence(dir) = input::find_label_dir(gt)? else {
+        return Err(crate::Error::dataset(
+            gt,
+            "motion metrics need ground-truth tracks: a tracking label_02 folder (or its dataset root)",
+        ));
+    };
+    let split = dir.parent().unwrap_or(&dir);
+    let ds = crate::kitti::Dataset::open(split)?;
+    let mut out = BTreeMap::new();
+    for seq in &ds.sequences {
+        if !sequences.is_empty() && !sequences.contains(&seq.name) {
+            continue;
+        }
+        let Some(file) = seq.label_file() else {
+            continue;
+        };
+        let source = if seq.inputs().oxts {
+            PoseSource::Oxts
+        } else {
+            PoseSource::Poses
+        };
+        let poses = seq.ego_poses(source, None)?;
+        let labels = read_label_02(file, Some(poses.t_cam0_cami.len() as u32))?;
+        out.insert(seq.name.clone(), SequenceTruth { labels, poses });
+    }
+    Ok(out)
+}
+
+/// AP over ground-truth tracks of one motion state only (see [`motion::stratify`]).
+pub fn evaluate_dirs_stratified(
+    gt: &Path,
+    det: &Path,
+    class: &str,
+    opts: &input::LoadOptions,
+    keep: MotionState,
+    truth: &BTreeMap<String, SequenceTruth>,
+) -> Result<ClassResult> {
+    let cls = ObjectClass::parse(class);
+    let states: BTreeMap<&str, _> = truth
+        .iter()
+        .map(|(s, t)| (s.as_str(), motion::gt_states(&t.labels, &t.poses, &cls)))
+        .collect();
+    let mut frames = Vec::new();
+    for ((seq, _), mut f) in input::load(gt, det, opts)? {
+        if let Some(st) = states.get(seq.as_str()) {
+            motion::stratify(&mut f, st, keep, &cls);
+        }
+        frames.push(f);
+    }
+    Ok(evaluate_class(&frames, class))
+}
+
+/// The paper's motion table for refinement reports against ground-truth tracks.
+pub fn motion_table(
+    reports: &[motion::MotionReport],
+    truth: &BTreeMap<String, SequenceTruth>,
+    class: &str,
+) -> Result<motion::MotionTable> {
+    let cls = ObjectClass::parse(class);
+    let mut table = motion::MotionTable::default();
+    for r in reports {
+        let t = truth.get(&r.sequence).ok_or_else(|| {
+            crate::Error::Usage(format!(
+                "the report of sequence {} has no ground truth to compare with",
+                r.sequence
+            ))
+        })?;
+        motion::motion_table_add(&mut table, r, &t.labels, &t.poses, &cls);
+    }
+    Ok(table)
+}
