@@ -345,12 +345,12 @@ mod tests {
         assert_eq!(gt_track_state(&parked), MotionState::Static);
         let moving: Vec<_> = (0..10).map(|i| p(0.0, 20.0 + i as f64)).collect();
         assert_eq!(gt_track_state(&moving), MotionState::Moving);
-        // Wanders 2 m away and back: neither.
+        // Wanders 4 m away and back: neither.
         let wander = vec![
             p(0.0, 0.0),
-            p(0.0, 1.0),
             p(0.0, 2.0),
-            p(0.0, 1.0),
+            p(0.0, 4.0),
+            p(0.0, 2.0),
             p(0.0, 0.0),
         ];
         assert_eq!(gt_track_state(&wander), MotionState::Undecided);
