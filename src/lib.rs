@@ -8,5 +8,6 @@ pub mod fsutil;
 pub mod geometry;
 pub mod info;
 pub mod kitti;
+pub mod shape;
 
 pub use error::{Error, ParseKind, Result};

@@ -45,6 +45,28 @@ enum Command {
     /// settings iou_0.7, iou_0.5 (official: 2D/AOS 0.7, BEV/3D 0.5) and iou_0.5_all, with
     /// the numbers the official devkit's Python port prints.
     Eval(EvalArgs),
+    /// The PCA car shape space: build it from the built-in car models, or describe one.
+    #[command(subcommand)]
+    ShapeSpace(ShapeCommand),
+}
+
+#[derive(Subcommand)]
+enum ShapeCommand {
+    /// Build the space from the built-in models (sedan, hatchback, wagon, SUV, van, pickup,
+    /// compact, coupe, …) and write it as JSON.
+    Build {
+        /// Output file.
+        #[arg(long, default_value = "assets/shape_space.json")]
+        out: PathBuf,
+        /// Number of principal components to keep.
+        #[arg(long, default_value_t = time_to_label::shape::DEFAULT_COMPONENTS)]
+        components: usize,
+    },
+    /// Describe a space (the built-in one when no file is given).
+    Info {
+        /// A shape-space JSON file.
+        file: Option<PathBuf>,
+    },
 }
 
 /// Options of `ttl eval`.
@@ -181,7 +203,53 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval(args) => run_eval(args),
+        Command::ShapeSpace(cmd) => run_shape(cmd),
     }
+}
+
+fn run_shape(cmd: ShapeCommand) -> Result<ExitCode> {
+    use time_to_label::shape::ShapeSpace;
+    let (space, what) = match cmd {
+        ShapeCommand::Build { out, components } => {
+            let space = ShapeSpace::build(components)?;
+            fsutil::write_atomic(&out, space.to_json().as_bytes())?;
+            (space, format!("written to {}", out.display()))
+        }
+        ShapeCommand::Info { file: Some(f) } => (ShapeSpace::read(&f)?, f.display().to_string()),
+        ShapeCommand::Info { file: None } => (ShapeSpace::builtin()?, "built in".to_string()),
+    };
+    println!(
+        "shape space ({what}): {} vertices, {} triangles, {} components",
+        space.vertices,
+        space.triangles.len(),
+        space.k()
+    );
+    let mut cum = 0.0;
+    for (i, (ev, sd)) in space
+        .explained_variance
+        .iter()
+        .zip(&space.stddev)
+        .enumerate()
+    {
+        cum += ev;
+        let rms = sd / (space.vertices as f64).sqrt();
+        println!(
+            "  component {}: explains {:5.1} % (cumulative {:5.1} %), σ {rms:.3} m RMS per vertex",
+            i + 1,
+            ev * 100.0,
+            cum * 100.0
+        );
+    }
+    println!(
+        "models: {}",
+        space
+            .models
+            .iter()
+            .map(|m| m.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn set_name(p: &std::path::Path) -> String {
