@@ -45,6 +45,47 @@ enum Command {
     /// settings iou_0.7, iou_0.5 (official: 2D/AOS 0.7, BEV/3D 0.5) and iou_0.5_all, with
     /// the numbers the official devkit's Python port prints.
     Eval(EvalArgs),
+    /// Write a synthetic KITTI tracking sequence with known truth: calib, oxts, velodyne,
+    /// image_02, label_02, masks (16-bit PNG, track id + 1 per pixel) and detections from
+    /// the noise model, under OUT/training/, plus OUT/demo.json (every car's truth).
+    Demo {
+        /// Output folder (a dataset root).
+        out: PathBuf,
+        /// Random seed: the output is a pure function of the options.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Frames at 10 Hz.
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+        /// Parked cars.
+        #[arg(long, default_value_t = 24)]
+        parked: usize,
+        /// Moving cars.
+        #[arg(long, default_value_t = 8)]
+        moving: usize,
+        /// Sequence name.
+        #[arg(long, default_value = "0000")]
+        seq: String,
+        /// A noise-model JSON for the detections (defaults for missing fields).
+        #[arg(long)]
+        noise: Option<PathBuf>,
+    },
+    /// Turn ground truth (a label_02 file or a folder of them, real KITTI too) into noisy
+    /// monocular-like detections with the noise model.
+    Perturb {
+        /// A label_02 file or folder.
+        #[arg(long)]
+        gt: PathBuf,
+        /// Output file (or folder, for a folder of ground truth).
+        #[arg(long)]
+        out: PathBuf,
+        /// Random seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// A noise-model JSON (defaults for missing fields).
+        #[arg(long)]
+        noise: Option<PathBuf>,
+    },
     /// The PCA car shape space: build it from the built-in car models, or describe one.
     #[command(subcommand)]
     ShapeSpace(ShapeCommand),
@@ -204,6 +245,59 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Eval(args) => run_eval(args),
         Command::ShapeSpace(cmd) => run_shape(cmd),
+        Command::Demo {
+            out,
+            seed,
+            frames,
+            parked,
+            moving,
+            seq,
+            noise,
+        } => {
+            use time_to_label::scene::{DemoConfig, NoiseModel, write_demo};
+            let noise = match noise {
+                Some(p) => NoiseModel::read(&p)?,
+                None => NoiseModel::default(),
+            };
+            let config = DemoConfig {
+                seed,
+                frames,
+                parked,
+                moving,
+                sequence: seq,
+                noise,
+            };
+            let space = time_to_label::shape::ShapeSpace::builtin()?;
+            let t0 = std::time::Instant::now();
+            let s = write_demo(&out, &config, &space)?;
+            println!(
+                "demo sequence written to {} in {:.1} s: {} frames, {} cars, {} ground-truth boxes, {} detections, {} lidar points per scan",
+                out.display(),
+                t0.elapsed().as_secs_f64(),
+                s.frames,
+                s.cars,
+                s.boxes,
+                s.detections,
+                s.mean_points
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Perturb {
+            gt,
+            out,
+            seed,
+            noise,
+        } => {
+            use time_to_label::scene::NoiseModel;
+            let noise = match noise {
+                Some(p) => NoiseModel::read(&p)?,
+                None => NoiseModel::default(),
+            };
+            for (p, n) in time_to_label::scene::noise::perturb_path(&gt, &out, seed, &noise)? {
+                println!("{}: {n} detections", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }
 

@@ -1,0 +1,1363 @@
+//! `ttl demo`: a synthetic KITTI tracking sequence where every truth is known.
+//!
+//! The world (x east, y north, z up, metres) holds the [`Road`], parked cars in the parking
+//! strips with gaps, moving cars in both directions (one overtakes the ego car, one turns in
+//! from the crossing road, one crosses, one stops and goes), poles and walls. The ego car
+//! drives the right lane at 5–12 m/s and, on most seeds, stops before the crossing. Each
+//! frame is ray cast for an HDL-64E-like lidar and rasterised for KITTI's camera 2; labels,
+//! masks, oxts and detections (from the noise model) are written in the KITTI layout.
+
+use super::noise::{NoiseModel, perturb};
+use super::raster::{CameraTarget, LidarTarget, Tri};
+use super::road::{PARKING_CENTRE, Path, Road, SIDEWALK_OUTER, Surface};
+use crate::ego::{EARTH_RADIUS, mercator_scale, mercator_to_lat_lon};
+use crate::error::{Error, Result};
+use crate::fsutil::write_atomic;
+use crate::geometry::{
+    Box3d, Dimensions, ImageSize, project_box, project_box_unclipped, wrap_angle,
+};
+use crate::kitti::calib::Calib;
+use crate::kitti::labels::{FrameIdx, Label, LabelFormat, ObjectClass, TrackId, format_labels};
+use crate::kitti::velodyne::{VeloPoint, encode_velodyne};
+use crate::shape::{CarParams, Mesh, ShapeSpace, build_model, builtin_models};
+use nalgebra::{Matrix4, Point2, Point3, Vector2, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path as FsPath, PathBuf};
+
+/// What to generate.
+#[derive(Debug, Clone)]
+pub struct DemoConfig {
+    /// Random seed (the output is a pure function of the config).
+    pub seed: u64,
+    /// Number of frames (10 Hz).
+    pub frames: usize,
+    /// Parked cars (both sides together).
+    pub parked: usize,
+    /// Moving cars.
+    pub moving: usize,
+    /// Sequence name (`SSSS`).
+    pub sequence: String,
+    /// The detector noise model for `detections/`.
+    pub noise: NoiseModel,
+}
+
+impl Default for DemoConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            frames: 200,
+            parked: 24,
+            moving: 8,
+            sequence: "0000".into(),
+            noise: NoiseModel::default(),
+        }
+    }
+}
+
+/// Time between frames, seconds.
+pub const DT: f64 = 0.1;
+/// KITTI's P2, used for the demo camera.
+pub const P2: [f64; 12] = [
+    721.5377,
+    0.0,
+    609.5593,
+    44.85728,
+    0.0,
+    721.5377,
+    172.854,
+    0.2163791,
+    0.0,
+    0.0,
+    1.0,
+    0.002745884,
+];
+
+/// The demo's calibration file (tracking key style): velodyne 1.73 m above the ground, the
+/// camera 0.27 m ahead and 0.08 m below it, the IMU 0.81 m behind, 0.32 m right and
+/// 0.80 m below it.
+pub fn calib_text() -> String {
+    let p = |name: &str, tx: f64| {
+        format!(
+            "{name}: 7.215377e+02 0.000000e+00 6.095593e+02 {tx:e} 0.000000e+00 7.215377e+02 1.728540e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00\n"
+        )
+    };
+    let p2: Vec<String> = P2.iter().map(|v| format!("{v:e}")).collect();
+    format!(
+        "{}{}P2: {}\n{}R_rect 1 0 0 0 1 0 0 0 1\nTr_velo_cam 0 -1 0 0 0 0 -1 -0.08 1 0 0 -0.27\nTr_imu_velo 1 0 0 -0.81 0 1 0 0.32 0 0 1 -0.80\n",
+        p("P0", 0.0),
+        p("P1", -3.875744e2),
+        p2.join(" "),
+        p("P3", -3.395242e2)
+    )
+}
+
+/// The IMU's height above the ground, metres.
+pub const IMU_HEIGHT: f64 = 0.93;
+
+/// How an actor moves.
+#[derive(Debug, Clone)]
+enum Motion {
+    Parked { at: Point2<f64>, yaw: f64 },
+    Driving { path: Path, q: Vec<f64> },
+}
+
+/// A car of the scene.
+#[derive(Debug, Clone)]
+struct Actor {
+    id: u32,
+    mesh: Mesh,
+    glass: Vec<bool>,
+    colour: [u8; 3],
+    motion: Motion,
+    truth: ActorTruth,
+}
+
+/// What the demo records about each car (written to `demo.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct ActorTruth {
+    /// Track id in `label_02`.
+    pub id: u32,
+    /// "parked" or a driving role.
+    pub role: String,
+    /// Whether it ever moves.
+    pub moving: bool,
+    /// Body style it was made from ("space" for a code drawn from the space).
+    pub model: String,
+    /// Whether its shape lies in the shape space.
+    pub in_space: bool,
+    /// Its code (the projection onto the space when it lies outside).
+    pub code: Vec<f64>,
+    /// Length, width, height.
+    pub size: [f64; 3],
+}
+
+/// A static occluder (pole or wall) as an axis-aligned box turned by `yaw`.
+#[derive(Debug, Clone)]
+struct Occluder {
+    centre: Point2<f64>,
+    yaw: f64,
+    size: Vector3<f64>,
+    colour: [u8; 3],
+}
+
+/// The generated world.
+pub struct Scene {
+    config: DemoConfig,
+    road: Road,
+    ego: Vec<(Point2<f64>, f64)>,
+    actors: Vec<Actor>,
+    occluders: Vec<Occluder>,
+    calib: Calib,
+    space: ShapeSpace,
+}
+
+fn colour_for(i: u32) -> [u8; 3] {
+    // Hues spread by the golden ratio, mid saturation.
+    let h = (i as f64 * 0.618_033_988_75).fract() * 6.0;
+    let (s, v) = (0.65, 0.85);
+    let c = v * s;
+    let x = c * (1.0 - ((h % 2.0) - 1.0).abs());
+    let (r, g, b) = match h as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    [
+        ((r + m) * 255.0) as u8,
+        ((g + m) * 255.0) as u8,
+        ((b + m) * 255.0) as u8,
+    ]
+}
+
+/// How a driving car chooses its speed.
+#[derive(Debug, Clone, Copy)]
+struct Drive {
+    q0: f64,
+    v: f64,
+    stop: Option<(f64, f64)>,
+}
+
+/// The leader's arc length at time `t` (linear between frames).
+fn leader_at(leader: &[f64], t: f64) -> f64 {
+    let f = (t / DT).max(0.0);
+    let i = (f.floor() as usize).min(leader.len().saturating_sub(1));
+    let j = (i + 1).min(leader.len().saturating_sub(1));
+    let w = (f - i as f64).clamp(0.0, 1.0);
+    leader[i] * (1.0 - w) + leader[j] * w
+}
+
+/// The speed that keeps a safe gap to a leader `gap` metres ahead (bumper to centre).
+fn following_speed(gap: f64) -> f64 {
+    ((gap - 9.0) / 1.2).max(0.0)
+}
+
+/// Arc lengths at each frame for a car that cruises at `v`, optionally stops at time
+/// `stop.0` for `stop.1` seconds (2.5 m/s² both ways), and keeps its distance to a leader
+/// on the same path.
+fn speed_profile(frames: usize, d: Drive, leader: Option<&[f64]>) -> Vec<f64> {
+    let (mut q, mut speed) = (d.q0, d.v);
+    let mut out = Vec::with_capacity(frames);
+    let sub = 10;
+    let dt = DT / sub as f64;
+    for f in 0..frames {
+        out.push(q);
+        for k in 0..sub {
+            let t = f as f64 * DT + k as f64 * dt;
+            let mut target = match d.stop {
+                Some((t0, dur)) if t >= t0 - d.v / 2.5 && t < t0 + dur => 0.0,
+                _ => d.v,
+            };
+            if let Some(l) = leader {
+                target = target.min(following_speed(leader_at(l, t) - q));
+            }
+            speed += (target - speed).clamp(-6.0 * dt, 2.5 * dt);
+            q += speed.max(0.0) * dt;
+        }
+    }
+    out
+}
+
+/// The ego car's arc lengths on its lane: cruise, approach the crossing and (if `stops`)
+/// halt 12 m before its centre for 2 s, then pull away to `v1`.
+fn ego_profile(
+    frames: usize,
+    q0: f64,
+    v0: f64,
+    v1: f64,
+    stop_q: f64,
+    stops: bool,
+    leader: Option<&[f64]>,
+) -> Vec<f64> {
+    let (mut q, mut v) = (q0, v0);
+    let mut waited = 0.0;
+    let mut passed = false;
+    let mut out = Vec::with_capacity(frames);
+    let sub = 10;
+    let dt = DT / sub as f64;
+    for f in 0..frames {
+        out.push(q);
+        for k in 0..sub {
+            let t = f as f64 * DT + k as f64 * dt;
+            let to_stop = stop_q - q;
+            let follow = leader.map_or(f64::INFINITY, |l| following_speed(leader_at(l, t) - q));
+            let target = if !passed && to_stop > 0.0 {
+                if stops {
+                    // v² = 2 a d with a = 1.8 m/s²
+                    (2.0 * 1.8 * (to_stop - 0.5).max(0.0)).sqrt().min(v0)
+                } else {
+                    (4.0f64).max((2.0 * 1.8 * to_stop).sqrt()).min(v0)
+                }
+            } else {
+                v1
+            };
+            let target: f64 = target.min(follow);
+            if !passed && stops && to_stop < 0.6 && v < 0.3 {
+                v = 0.0;
+                waited += dt;
+                if waited >= 2.0 {
+                    passed = true;
+                }
+                continue;
+            }
+            if !stops && to_stop <= 0.0 {
+                passed = true;
+            }
+            if stops && to_stop <= 0.0 {
+                passed = true;
+            }
+            v += (target - v).clamp(-6.0 * dt, 1.8 * dt);
+            q += v.max(0.0) * dt;
+        }
+    }
+    out
+}
+
+/// Random body parameters outside the built-in models (for cars not in the space).
+fn odd_params(rng: &mut impl Rng) -> CarParams {
+    let models = builtin_models();
+    let base = models[rng.random_range(0..models.len())].1;
+    let mut p = base;
+    p.length = (base.length * rng.random_range(0.85..1.2)).clamp(3.0, 6.0);
+    p.height = (base.height * rng.random_range(0.85..1.2)).clamp(1.15, 2.2);
+    p.hood = (base.hood + rng.random_range(-0.08..0.08)).clamp(0.08, 0.35);
+    p.tumblehome = rng.random_range(0.0..0.3);
+    p.rear_window = (base.rear_window + rng.random_range(-0.05..0.1)).clamp(0.0, 0.3);
+    p
+}
+
+impl Scene {
+    /// Lays out the world for a config (deterministic per seed).
+    pub fn new(config: &DemoConfig, space: &ShapeSpace) -> Result<Self> {
+        if config.frames == 0 {
+            return Err(Error::Usage("--frames must be at least 1".into()));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+        let road = Road::default();
+        let calib = Calib::parse(FsPath::new("demo calib"), &calib_text())?;
+        // Ego: right lane of the eastbound side.
+        let ego_lane_d = -5.25;
+        let ego_path = road.lane(ego_lane_d);
+        let v0 = rng.random_range(6.0..9.0);
+        let v1 = rng.random_range(8.0..12.0);
+        let stops = rng.random_bool(0.75);
+        let stop_q = road.crossing_s - 12.0;
+        let ego_free = ego_profile(config.frames, 35.0, v0, v1, stop_q, stops, None);
+        let ego_q = ego_free.clone();
+        let (s_begin, s_end) = (ego_free[0] - 15.0, ego_free[ego_free.len() - 1] + 60.0);
+
+        let code_dist = Normal::<f64>::new(0.0, 0.8).map_err(|e| Error::Usage(e.to_string()))?;
+        let mut next_id = 0u32;
+        let mut make_body = |rng: &mut ChaCha8Rng| -> (Mesh, ActorTruth) {
+            let id = next_id;
+            next_id += 1;
+            let odd = rng.random_bool(0.12);
+            let (mesh, model, code) = if odd {
+                let p = odd_params(rng);
+                let mesh = Mesh {
+                    vertices: build_model(&p),
+                    triangles: space.triangles.clone(),
+                };
+                let code = space.encode(&mesh.vertices);
+                (mesh, "outside".to_string(), code)
+            } else {
+                let code: Vec<f64> = (0..space.k())
+                    .map(|_| {
+                        let c: f64 = code_dist.sample(rng);
+                        c.clamp(-2.0, 2.0)
+                    })
+                    .collect();
+                (space.decode(&code), "space".to_string(), code)
+            };
+            let s = mesh.size();
+            let truth = ActorTruth {
+                id,
+                role: String::new(),
+                moving: false,
+                model,
+                in_space: !odd,
+                code,
+                size: [s.x, s.y, s.z],
+            };
+            (mesh, truth)
+        };
+
+        let mut actors = Vec::new();
+        // Parked cars: both sides, gaps, none in the junction.
+        let junction = (road.crossing_s - 14.0, road.crossing_s + 14.0);
+        for side in [-1.0f64, 1.0] {
+            let mut s = s_begin + rng.random_range(0.0..6.0);
+            let mut placed = 0;
+            let want = config.parked / 2 + if side > 0.0 { config.parked % 2 } else { 0 };
+            while placed < want && s < s_end {
+                if s > junction.0 && s < junction.1 {
+                    s = junction.1 + 1.0;
+                    continue;
+                }
+                let (mesh, mut truth) = make_body(&mut rng);
+                let len = truth.size[0];
+                let (c, h) = road.centre(s + len / 2.0);
+                let d = side * (PARKING_CENTRE + rng.random_range(-0.15..0.15));
+                let at = c + Vector2::new(-h.sin(), h.cos()) * d;
+                let yaw = if side < 0.0 {
+                    h
+                } else {
+                    h + std::f64::consts::PI
+                } + rng.random_range(-0.05..0.05);
+                truth.role = "parked".into();
+                actors.push((mesh, truth, Motion::Parked { at, yaw }));
+                placed += 1;
+                s += len + rng.random_range(0.6..1.6);
+                if rng.random_bool(0.2) {
+                    s += rng.random_range(5.0..12.0);
+                }
+            }
+        }
+        // Moving cars, by role.
+        let ego_v = v0.max(v1);
+        let cx = road.crossing_x();
+        let mut drivers: Vec<(usize, f64, Drive)> = Vec::new();
+        let roles = [
+            "oncoming",
+            "overtaking",
+            "turning",
+            "stop-and-go",
+            "oncoming-fast",
+            "crossing",
+            "leading",
+            "oncoming-late",
+        ];
+        for k in 0..config.moving {
+            let role = roles[k % roles.len()];
+            let round = (k / roles.len()) as f64;
+            let (mesh, mut truth) = make_body(&mut rng);
+            let jitter = rng.random_range(-5.0..5.0) + round * 25.0;
+            // Main-road lanes are keyed by their offset (followers keep their distance);
+            // other paths by NaN.
+            let (lane_d, path, drive) = match role {
+                "oncoming" | "oncoming-fast" | "oncoming-late" => {
+                    let v = if role == "oncoming-fast" {
+                        rng.random_range(11.0..14.0)
+                    } else {
+                        rng.random_range(7.0..11.0)
+                    };
+                    let s_start = if role == "oncoming-late" {
+                        s_end + 90.0
+                    } else {
+                        s_end - 10.0
+                    } + jitter;
+                    (
+                        1.75,
+                        road.lane(1.75),
+                        Drive {
+                            q0: road.length() - s_start,
+                            v,
+                            stop: None,
+                        },
+                    )
+                }
+                "overtaking" => {
+                    let v = ego_v + rng.random_range(3.0..5.0);
+                    (
+                        -1.75,
+                        road.lane(-1.75),
+                        Drive {
+                            q0: ego_q[0] - 25.0 + jitter.min(0.0),
+                            v,
+                            stop: None,
+                        },
+                    )
+                }
+                "leading" => (
+                    -1.75,
+                    road.lane(-1.75),
+                    Drive {
+                        q0: ego_q[0] + 30.0 + jitter,
+                        v: rng.random_range(9.0..12.0),
+                        stop: None,
+                    },
+                ),
+                "stop-and-go" => {
+                    let t0 = rng.random_range(3.0..6.0) + round * 3.0;
+                    let v = rng.random_range(6.5..8.0);
+                    (
+                        -5.25,
+                        road.lane(-5.25),
+                        Drive {
+                            q0: ego_q[0] + 28.0 + jitter.abs(),
+                            v,
+                            stop: Some((t0, 3.0)),
+                        },
+                    )
+                }
+                "turning" => {
+                    // From the north on the crossing road, turning right into the westbound
+                    // outer lane.
+                    let a = Point2::new(cx - 5.25, 12.0);
+                    let c = Point2::new(cx - 5.25, 5.25);
+                    let b = Point2::new(cx - 12.0, 5.25);
+                    let path =
+                        Path::bezier(a, c, b, Vector2::new(0.0, -60.0), Vector2::new(-220.0, 0.0));
+                    let v = rng.random_range(6.0..8.0);
+                    // Reach the junction roughly when the ego car is 30–50 m before it.
+                    let t_ego = ego_q
+                        .iter()
+                        .position(|&q| q > road.crossing_s - 45.0)
+                        .unwrap_or(0) as f64
+                        * DT;
+                    (
+                        f64::NAN,
+                        path,
+                        Drive {
+                            q0: 60.0 - v * t_ego + jitter,
+                            v,
+                            stop: None,
+                        },
+                    )
+                }
+                _ => {
+                    // "crossing": south to north straight through the junction.
+                    let x = cx + 1.75;
+                    let path = Path::new(vec![Point2::new(x, -250.0), Point2::new(x, 250.0)]);
+                    let v = rng.random_range(7.0..10.0);
+                    let t_ego = ego_q
+                        .iter()
+                        .position(|&q| q > road.crossing_s - 30.0)
+                        .unwrap_or(0) as f64
+                        * DT;
+                    (
+                        f64::NAN,
+                        path,
+                        Drive {
+                            q0: 250.0 - v * t_ego + jitter,
+                            v,
+                            stop: None,
+                        },
+                    )
+                }
+            };
+            let q = speed_profile(config.frames, drive, None);
+            drivers.push((actors.len(), lane_d, drive));
+            truth.role = role.into();
+            truth.moving = true;
+            actors.push((mesh, truth, Motion::Driving { path, q }));
+        }
+        // Car following on shared lanes, front to back; the ego car follows whoever is
+        // ahead of it in its lane.
+        let mut lanes: Vec<f64> = drivers
+            .iter()
+            .map(|d| d.1)
+            .filter(|d| !d.is_nan())
+            .collect();
+        lanes.sort_by(f64::total_cmp);
+        lanes.dedup();
+        let mut ego_leader: Option<Vec<f64>> = None;
+        for lane in lanes {
+            let mut group: Vec<(usize, Drive)> = drivers
+                .iter()
+                .filter(|d| d.1 == lane)
+                .map(|d| (d.0, d.2))
+                .collect();
+            group.sort_by(|a, b| b.1.q0.total_cmp(&a.1.q0));
+            let mut leader: Option<Vec<f64>> = None;
+            for (idx, drive) in group {
+                if lane == ego_lane_d && ego_leader.is_none() && drive.q0 < ego_q[0] {
+                    ego_leader = leader.clone();
+                }
+                let q = speed_profile(config.frames, drive, leader.as_deref());
+                if let Motion::Driving { q: slot, .. } = &mut actors[idx].2 {
+                    *slot = q.clone();
+                }
+                leader = Some(q);
+            }
+            if lane == ego_lane_d && ego_leader.is_none() {
+                ego_leader = leader;
+            }
+        }
+        let ego_q = ego_profile(
+            config.frames,
+            35.0,
+            v0,
+            v1,
+            stop_q,
+            stops,
+            ego_leader.as_deref(),
+        );
+        let ego: Vec<(Point2<f64>, f64)> = ego_q.iter().map(|&q| ego_path.at(q)).collect();
+        let actors = actors
+            .into_iter()
+            .map(|(mesh, truth, motion)| {
+                let h = truth.size[2];
+                let glass = mesh
+                    .triangles
+                    .iter()
+                    .map(|t| {
+                        let [a, b, c] = t.map(|i| mesh.vertices[i as usize]);
+                        let n = (b - a).cross(&(c - a)).normalize();
+                        let z = (a.z + b.z + c.z) / 3.0;
+                        z > 0.64 * h && n.z.abs() < 0.9
+                    })
+                    .collect();
+                Actor {
+                    id: truth.id,
+                    colour: colour_for(truth.id),
+                    mesh,
+                    glass,
+                    motion,
+                    truth,
+                }
+            })
+            .collect();
+
+        // Occluders: poles on both sidewalks, walls behind them, a few kiosks.
+        let mut occluders = Vec::new();
+        let mut s = s_begin;
+        while s < s_end + 40.0 {
+            for side in [-1.0f64, 1.0] {
+                let (c, h) = road.centre(s + side * 4.0);
+                let d = side * (SIDEWALK_OUTER - 1.2);
+                let p = c + Vector2::new(-h.sin(), h.cos()) * d;
+                if (p.x - cx).abs() > 12.0 {
+                    occluders.push(Occluder {
+                        centre: p,
+                        yaw: h,
+                        size: Vector3::new(0.22, 0.22, 4.5),
+                        colour: [120, 120, 125],
+                    });
+                }
+            }
+            s += rng.random_range(18.0..30.0);
+        }
+        let mut s = s_begin;
+        while s < s_end + 60.0 {
+            let len = rng.random_range(10.0..30.0);
+            for side in [-1.0f64, 1.0] {
+                if rng.random_bool(0.7) {
+                    let (c, h) = road.centre(s + len / 2.0);
+                    let d = side * (SIDEWALK_OUTER + 1.5);
+                    let p = c + Vector2::new(-h.sin(), h.cos()) * d;
+                    if (p.x - cx).abs() > len / 2.0 + 12.0 {
+                        let height = rng.random_range(2.0..3.5);
+                        occluders.push(Occluder {
+                            centre: p,
+                            yaw: h,
+                            size: Vector3::new(len, 0.4, height),
+                            colour: [170, 150, 130],
+                        });
+                    }
+                }
+            }
+            s += len + rng.random_range(4.0..15.0);
+        }
+        for _ in 0..3 {
+            let s = rng.random_range(s_begin + 20.0..s_end);
+            let side = if rng.random_bool(0.5) { -1.0 } else { 1.0 };
+            let (c, h) = road.centre(s);
+            let p = c + Vector2::new(-h.sin(), h.cos()) * side * (SIDEWALK_OUTER - 2.2);
+            if (p.x - cx).abs() > 14.0 {
+                occluders.push(Occluder {
+                    centre: p,
+                    yaw: h,
+                    size: Vector3::new(2.0, 1.2, 1.8),
+                    colour: [90, 110, 140],
+                });
+            }
+        }
+        Ok(Self {
+            config: config.clone(),
+            road,
+            ego,
+            actors,
+            occluders,
+            calib,
+            space: space.clone(),
+        })
+    }
+
+    /// The IMU pose of the ego car at `frame` (world ← IMU).
+    pub fn t_world_imu(&self, frame: usize) -> Matrix4<f64> {
+        let (p, yaw) = self.ego[frame];
+        let (s, c) = yaw.sin_cos();
+        Matrix4::new(
+            c, -s, 0.0, p.x, s, c, 0.0, p.y, 0.0, 0.0, 1.0, IMU_HEIGHT, 0.0, 0.0, 0.0, 1.0,
+        )
+    }
+
+    /// World ← rectified camera at `frame`.
+    pub fn t_world_cam(&self, frame: usize) -> Result<Matrix4<f64>> {
+        let t_cam_imu = self
+            .calib
+            .t_cam_imu()
+            .ok_or_else(|| Error::Usage("demo calibration lacks IMU".into()))?;
+        let t_imu_cam = t_cam_imu
+            .try_inverse()
+            .ok_or_else(|| Error::Usage("singular demo calibration".into()))?;
+        Ok(self.t_world_imu(frame) * t_imu_cam)
+    }
+
+    /// The true camera-to-first-camera poses `T_{i,0}`.
+    pub fn true_camera_poses(&self) -> Result<Vec<Matrix4<f64>>> {
+        let w0 = self.t_world_cam(0)?;
+        let w0_inv = w0
+            .try_inverse()
+            .ok_or_else(|| Error::Usage("singular pose".into()))?;
+        (0..self.config.frames)
+            .map(|f| Ok(w0_inv * self.t_world_cam(f)?))
+            .collect()
+    }
+
+    fn actor_pose(&self, a: &Actor, frame: usize) -> (Point2<f64>, f64) {
+        match &a.motion {
+            Motion::Parked { at, yaw } => (*at, *yaw),
+            Motion::Driving { path, q } => path.at(q[frame]),
+        }
+    }
+
+    /// The oxts lines of the sequence.
+    pub fn oxts_lines(&self) -> Vec<String> {
+        let (lat0, lon0) = (49.008_644, 8.398_766); // Karlsruhe
+        let scale = mercator_scale(lat0);
+        let mx0 = scale * EARTH_RADIUS * std::f64::consts::PI * lon0 / 180.0;
+        let my0 = scale * EARTH_RADIUS * (std::f64::consts::PI * (90.0 + lat0) / 360.0).tan().ln();
+        let n = self.ego.len();
+        (0..n)
+            .map(|f| {
+                let (p, yaw) = self.ego[f];
+                let (lat, lon) = mercator_to_lat_lon(mx0 + p.x, my0 + p.y, scale);
+                let nxt = self.ego[(f + 1).min(n - 1)];
+                let prv = self.ego[f.saturating_sub(1)];
+                let span = ((f + 1).min(n - 1) - f.saturating_sub(1)).max(1) as f64 * DT;
+                let v = (nxt.0 - prv.0).norm() / span;
+                let wz = wrap_angle(nxt.1 - prv.1) / span;
+                let vals = [
+                    lat,
+                    lon,
+                    112.0,
+                    0.0,
+                    0.0,
+                    yaw,
+                    v * yaw.sin(),
+                    v * yaw.cos(),
+                    v,
+                    0.0,
+                    0.0,
+                    0.0,
+                    v * wz,
+                    9.81,
+                    0.0,
+                    v * wz,
+                    9.81,
+                    0.0,
+                    0.0,
+                    wz,
+                    0.0,
+                    0.0,
+                    wz,
+                    0.05,
+                    0.02,
+                ];
+                let mut s: Vec<String> = vals.iter().map(|v| format!("{v:.12}")).collect();
+                s.extend(["4", "10", "4", "4", "0"].map(String::from));
+                s.join(" ")
+            })
+            .collect()
+    }
+
+    fn world_tris(&self, frame: usize) -> Vec<Tri> {
+        let mut tris = Vec::with_capacity(self.actors.len() * 2900 + self.occluders.len() * 12);
+        let sun = Vector3::new(0.4, -0.3, 0.85).normalize();
+        let shade = |rgb: [u8; 3], n: &Vector3<f64>| {
+            let k = 0.45 + 0.55 * n.dot(&sun).max(0.0);
+            rgb.map(|c| (c as f64 * k).min(255.0) as u8)
+        };
+        for a in &self.actors {
+            let (p, yaw) = self.actor_pose(a, frame);
+            let (s, c) = yaw.sin_cos();
+            let world: Vec<Point3<f64>> = a
+                .mesh
+                .vertices
+                .iter()
+                .map(|v| Point3::new(p.x + c * v.x - s * v.y, p.y + s * v.x + c * v.y, v.z))
+                .collect();
+            let h = a.truth.size[2];
+            for (k, t) in a.mesh.triangles.iter().enumerate() {
+                let v = t.map(|i| world[i as usize]);
+                let n = (v[1] - v[0])
+                    .cross(&(v[2] - v[0]))
+                    .try_normalize(1e-12)
+                    .unwrap_or_else(Vector3::z);
+                let zc = (v[0].z + v[1].z + v[2].z) / 3.0;
+                let (base, refl) = if a.glass[k] {
+                    ([40, 55, 70], 0.08)
+                } else if zc < 0.22 * h {
+                    ([25, 25, 28], 0.05)
+                } else {
+                    (
+                        a.colour,
+                        0.25 + 0.3 * (a.colour[0] as f32 + a.colour[1] as f32) / 510.0,
+                    )
+                };
+                tris.push(Tri {
+                    v,
+                    instance: (a.id + 1) as u16,
+                    rgb: shade(base, &n),
+                    reflectance: refl,
+                });
+            }
+        }
+        for o in &self.occluders {
+            let (s, c) = o.yaw.sin_cos();
+            let hx = o.size.x / 2.0;
+            let hy = o.size.y / 2.0;
+            let corner = |x: f64, y: f64, z: f64| {
+                Point3::new(o.centre.x + c * x - s * y, o.centre.y + s * x + c * y, z)
+            };
+            let b = [
+                corner(-hx, -hy, 0.0),
+                corner(hx, -hy, 0.0),
+                corner(hx, hy, 0.0),
+                corner(-hx, hy, 0.0),
+                corner(-hx, -hy, o.size.z),
+                corner(hx, -hy, o.size.z),
+                corner(hx, hy, o.size.z),
+                corner(-hx, hy, o.size.z),
+            ];
+            let faces = [
+                [0, 1, 5, 4],
+                [1, 2, 6, 5],
+                [2, 3, 7, 6],
+                [3, 0, 4, 7],
+                [4, 5, 6, 7],
+            ];
+            for f in faces {
+                let n = (b[f[1]] - b[f[0]])
+                    .cross(&(b[f[2]] - b[f[0]]))
+                    .try_normalize(1e-12)
+                    .unwrap_or_else(Vector3::z);
+                let rgb = shade(o.colour, &n);
+                tris.push(Tri {
+                    v: [b[f[0]], b[f[1]], b[f[2]]],
+                    instance: 0,
+                    rgb,
+                    reflectance: 0.35,
+                });
+                tris.push(Tri {
+                    v: [b[f[0]], b[f[2]], b[f[3]]],
+                    instance: 0,
+                    rgb,
+                    reflectance: 0.35,
+                });
+            }
+        }
+        tris
+    }
+
+    fn transform(tris: &[Tri], m: &Matrix4<f64>, max_range: f64) -> Vec<Tri> {
+        tris.iter()
+            .filter_map(|t| {
+                let v = t.v.map(|p| m.transform_point(&p));
+                let near = v.iter().any(|p| p.coords.norm() < max_range);
+                near.then_some(Tri { v, ..*t })
+            })
+            .collect()
+    }
+
+    fn surface_style(&self, p: Point2<f64>) -> ([u8; 3], f32) {
+        match self.road.surface(p) {
+            Surface::Asphalt => ([78, 80, 84], 0.12),
+            Surface::Marking => ([225, 225, 215], 0.55),
+            Surface::Parking => ([92, 92, 96], 0.14),
+            Surface::Sidewalk => ([165, 162, 155], 0.3),
+            Surface::Grass => ([88, 122, 62], 0.22),
+        }
+    }
+
+    /// Renders one frame: the scan, the image, the mask and the labels.
+    pub fn render(&self, frame: usize) -> Result<FrameOutput> {
+        let world = self.world_tris(frame);
+        let t_world_imu = self.t_world_imu(frame);
+        let tr_imu_velo = self
+            .calib
+            .tr_imu_velo
+            .ok_or_else(|| Error::Usage("demo calibration lacks IMU".into()))?;
+        let t_world_velo = t_world_imu
+            * tr_imu_velo
+                .try_inverse()
+                .ok_or_else(|| Error::Usage("singular calibration".into()))?;
+        let t_velo_world = t_world_velo
+            .try_inverse()
+            .ok_or_else(|| Error::Usage("singular pose".into()))?;
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            self.config
+                .seed
+                .wrapping_mul(1_000_003)
+                .wrapping_add(frame as u64),
+        );
+
+        // Lidar.
+        let velo_tris = Self::transform(&world, &t_velo_world, 120.0);
+        let mut lidar = LidarTarget::new(64, 2.0, -24.9, 2000);
+        lidar.draw(&velo_tris);
+        let h_velo = t_world_velo[(2, 3)];
+        let noise = Normal::new(0.0, 0.02).map_err(|e| Error::Usage(e.to_string()))?;
+        let mut points = Vec::with_capacity(lidar.range.len());
+        for b in 0..lidar.elevations.len() {
+            for s in 0..lidar.steps {
+                let k = b * lidar.steps + s;
+                let d = lidar.dir(b, s);
+                let mut r = lidar.range[k];
+                let mut refl = lidar.reflectance[k];
+                if d.z < 0.0 {
+                    let rg = h_velo / -d.z;
+                    if rg < r {
+                        r = rg;
+                        let pw = t_world_velo.transform_point(&Point3::from(d * rg));
+                        refl = self.surface_style(Point2::new(pw.x, pw.y)).1;
+                    }
+                }
+                if !r.is_finite() || r > 120.0 || rng.random_bool(0.06) {
+                    continue;
+                }
+                let r = r + noise.sample(&mut rng);
+                let p = d * r;
+                points.push(VeloPoint {
+                    x: p.x as f32,
+                    y: p.y as f32,
+                    z: p.z as f32,
+                    reflectance: refl.clamp(0.0, 1.0),
+                });
+            }
+        }
+
+        // Camera.
+        let t_world_cam = self.t_world_cam(frame)?;
+        let t_cam_world = t_world_cam
+            .try_inverse()
+            .ok_or_else(|| Error::Usage("singular pose".into()))?;
+        let size = ImageSize::KITTI;
+        let (w, h) = (size.width as usize, size.height as usize);
+        let p2 = *self.calib.p2();
+        let mut cam = CameraTarget::new(w, h, self.actors.len() + 2);
+        // Background: sky and the ground, by casting each pixel's ray to z = 0.
+        let k = p2.fixed_view::<3, 3>(0, 0).into_owned();
+        let k_inv = k
+            .try_inverse()
+            .ok_or_else(|| Error::Usage("singular camera".into()))?;
+        let centre_cam = -(k_inv * p2.column(3));
+        let r_wc = t_world_cam.fixed_view::<3, 3>(0, 0).into_owned();
+        let origin = t_world_cam.transform_point(&Point3::from(centre_cam));
+        for y in 0..h {
+            for x in 0..w {
+                let dir = r_wc * (k_inv * Vector3::new(x as f64 + 0.5, y as f64 + 0.5, 1.0));
+                let px = y * w + x;
+                if dir.z < -1e-6 {
+                    let t = -origin.z / dir.z;
+                    let g = origin + dir * t;
+                    if t < 400.0 {
+                        let (rgb, _) = self.surface_style(Point2::new(g.x, g.y));
+                        let fog = (t / 400.0).min(1.0) * 0.6;
+                        cam.rgb[px] = rgb.map(|c| (c as f64 * (1.0 - fog) + 200.0 * fog) as u8);
+                        continue;
+                    }
+                }
+                let up = (dir.z / dir.norm()).clamp(-0.1, 1.0);
+                let k = (up * 4.0).clamp(0.0, 1.0);
+                cam.rgb[px] = [
+                    (200.0 - 90.0 * k) as u8,
+                    (215.0 - 60.0 * k) as u8,
+                    (235.0 - 10.0 * k) as u8,
+                ];
+            }
+        }
+        let cam_tris = Self::transform(&world, &t_cam_world, 150.0);
+        cam.draw(&p2, &cam_tris);
+        let visible = cam.visible();
+
+        // Labels: every car in front with enough visible pixels, up to 80 m.
+        let (_, ego_yaw) = self.ego[frame];
+        let mut labels = Vec::new();
+        for a in &self.actors {
+            let (p, yaw) = self.actor_pose(a, frame);
+            let (lo, hi) = a.mesh.bounds();
+            let (s, c) = yaw.sin_cos();
+            let mid = Vector2::new((lo.x + hi.x) / 2.0, (lo.y + hi.y) / 2.0);
+            let bottom_w = Point3::new(
+                p.x + c * mid.x - s * mid.y,
+                p.y + s * mid.x + c * mid.y,
+                0.0,
+            );
+            let loc = t_cam_world.transform_point(&bottom_w);
+            let dist = (loc.x * loc.x + loc.z * loc.z).sqrt();
+            if loc.z < 0.5 || dist > 80.0 {
+                continue;
+            }
+            let size = hi - lo;
+            let ry = wrap_angle(-(yaw - ego_yaw) - std::f64::consts::FRAC_PI_2);
+            let box3d = Box3d {
+                location: loc,
+                dims: Dimensions {
+                    h: size.z,
+                    w: size.y,
+                    l: size.x,
+                },
+                rotation_y: ry,
+            };
+            let inst = (a.id + 1) as usize;
+            let vis = visible.get(inst).copied().unwrap_or(0);
+            if vis < 25 {
+                continue;
+            }
+            let Some(bbox) = project_box(&p2, &box3d, ImageSize::KITTI) else {
+                continue;
+            };
+            let full = project_box_unclipped(&p2, &box3d).map_or(bbox.area(), |r| r.area());
+            let trunc_frac = if full > 0.0 {
+                1.0 - bbox.area() / full
+            } else {
+                0.0
+            };
+            let truncated = if trunc_frac < 0.15 {
+                0.0
+            } else if trunc_frac < 0.5 {
+                1.0
+            } else {
+                2.0
+            };
+            let covered = cam.covered.get(inst).copied().unwrap_or(0).max(1);
+            let occ_frac = 1.0 - vis as f64 / covered as f64;
+            let occluded = if occ_frac < 0.15 {
+                0
+            } else if occ_frac < 0.5 {
+                1
+            } else {
+                2
+            };
+            let centre = Point3::new(loc.x, loc.y - size.z / 2.0, loc.z);
+            let alpha = wrap_angle(ry - centre.x.atan2(centre.z));
+            labels.push(Label::new(
+                Some(FrameIdx(frame as u32)),
+                Some(TrackId(a.id)),
+                ObjectClass::Car,
+                truncated,
+                occluded,
+                alpha,
+                bbox,
+                box3d,
+                None,
+            ));
+        }
+        let mask = cam.instance.clone();
+        let rgb: Vec<u8> = cam.rgb.iter().flat_map(|p| *p).collect();
+        Ok(FrameOutput {
+            points,
+            rgb,
+            mask,
+            labels,
+            size,
+        })
+    }
+
+    /// Per-actor truths.
+    pub fn truths(&self) -> Vec<ActorTruth> {
+        self.actors.iter().map(|a| a.truth.clone()).collect()
+    }
+
+    /// The shape space the cars came from.
+    pub fn space(&self) -> &ShapeSpace {
+        &self.space
+    }
+
+    /// The calibration.
+    pub fn calib(&self) -> &Calib {
+        &self.calib
+    }
+}
+
+/// One rendered frame.
+pub struct FrameOutput {
+    /// The scan, velodyne frame.
+    pub points: Vec<VeloPoint>,
+    /// RGB bytes, row-major.
+    pub rgb: Vec<u8>,
+    /// Instance id per pixel (track id + 1, 0 = background).
+    pub mask: Vec<u16>,
+    /// Ground truth of the frame.
+    pub labels: Vec<Label>,
+    /// Image size.
+    pub size: ImageSize,
+}
+
+/// What `ttl demo` reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct DemoSummary {
+    /// The sequence folder root.
+    pub root: PathBuf,
+    /// Frames written.
+    pub frames: usize,
+    /// Ground-truth boxes.
+    pub boxes: usize,
+    /// Detections written.
+    pub detections: usize,
+    /// Cars in the scene.
+    pub cars: usize,
+    /// Mean lidar points per scan.
+    pub mean_points: usize,
+}
+
+fn png_rgb(path: &FsPath, w: u32, h: u32, rgb: &[u8]) -> Result<()> {
+    use image::ImageEncoder;
+    let mut buf = Vec::new();
+    image::codecs::png::PngEncoder::new_with_quality(
+        &mut buf,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Sub,
+    )
+    .write_image(rgb, w, h, image::ExtendedColorType::Rgb8)
+    .map_err(|e| Error::Image {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    })?;
+    write_atomic(path, &buf)
+}
+
+fn png_u16(path: &FsPath, w: u32, h: u32, v: &[u16]) -> Result<()> {
+    use image::ImageEncoder;
+    let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_ne_bytes()).collect();
+    let mut buf = Vec::new();
+    image::codecs::png::PngEncoder::new_with_quality(
+        &mut buf,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Sub,
+    )
+    .write_image(&bytes, w, h, image::ExtendedColorType::L16)
+    .map_err(|e| Error::Image {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    })?;
+    write_atomic(path, &buf)
+}
+
+/// Generates and writes a sequence under `out/training/`.
+pub fn write_demo(out: &FsPath, config: &DemoConfig, space: &ShapeSpace) -> Result<DemoSummary> {
+    let scene = Scene::new(config, space)?;
+    let split = out.join("training");
+    let seq = &config.sequence;
+    write_atomic(
+        &split.join("calib").join(format!("{seq}.txt")),
+        calib_text().as_bytes(),
+    )?;
+    let oxts = scene.oxts_lines().join("\n") + "\n";
+    write_atomic(
+        &split.join("oxts").join(format!("{seq}.txt")),
+        oxts.as_bytes(),
+    )?;
+    for d in ["velodyne", "image_02", "masks"] {
+        let p = split.join(d).join(seq);
+        std::fs::create_dir_all(&p).map_err(|e| Error::io(&p, e))?;
+    }
+    let results: Vec<Result<(Vec<Label>, usize)>> = (0..config.frames)
+        .into_par_iter()
+        .map(|f| {
+            let fr = scene.render(f)?;
+            let name = format!("{f:06}");
+            write_atomic(
+                &split.join("velodyne").join(seq).join(format!("{name}.bin")),
+                &encode_velodyne(&fr.points),
+            )?;
+            png_rgb(
+                &split.join("image_02").join(seq).join(format!("{name}.png")),
+                fr.size.width,
+                fr.size.height,
+                &fr.rgb,
+            )?;
+            png_u16(
+                &split.join("masks").join(seq).join(format!("{name}.png")),
+                fr.size.width,
+                fr.size.height,
+                &fr.mask,
+            )?;
+            Ok((fr.labels, fr.points.len()))
+        })
+        .collect();
+    let mut labels = Vec::new();
+    let mut npoints = 0;
+    for r in results {
+        let (l, n) = r?;
+        labels.extend(l);
+        npoints += n;
+    }
+    write_atomic(
+        &split.join("label_02").join(format!("{seq}.txt")),
+        format_labels(&labels, LabelFormat::Tracking).as_bytes(),
+    )?;
+    // Detections from the noise model, with the true shape codes to perturb.
+    let codes: std::collections::BTreeMap<u32, Vec<f64>> = scene
+        .truths()
+        .iter()
+        .map(|t| (t.id, t.code.clone()))
+        .collect();
+    let dets = perturb(
+        &labels,
+        &config.noise,
+        config.seed ^ 0x5eed,
+        Some(&codes),
+        Some(scene.calib().p2()),
+    );
+    write_atomic(
+        &split.join("detections").join(format!("{seq}.txt")),
+        format_labels(&dets, LabelFormat::Tracking).as_bytes(),
+    )?;
+    let truth = serde_json::json!({
+        "schema": "time-to-label/demo-truth",
+        "version": 1,
+        "sequence": seq,
+        "seed": config.seed,
+        "frames": config.frames,
+        "cars": scene.truths(),
+        "noise": config.noise,
+    });
+    write_atomic(
+        &out.join("demo.json"),
+        serde_json::to_string_pretty(&truth)
+            .unwrap_or_default()
+            .as_bytes(),
+    )?;
+    Ok(DemoSummary {
+        root: out.to_path_buf(),
+        frames: config.frames,
+        boxes: labels.len(),
+        detections: dets.len(),
+        cars: scene.actors.len(),
+        mean_points: npoints / config.frames.max(1),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small() -> (Scene, ShapeSpace) {
+        let space = ShapeSpace::builtin().unwrap();
+        let cfg = DemoConfig {
+            seed: 7,
+            frames: 40,
+            parked: 16,
+            moving: 8,
+            ..DemoConfig::default()
+        };
+        (Scene::new(&cfg, &space).unwrap(), space)
+    }
+
+    /// Distance from a point to a triangle (closest point by clamped barycentrics).
+    fn point_triangle(p: &Point3<f64>, t: &[Point3<f64>; 3]) -> f64 {
+        let (a, b, c) = (t[0], t[1], t[2]);
+        let (ab, ac, ap) = (b - a, c - a, p - a);
+        let n = ab.cross(&ac);
+        let nn = n.norm_squared();
+        if nn < 1e-18 {
+            return (p - a).norm();
+        }
+        // Projection inside the triangle?
+        let q = p - n * (ap.dot(&n) / nn);
+        let v0 = q - a;
+        let (d00, d01, d11) = (ab.dot(&ab), ab.dot(&ac), ac.dot(&ac));
+        let (d20, d21) = (v0.dot(&ab), v0.dot(&ac));
+        let den = d00 * d11 - d01 * d01;
+        let v = (d11 * d20 - d01 * d21) / den;
+        let w = (d00 * d21 - d01 * d20) / den;
+        if v >= 0.0 && w >= 0.0 && v + w <= 1.0 {
+            return (p - q).norm();
+        }
+        let seg = |x: Point3<f64>, y: Point3<f64>| {
+            let d = y - x;
+            let t = ((p - x).dot(&d) / d.norm_squared().max(1e-18)).clamp(0.0, 1.0);
+            (p - (x + d * t)).norm()
+        };
+        seg(a, b).min(seg(b, c)).min(seg(c, a))
+    }
+
+    #[test]
+    fn lidar_points_lie_on_surfaces_and_thin_out_with_distance() {
+        let (scene, _) = small();
+        let frame = 10;
+        let out = scene.render(frame).unwrap();
+        let tr = scene.calib.tr_imu_velo.unwrap();
+        let t_world_velo = scene.t_world_imu(frame) * tr.try_inverse().unwrap();
+        let world = scene.world_tris(frame);
+        let mut worst: f64 = 0.0;
+        let mut checked = 0;
+        for (i, p) in out.points.iter().enumerate().step_by(97) {
+            let _ = i;
+            let pw = t_world_velo.transform_point(&Point3::new(p.x as f64, p.y as f64, p.z as f64));
+            let ground = pw.z.abs();
+            let mesh = world
+                .iter()
+                .filter(|t| {
+                    t.v.iter().any(|v| (v - pw).norm() < 8.0)
+                        || (t.v[0] - t.v[1]).norm() > 4.0
+                        || (t.v[0] - t.v[2]).norm() > 4.0
+                })
+                .map(|t| point_triangle(&pw, &t.v))
+                .fold(f64::INFINITY, f64::min);
+            worst = worst.max(ground.min(mesh));
+            checked += 1;
+        }
+        // 2 cm range noise: every point within 4 σ of a surface.
+        assert!(checked > 1000);
+        assert!(worst < 0.08, "a point is {worst} m from every surface");
+        // Points per car fall with distance.
+        let t_velo_world = t_world_velo.try_inverse().unwrap();
+        let mut per_car: Vec<(f64, usize)> = Vec::new();
+        for a in &scene.actors {
+            let (c, yaw) = scene.actor_pose(a, frame);
+            let cv = t_velo_world.transform_point(&Point3::new(c.x, c.y, 0.8));
+            let d = (cv.x * cv.x + cv.y * cv.y).sqrt();
+            let (s, co) = yaw.sin_cos();
+            let n = out
+                .points
+                .iter()
+                .filter(|p| {
+                    let w = t_world_velo
+                        .transform_point(&Point3::new(p.x as f64, p.y as f64, p.z as f64));
+                    let (dx, dy) = (w.x - c.x, w.y - c.y);
+                    let (lx, ly) = (co * dx + s * dy, -s * dx + co * dy);
+                    lx.abs() < a.truth.size[0] / 2.0 + 0.1
+                        && ly.abs() < a.truth.size[1] / 2.0 + 0.1
+                        && w.z > 0.1
+                        && w.z < a.truth.size[2] + 0.1
+                })
+                .count();
+            if n > 0 {
+                per_car.push((d, n));
+            }
+        }
+        per_car.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let near: Vec<usize> = per_car.iter().filter(|c| c.0 < 15.0).map(|c| c.1).collect();
+        let far: Vec<usize> = per_car.iter().filter(|c| c.0 > 30.0).map(|c| c.1).collect();
+        assert!(!near.is_empty() && !far.is_empty(), "{per_car:?}");
+        let mean = |v: &[usize]| v.iter().sum::<usize>() as f64 / v.len() as f64;
+        assert!(mean(&near) > 4.0 * mean(&far), "{per_car:?}");
+    }
+
+    #[test]
+    fn nobody_drives_into_the_ego_car() {
+        let space = ShapeSpace::builtin().unwrap();
+        for seed in 0..6 {
+            let cfg = DemoConfig {
+                seed,
+                frames: 200,
+                ..DemoConfig::default()
+            };
+            let scene = Scene::new(&cfg, &space).unwrap();
+            for f in 0..cfg.frames {
+                let (e, yaw) = scene.ego[f];
+                let (s, c) = yaw.sin_cos();
+                for a in &scene.actors {
+                    let (p, _) = scene.actor_pose(a, f);
+                    // In the ego frame; the ego car is 4.5 × 1.8 m, the other at most its
+                    // own length in any direction.
+                    let d = p - e;
+                    let (dx, dy) = (c * d.x + s * d.y, -s * d.x + c * d.y);
+                    let r = a.truth.size[0] / 2.0;
+                    let hit = dx.abs() < 2.25 + r
+                        && dy.abs() < 0.9 + a.truth.size[1] / 2.0
+                        && d.norm() < 2.25 + r;
+                    assert!(
+                        !hit,
+                        "seed {seed} frame {f}: car {} ({}) at {dx:.2}, {dy:.2} m",
+                        a.id, a.truth.role
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn demo_is_deterministic_per_seed() {
+        let space = ShapeSpace::builtin().unwrap();
+        let cfg = DemoConfig {
+            seed: 3,
+            frames: 3,
+            parked: 6,
+            moving: 4,
+            ..DemoConfig::default()
+        };
+        let a = Scene::new(&cfg, &space).unwrap().render(2).unwrap();
+        let b = Scene::new(&cfg, &space).unwrap().render(2).unwrap();
+        assert_eq!(a.points, b.points);
+        assert_eq!(a.rgb, b.rgb);
+        assert_eq!(a.labels, b.labels);
+        let c = Scene::new(&DemoConfig { seed: 4, ..cfg }, &space)
+            .unwrap()
+            .render(2)
+            .unwrap();
+        assert_ne!(a.points, c.points);
+    }
+}

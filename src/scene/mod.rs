@@ -1,0 +1,10 @@
+//! Synthetic driving sequences with known truth (`ttl demo`) and the detector noise model
+//! (`ttl perturb`).
+
+pub mod generate;
+pub mod noise;
+pub mod raster;
+pub mod road;
+
+pub use generate::{DemoConfig, DemoSummary, Scene, write_demo};
+pub use noise::{NoiseModel, perturb};
