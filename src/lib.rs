@@ -8,6 +8,7 @@ pub mod fsutil;
 pub mod geometry;
 pub mod info;
 pub mod kitti;
+pub mod pipeline;
 pub mod scene;
 pub mod shape;
 

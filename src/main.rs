@@ -86,6 +86,10 @@ enum Command {
         #[arg(long)]
         noise: Option<PathBuf>,
     },
+    /// Refine detections into pseudo-labels: track them in the world frame, classify each
+    /// track's motion, apply the temporal term, propagate static cars. Writes
+    /// OUT/label_02/SSSS.txt and OUT/report/SSSS.json.
+    Refine(RefineArgs),
     /// The PCA car shape space: build it from the built-in car models, or describe one.
     #[command(subcommand)]
     ShapeSpace(ShapeCommand),
@@ -144,9 +148,72 @@ struct EvalArgs {
     /// (precision and boxes per state, undecided boxes); also in the JSON under "motion".
     #[arg(long)]
     motion: Option<PathBuf>,
+    /// Over which frames a ground-truth track's motion state is judged in the motion
+    /// table: the predicted track's interval, or the whole ground-truth track.
+    #[arg(long, value_enum, default_value = "interval")]
+    motion_gt: MotionGtArg,
     /// The overlap setting of the several-sets table.
     #[arg(long, value_enum, default_value = "iou-0.5")]
     table_setting: SettingArg,
+}
+
+/// Options of `ttl refine`.
+#[derive(clap::Args)]
+struct RefineArgs {
+    /// The dataset root (tracking layout).
+    root: PathBuf,
+    /// Sequences: SSSS, a comma-separated list, or all.
+    #[arg(long, default_value = "all")]
+    seq: String,
+    /// Detections: a folder of SSSS.txt (KITTI tracking format with score, or AB3DMOT
+    /// CSV), or one file for one sequence.
+    #[arg(long)]
+    detections: PathBuf,
+    /// Ego poses: auto (oxts where present, else the dataset's poses folder), oxts, or a
+    /// folder of SSSS.txt poses files.
+    #[arg(long, default_value = "auto")]
+    poses: String,
+    /// none: pass the estimates through (tracked); temporal: the temporal term.
+    #[arg(long, value_enum)]
+    mode: Option<ModeArg>,
+    /// The motion-state rule.
+    #[arg(long, value_enum)]
+    motion_rule: Option<RuleArg>,
+    /// The motion model of moving tracks.
+    #[arg(long, value_enum)]
+    motion_model: Option<ModelArg>,
+    /// A RefineConfig JSON (missing fields take the paper's defaults); the flags above
+    /// override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ModeArg {
+    None,
+    Temporal,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum RuleArg {
+    Robust,
+    Paper,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ModelArg {
+    Pwlinear,
+    Linear,
+    Spline,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum MotionGtArg {
+    Interval,
+    Track,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -245,6 +312,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Eval(args) => run_eval(args),
         Command::ShapeSpace(cmd) => run_shape(cmd),
+        Command::Refine(args) => run_refine(args),
         Command::Demo {
             out,
             seed,
@@ -299,6 +367,62 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+fn run_refine(a: RefineArgs) -> Result<ExitCode> {
+    use time_to_label::pipeline::batch::{PosesChoice, refine_dataset, select_sequences};
+    use time_to_label::pipeline::{Mode, MotionModel, MotionRule, RefineConfig};
+    let mut cfg = match &a.config {
+        Some(p) => RefineConfig::read(p)?,
+        None => RefineConfig::default(),
+    };
+    if let Some(m) = a.mode {
+        cfg.mode = match m {
+            ModeArg::None => Mode::None,
+            ModeArg::Temporal => Mode::Temporal,
+        };
+    }
+    if let Some(r) = a.motion_rule {
+        cfg.motion_rule = match r {
+            RuleArg::Robust => MotionRule::Robust,
+            RuleArg::Paper => MotionRule::Paper,
+        };
+    }
+    if let Some(m) = a.motion_model {
+        cfg.motion_model = match m {
+            ModelArg::Pwlinear => MotionModel::Pwlinear,
+            ModelArg::Linear => MotionModel::Linear,
+            ModelArg::Spline => MotionModel::Spline,
+        };
+    }
+    let poses = match a.poses.as_str() {
+        "auto" => PosesChoice::Auto,
+        "oxts" => PosesChoice::Oxts,
+        dir => PosesChoice::Dir(PathBuf::from(dir)),
+    };
+    let ds = Dataset::open(&a.root)?;
+    let seqs = select_sequences(&ds, &a.seq)?;
+    let t0 = std::time::Instant::now();
+    let done = refine_dataset(&ds, &seqs, &a.detections, &poses, &cfg, &a.out, true)?;
+    for s in &done {
+        println!(
+            "{}: {} detections → {} boxes; tracks {} static, {} moving, {} undecided (poses: {})",
+            s.sequence,
+            s.detections,
+            s.boxes,
+            s.tracks_per_state[0],
+            s.tracks_per_state[1],
+            s.tracks_per_state[2],
+            s.poses
+        );
+    }
+    println!(
+        "{} sequences refined in {:.2} s → {}",
+        done.len(),
+        t0.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_shape(cmd: ShapeCommand) -> Result<ExitCode> {
@@ -399,7 +523,11 @@ fn run_eval(args: EvalArgs) -> Result<ExitCode> {
     let motion = match (&args.motion, &truth) {
         (Some(p), Some(t)) => {
             let reports = eval::motion::read_reports(p)?;
-            let table = eval::motion_table(&reports, t, &args.class)?;
+            let scope = match args.motion_gt {
+                MotionGtArg::Interval => eval::motion::GtScope::Interval,
+                MotionGtArg::Track => eval::motion::GtScope::Track,
+            };
+            let table = eval::motion_table_scoped(&reports, t, &args.class, scope)?;
             println!();
             print!("{}", table.format());
             Some(table)

@@ -144,11 +144,22 @@ pub fn evaluate_dirs_stratified(
     Ok(evaluate_class(&frames, class))
 }
 
-/// The paper's motion table for refinement reports against ground-truth tracks.
+/// The paper's motion table for refinement reports against ground-truth tracks (ground
+/// truth judged over each predicted track's interval, see [`motion::GtScope`]).
 pub fn motion_table(
     reports: &[motion::MotionReport],
     truth: &BTreeMap<String, SequenceTruth>,
     class: &str,
+) -> Result<motion::MotionTable> {
+    motion_table_scoped(reports, truth, class, motion::GtScope::Interval)
+}
+
+/// [`motion_table`] with the ground-truth scope chosen.
+pub fn motion_table_scoped(
+    reports: &[motion::MotionReport],
+    truth: &BTreeMap<String, SequenceTruth>,
+    class: &str,
+    scope: motion::GtScope,
 ) -> Result<motion::MotionTable> {
     let cls = ObjectClass::parse(class);
     let mut table = motion::MotionTable::default();
@@ -159,7 +170,7 @@ pub fn motion_table(
                 r.sequence
             ))
         })?;
-        motion::motion_table_add(&mut table, r, &t.labels, &t.poses, &cls);
+        motion::motion_table_add_scoped(&mut table, r, &t.labels, &t.poses, &cls, scope);
     }
     Ok(table)
 }

@@ -212,6 +212,118 @@ pub struct MotionTable {
     pub gt_tracks: [usize; 3],
 }
 
+/// Over which frames a ground-truth track's state is judged in the motion table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GtScope {
+    /// The frames the predicted track spans (what the car did while it was tracked): a
+    /// car that waits in a queue while it is tracked is static then. The default.
+    Interval,
+    /// The whole ground-truth track.
+    Track,
+}
+
+/// World centres per frame of every ground-truth track of `class`.
+fn gt_world(
+    gt: &[Label],
+    poses: &EgoPoses,
+    class: &ObjectClass,
+) -> BTreeMap<TrackId, Vec<(FrameIdx, Point3<f64>)>> {
+    let mut world: BTreeMap<TrackId, Vec<(FrameIdx, Point3<f64>)>> = BTreeMap::new();
+    for l in gt {
+        let (Some(t), Some(f)) = (l.track_id, l.frame) else {
+            continue;
+        };
+        if &l.class != class {
+            continue;
+        }
+        if let Some(p) = poses.to_world(f.0 as usize, &box_centre(&l.box3d)) {
+            world.entry(t).or_default().push((f, p));
+        }
+    }
+    world
+}
+
+/// Builds the motion table for one sequence's report against its ground truth, judging
+/// ground-truth states over `scope`.
+pub fn motion_table_add_scoped(
+    table: &mut MotionTable,
+    report: &MotionReport,
+    gt: &[Label],
+    poses: &EgoPoses,
+    class: &ObjectClass,
+    scope: GtScope,
+) {
+    if scope == GtScope::Track {
+        motion_table_add(table, report, gt, poses, class);
+        return;
+    }
+    let world = gt_world(gt, poses, class);
+    for v in world.values() {
+        let s = gt_track_state(&v.iter().map(|x| x.1).collect::<Vec<_>>());
+        table.gt_tracks[match s {
+            MotionState::Static => 0,
+            MotionState::Moving => 1,
+            MotionState::Undecided => 2,
+        }] += 1;
+    }
+    let mut cache: BTreeMap<(u32, TrackId), MotionState> = BTreeMap::new();
+    for t in &report.tracks {
+        let (Some(f0), Some(f1)) = (
+            t.observations.iter().map(|o| o.frame).min(),
+            t.observations.iter().map(|o| o.frame).max(),
+        ) else {
+            continue;
+        };
+        for o in &t.observations {
+            let g: Vec<&Label> = gt
+                .iter()
+                .filter(|l| l.frame == Some(o.frame) && &l.class == class)
+                .collect();
+            let gb: Vec<Box3d> = g.iter().map(|l| l.box3d).collect();
+            let m = match_boxes(&[o.refined], &gb)[0];
+            let row = match t.state {
+                MotionState::Static => &mut table.static_,
+                MotionState::Moving => &mut table.moving,
+                MotionState::Undecided => {
+                    table.undecided += 1;
+                    continue;
+                }
+            };
+            let truth = m.and_then(|j| g[j].track_id).map(|gid| {
+                *cache.entry((t.id, gid)).or_insert_with(|| {
+                    let pts: Vec<Point3<f64>> = world
+                        .get(&gid)
+                        .map(|v| {
+                            v.iter()
+                                .filter(|(f, _)| *f >= f0 && *f <= f1)
+                                .map(|x| x.1)
+                                .collect()
+                        })
+                        .unwrap_or_default();
+                    gt_track_state(&pts)
+                })
+            });
+            match truth {
+                Some(MotionState::Undecided) | None => row.unmatched += 1,
+                Some(s) => {
+                    row.boxes += 1;
+                    if s == t.state {
+                        row.correct += 1;
+                    }
+                }
+            }
+        }
+    }
+    for row in [&mut table.static_, &mut table.moving] {
+        row.precision = if row.boxes > 0 {
+            100.0 * row.correct as f64 / row.boxes as f64
+        } else {
+            0.0
+        };
+    }
+}
+
 /// Builds the motion table for one sequence's report against its ground truth.
 pub fn motion_table_add(
     table: &mut MotionTable,

@@ -1,0 +1,184 @@
+//! `ttl refine` over sequences of a dataset: load, refine in parallel, write
+//! `OUT/label_02/SSSS.txt` and `OUT/report/SSSS.json` (atomically).
+
+use super::config::RefineConfig;
+use super::refine::{SequenceInput, refine_sequence};
+use crate::ego::{PoseSource, read_poses_file};
+use crate::error::{Error, Result};
+use crate::fsutil::write_atomic;
+use crate::geometry::ImageSize;
+use crate::kitti::Dataset;
+use crate::kitti::detections::{Detections, read_detections};
+use crate::kitti::labels::{FrameIdx, LabelFormat, format_labels};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Where the ego poses come from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PosesChoice {
+    /// The dataset's oxts where present, else its first poses folder.
+    Auto,
+    /// The dataset's oxts (an error for a sequence without).
+    Oxts,
+    /// A folder of per-sequence poses files `SSSS.txt`.
+    Dir(PathBuf),
+}
+
+/// What was done to one sequence.
+#[derive(Debug, Clone, Serialize)]
+pub struct SequenceSummary {
+    /// Sequence.
+    pub sequence: String,
+    /// Detections read.
+    pub detections: usize,
+    /// Boxes written.
+    pub boxes: usize,
+    /// Tracks per state: static, moving, undecided.
+    pub tracks_per_state: [usize; 3],
+    /// Where the poses came from.
+    pub poses: String,
+}
+
+/// The sequences `spec` names: `all`, or a comma-separated list.
+pub fn select_sequences(ds: &Dataset, spec: &str) -> Result<Vec<String>> {
+    let names: Vec<String> = ds
+        .sequences
+        .iter()
+        .filter(|s| s.split == "training" || s.split.is_empty())
+        .map(|s| s.name.clone())
+        .collect();
+    if spec == "all" {
+        return Ok(names);
+    }
+    spec.split(',')
+        .map(|s| {
+            let s = s.trim().to_string();
+            if ds.sequence(&s).is_some() {
+                Ok(s)
+            } else {
+                Err(Error::Usage(format!(
+                    "no sequence {s} in {}; there are: {}",
+                    ds.root.display(),
+                    names.join(", ")
+                )))
+            }
+        })
+        .collect()
+}
+
+/// Builds one sequence's refinement input.
+pub fn load_sequence(
+    ds: &Dataset,
+    name: &str,
+    detections: &Path,
+    poses: &PosesChoice,
+) -> Result<SequenceInput> {
+    let seq = ds
+        .sequence(name)
+        .ok_or_else(|| Error::Usage(format!("no sequence {name}")))?;
+    let det_file = if detections.is_file() {
+        detections.to_path_buf()
+    } else {
+        detections.join(format!("{name}.txt"))
+    };
+    if !det_file.is_file() {
+        return Err(Error::dataset(
+            &det_file,
+            format!("no detections for sequence {name}"),
+        ));
+    }
+    let dets = match read_detections(&det_file)?.1 {
+        Detections::Boxes3d(v) => v,
+        Detections::Boxes2d(_) => {
+            return Err(Error::dataset(
+                &det_file,
+                "2D-only detections have no 3D boxes to refine",
+            ));
+        }
+    };
+    let (ego, source) = match poses {
+        PosesChoice::Oxts => (seq.ego_poses(PoseSource::Oxts, None)?, "oxts".to_string()),
+        PosesChoice::Auto if seq.inputs().oxts => {
+            (seq.ego_poses(PoseSource::Oxts, None)?, "oxts".to_string())
+        }
+        PosesChoice::Auto => {
+            let p = seq.poses_files.first().ok_or_else(|| {
+                Error::dataset(
+                    &ds.root,
+                    format!("sequence {name} has neither oxts nor a poses file: pass --poses DIR"),
+                )
+            })?;
+            (read_poses_file(&p.path)?, p.path.display().to_string())
+        }
+        PosesChoice::Dir(d) => {
+            let p = d.join(format!("{name}.txt"));
+            (read_poses_file(&p)?, p.display().to_string())
+        }
+    };
+    let calib = seq.calib(FrameIdx(0)).ok();
+    let image_size = seq
+        .frames()?
+        .iter()
+        .find_map(|&f| seq.frame(f).image_size().ok().flatten())
+        .unwrap_or(ImageSize::KITTI);
+    Ok(SequenceInput {
+        name: name.to_string(),
+        detections: dets,
+        poses: ego,
+        poses_source: source,
+        p2: calib.map(|c| *c.p2()),
+        image_size,
+    })
+}
+
+/// Refines the named sequences and writes the results under `out`.
+pub fn refine_dataset(
+    ds: &Dataset,
+    sequences: &[String],
+    detections: &Path,
+    poses: &PosesChoice,
+    cfg: &RefineConfig,
+    out: &Path,
+    progress: bool,
+) -> Result<Vec<SequenceSummary>> {
+    let bar = if progress {
+        let b = indicatif::ProgressBar::new(sequences.len() as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} sequences {msg} ({elapsed})",
+        ) {
+            b.set_style(style);
+        }
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let results: Vec<Result<SequenceSummary>> = sequences
+        .par_iter()
+        .map(|name| {
+            let input = load_sequence(ds, name, detections, poses)?;
+            let r = refine_sequence(&input, cfg)?;
+            write_atomic(
+                &out.join("label_02").join(format!("{name}.txt")),
+                format_labels(&r.labels, LabelFormat::Tracking).as_bytes(),
+            )?;
+            let json = serde_json::to_string(&r.report)
+                .map_err(|e| Error::Usage(format!("cannot serialise the report: {e}")))?;
+            write_atomic(
+                &out.join("report").join(format!("{name}.json")),
+                json.as_bytes(),
+            )?;
+            bar.inc(1);
+            bar.set_message(name.clone());
+            Ok(SequenceSummary {
+                sequence: name.clone(),
+                detections: input.detections.len(),
+                boxes: r.labels.len(),
+                tracks_per_state: r.report.tracks_per_state,
+                poses: r.report.poses.clone(),
+            })
+        })
+        .collect();
+    bar.finish_and_clear();
+    results.into_iter().collect()
+}

@@ -1,0 +1,219 @@
+//! `RefineConfig`: every setting of the refinement, with the paper's defaults. Shown in the
+//! app, written into every report and export, loadable from JSON (missing fields take the
+//! defaults, unknown fields are an error).
+
+use serde::{Deserialize, Serialize};
+
+/// What the refinement does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Pass the initial estimates through (tracked, with track ids).
+    None,
+    /// The temporal term (plus the Chamfer term where lidar is used).
+    Temporal,
+    /// The Chamfer term alone (the paper's baseline).
+    Chamfer,
+}
+
+/// The motion-state rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MotionRule {
+    /// The paper's: traversed distance and zero-crossing rate.
+    Paper,
+    /// A whole-track constant-velocity fit that holds on noisy monocular positions.
+    Robust,
+}
+
+/// The motion model of moving tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MotionModel {
+    /// Segments of `segment_frames`, a RANSAC line each (the paper's default).
+    Pwlinear,
+    /// One RANSAC line for the whole track.
+    Linear,
+    /// A polynomial in time per ground axis, degree chosen by held-out MSE.
+    Spline,
+}
+
+/// Tracker settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Matched detections before a track is confirmed (AB3DMOT: 3).
+    pub min_hits: u32,
+    /// Frames a track survives without a match (AB3DMOT: 2; monocular input misses more).
+    pub max_age: u32,
+    /// Position σ along the viewing ray as a fraction of the depth.
+    pub sigma_ray_frac: f64,
+    /// Position σ along the viewing ray, constant part (m).
+    pub sigma_ray_min: f64,
+    /// Position σ across the viewing ray (m).
+    pub sigma_lateral: f64,
+    /// Association gate: squared Mahalanobis distance in the ground plane (χ², 2 dof).
+    pub gate_chi2: f64,
+    /// Acceleration σ of the constant-velocity model (m/s²).
+    pub accel_sigma: f64,
+    /// Detections below this score are not tracked.
+    pub min_score: f64,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            min_hits: 3,
+            max_age: 5,
+            sigma_ray_frac: 0.05,
+            sigma_ray_min: 0.3,
+            sigma_lateral: 0.3,
+            gate_chi2: 11.8,
+            accel_sigma: 3.0,
+            min_score: f64::NEG_INFINITY,
+        }
+    }
+}
+
+/// Settings of the `robust` motion rule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobustRuleConfig {
+    /// A car faster than this (m/s), with confidence, is moving.
+    pub moving_speed: f64,
+    /// A car whose speed is surely below this (m/s) is static.
+    pub static_speed: f64,
+    /// The largest relative depth bias of the detector: a static car seen by a moving ego
+    /// car appears to move by up to this fraction of the ego motion.
+    pub depth_bias: f64,
+    /// How many σ of the fitted speed count as "surely".
+    pub confidence_sigmas: f64,
+    /// A moving car must cover at least this far over the track (m).
+    pub min_displacement: f64,
+}
+
+impl Default for RobustRuleConfig {
+    fn default() -> Self {
+        Self {
+            moving_speed: 1.5,
+            static_speed: 0.5,
+            depth_bias: 0.08,
+            confidence_sigmas: 2.0,
+            min_displacement: 3.0,
+        }
+    }
+}
+
+/// Every setting of the refinement.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefineConfig {
+    /// What to do.
+    pub mode: Mode,
+    /// The motion-state rule.
+    pub motion_rule: MotionRule,
+    /// The motion model of moving tracks.
+    pub motion_model: MotionModel,
+    /// λ_t, weight of the translation term.
+    pub lambda_t: f64,
+    /// λ_r, weight of the rotation term.
+    pub lambda_r: f64,
+    /// Optimisation steps.
+    pub steps: u32,
+    /// Tracks with fewer observations are undecided (paper: 6).
+    pub min_frames: usize,
+    /// Paper rule: below this traversed distance a track is static (m).
+    pub static_distance: f64,
+    /// Paper rule: at least this share of zero-crossings makes a track static.
+    pub zero_crossing_rate: f64,
+    /// Frames per segment of the piecewise-linear model (paper: 10).
+    pub segment_frames: u32,
+    /// Bins of the static yaw histogram (paper: 32).
+    pub yaw_bins: usize,
+    /// RANSAC iterations per line.
+    pub ransac_iterations: usize,
+    /// RANSAC inlier distance (m).
+    pub ransac_threshold: f64,
+    /// Propagate static poses to frames where the car was missed.
+    pub propagate: bool,
+    /// Propagate at most this many frames away from the track's observations.
+    pub propagate_frames: u32,
+    /// Propagate only while the car is nearer than this (m).
+    pub propagate_max_distance: f64,
+    /// Time between frames (s).
+    pub frame_dt: f64,
+    /// Give every box of a static or moving track the track's median size (beyond the
+    /// paper, which refines the pose only).
+    pub smooth_size: bool,
+    /// Give every box of a static or moving track the track's mean score.
+    pub track_score: bool,
+    /// The tracker.
+    pub tracker: TrackerConfig,
+    /// The robust motion rule.
+    pub robust: RobustRuleConfig,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Temporal,
+            motion_rule: MotionRule::Robust,
+            motion_model: MotionModel::Pwlinear,
+            lambda_t: 0.25,
+            lambda_r: 2.0,
+            steps: 100,
+            min_frames: 6,
+            static_distance: 3.0,
+            zero_crossing_rate: 0.4,
+            segment_frames: 10,
+            yaw_bins: 32,
+            ransac_iterations: 60,
+            ransac_threshold: 1.0,
+            propagate: true,
+            propagate_frames: 20,
+            propagate_max_distance: 70.0,
+            frame_dt: 0.1,
+            smooth_size: true,
+            track_score: false,
+            tracker: TrackerConfig::default(),
+            robust: RobustRuleConfig::default(),
+        }
+    }
+}
+
+impl RefineConfig {
+    /// Reads a config JSON.
+    pub fn read(path: &std::path::Path) -> crate::Result<Self> {
+        let text = crate::fsutil::read_text(path)?;
+        let c: Self = serde_json::from_str(&text).map_err(|e| crate::Error::Json {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        c.validate()
+            .map_err(|what| crate::Error::dataset(path, what))?;
+        Ok(c)
+    }
+
+    /// Checks the values make sense.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = [
+            ("lambda_t", self.lambda_t),
+            ("lambda_r", self.lambda_r),
+            ("frame_dt", self.frame_dt),
+            ("ransac_threshold", self.ransac_threshold),
+            ("static_distance", self.static_distance),
+        ];
+        for (k, v) in pos {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{k} must be a positive number, not {v}"));
+            }
+        }
+        if self.segment_frames < 2 || self.yaw_bins < 1 || self.min_frames < 2 {
+            return Err("segment_frames ≥ 2, yaw_bins ≥ 1 and min_frames ≥ 2 are needed".into());
+        }
+        if !(0.0..=1.0).contains(&self.zero_crossing_rate) {
+            return Err("zero_crossing_rate must lie in 0…1".into());
+        }
+        Ok(())
+    }
+}

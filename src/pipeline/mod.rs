@@ -1,0 +1,12 @@
+//! The refinement pipeline: tracking in the world frame, motion classification, the
+//! temporal terms, and `refine_sequence` that ties them together.
+
+pub mod batch;
+pub mod config;
+pub mod motion;
+pub mod refine;
+pub mod temporal;
+pub mod track;
+
+pub use config::{Mode, MotionModel, MotionRule, RefineConfig};
+pub use refine::{RefineReport, RefinedSequence, SequenceInput, refine_sequence};

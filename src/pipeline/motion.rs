@@ -1,0 +1,466 @@
+//! Motion state of a track from its velocity profile in the world ground plane (x–z of
+//! frame 0's camera): the paper's rule and a robust whole-track rule.
+
+use super::config::{MotionRule, RefineConfig};
+use nalgebra::{Matrix2, Matrix4, Point2, Vector2, Vector4};
+use serde::{Deserialize, Serialize};
+
+pub use crate::eval::motion::MotionState;
+
+/// One observation of a track as the classifier sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundObs {
+    /// Time, seconds.
+    pub t: f64,
+    /// World ground-plane position (x, z), metres.
+    pub p: Point2<f64>,
+    /// The camera's world ground-plane position at that time.
+    pub cam: Point2<f64>,
+}
+
+/// Why a track got its state (kept for the report and the app).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MotionEvidence {
+    /// The rule that decided.
+    pub rule: MotionRule,
+    /// The decided state.
+    pub state: MotionState,
+    /// Observations.
+    pub observations: usize,
+    /// Seconds from the first to the last observation.
+    pub duration_s: f64,
+    /// Σ vᵢ·Δtᵢ per ground axis (x, z): the distance traversed along each, metres.
+    pub traversed: [f64; 2],
+    /// Norm of `traversed`, metres.
+    pub distance: f64,
+    /// Share of consecutive velocity samples whose x or z velocity changes sign.
+    pub zero_crossing_rate: f64,
+    /// Robust constant-velocity fit: speed, m/s.
+    pub speed: f64,
+    /// Its standard deviation, m/s.
+    pub speed_sigma: f64,
+    /// Mean speed of the ego car over the track, m/s.
+    pub ego_speed: f64,
+    /// The apparent speed a static car can show from the detector's depth bias, m/s.
+    pub bias_speed: f64,
+    /// Robust net displacement between the first and the last third of the track, metres.
+    pub displacement: f64,
+    /// Its standard deviation, metres.
+    pub displacement_sigma: f64,
+    /// The apparent displacement a static car can show from the depth bias, metres.
+    pub bias_displacement: f64,
+}
+
+/// Per-axis signed velocities between consecutive observations, with true time gaps:
+/// (mid time, vx, vz).
+pub fn velocity_profile(obs: &[GroundObs]) -> Vec<(f64, f64, f64)> {
+    obs.windows(2)
+        .filter(|w| w[1].t > w[0].t)
+        .map(|w| {
+            let dt = w[1].t - w[0].t;
+            let v = (w[1].p - w[0].p) / dt;
+            ((w[0].t + w[1].t) / 2.0, v.x, v.y)
+        })
+        .collect()
+}
+
+/// Zero-crossing rate: crossings of either axis' velocity between consecutive samples,
+/// divided by (samples − 1).
+pub fn zero_crossing_rate(v: &[(f64, f64, f64)]) -> f64 {
+    if v.len() < 2 {
+        return 0.0;
+    }
+    let crossings = v
+        .windows(2)
+        .filter(|w| w[0].1 * w[1].1 < 0.0 || w[0].2 * w[1].2 < 0.0)
+        .count();
+    crossings as f64 / (v.len() - 1) as f64
+}
+
+/// The covariance of a monocular position in the ground plane: σ_ray along the viewing ray
+/// (growing with depth), σ_lat across it.
+pub fn ray_covariance(
+    p: Point2<f64>,
+    cam: Point2<f64>,
+    sigma_ray_frac: f64,
+    sigma_ray_min: f64,
+    sigma_lat: f64,
+) -> Matrix2<f64> {
+    let d = p - cam;
+    let depth = d.norm().max(0.5);
+    let r = d / depth;
+    let s_ray = sigma_ray_min + sigma_ray_frac * depth;
+    let rr = r * r.transpose();
+    rr * s_ray * s_ray + (Matrix2::identity() - rr) * sigma_lat * sigma_lat
+}
+
+/// Robust constant-velocity fit `p(t) = p₀ + v (t − t̄)` by iteratively reweighted
+/// generalised least squares (Huber, k = 2.5) with ray-aligned covariances. Returns
+/// (v, covariance of v).
+pub fn fit_constant_velocity(
+    obs: &[GroundObs],
+    cfg: &RefineConfig,
+) -> Option<(Vector2<f64>, Matrix2<f64>)> {
+    if obs.len() < 3 {
+        return None;
+    }
+    let tbar = obs.iter().map(|o| o.t).sum::<f64>() / obs.len() as f64;
+    let tc = &cfg.tracker;
+    let w_info: Vec<Matrix2<f64>> = obs
+        .iter()
+        .map(|o| {
+            ray_covariance(
+                o.p,
+                o.cam,
+                tc.sigma_ray_frac,
+                tc.sigma_ray_min,
+                tc.sigma_lateral,
+            )
+            .try_inverse()
+            .unwrap_or_else(Matrix2::identity)
+        })
+        .collect();
+    let mut huber = vec![1.0; obs.len()];
+    let mut theta = Vector4::zeros();
+    let mut jinv = Matrix4::identity();
+    for _ in 0..10 {
+        let mut j = Matrix4::zeros();
+        let mut b = Vector4::zeros();
+        for (k, o) in obs.iter().enumerate() {
+            let dt = o.t - tbar;
+            let w = w_info[k] * huber[k];
+            // A = [I, dt·I]
+            let mut a = nalgebra::Matrix2x4::zeros();
+            a[(0, 0)] = 1.0;
+            a[(1, 1)] = 1.0;
+            a[(0, 2)] = dt;
+            a[(1, 3)] = dt;
+            j += a.transpose() * w * a;
+            b += a.transpose() * w * o.p.coords;
+        }
+        jinv = j.try_inverse()?;
+        theta = jinv * b;
+        for (k, o) in obs.iter().enumerate() {
+            let dt = o.t - tbar;
+            let pred = Vector2::new(theta[0] + dt * theta[2], theta[1] + dt * theta[3]);
+            let r = o.p.coords - pred;
+            let m = (r.transpose() * w_info[k] * r)[(0, 0)].max(0.0).sqrt();
+            huber[k] = if m <= 2.5 { 1.0 } else { 2.5 / m };
+        }
+    }
+    // Scale the covariance when the residuals are larger than the noise model says.
+    let mut chi2 = 0.0;
+    for (k, o) in obs.iter().enumerate() {
+        let dt = o.t - tbar;
+        let r = o.p.coords - Vector2::new(theta[0] + dt * theta[2], theta[1] + dt * theta[3]);
+        chi2 += huber[k] * (r.transpose() * w_info[k] * r)[(0, 0)];
+    }
+    let dof = (2 * obs.len()).saturating_sub(4).max(1) as f64;
+    let scale = (chi2 / dof).max(1.0);
+    let cov_v = jinv.fixed_view::<2, 2>(2, 2).into_owned() * scale;
+    Some((Vector2::new(theta[2], theta[3]), cov_v))
+}
+
+/// Robust (Huber-weighted, ray-covariance) mean position of observations, with its
+/// covariance (scaled up when the residuals exceed the noise model).
+pub fn robust_mean(obs: &[GroundObs], cfg: &RefineConfig) -> Option<(Point2<f64>, Matrix2<f64>)> {
+    if obs.is_empty() {
+        return None;
+    }
+    let tc = &cfg.tracker;
+    let info: Vec<Matrix2<f64>> = obs
+        .iter()
+        .map(|o| {
+            ray_covariance(
+                o.p,
+                o.cam,
+                tc.sigma_ray_frac,
+                tc.sigma_ray_min,
+                tc.sigma_lateral,
+            )
+            .try_inverse()
+            .unwrap_or_else(Matrix2::identity)
+        })
+        .collect();
+    let mut w = vec![1.0; obs.len()];
+    let mut mean = obs[0].p.coords;
+    let mut cov = Matrix2::identity();
+    for _ in 0..8 {
+        let mut j = Matrix2::zeros();
+        let mut b = Vector2::zeros();
+        for (k, o) in obs.iter().enumerate() {
+            j += info[k] * w[k];
+            b += info[k] * w[k] * o.p.coords;
+        }
+        cov = j.try_inverse()?;
+        mean = cov * b;
+        for (k, o) in obs.iter().enumerate() {
+            let r = o.p.coords - mean;
+            let m = (r.transpose() * info[k] * r)[(0, 0)].max(0.0).sqrt();
+            w[k] = if m <= 2.5 { 1.0 } else { 2.5 / m };
+        }
+    }
+    let chi2: f64 = obs
+        .iter()
+        .enumerate()
+        .map(|(k, o)| {
+            let r = o.p.coords - mean;
+            w[k] * (r.transpose() * info[k] * r)[(0, 0)]
+        })
+        .sum();
+    let dof = (2 * obs.len()).saturating_sub(2).max(1) as f64;
+    Some((Point2::from(mean), cov * (chi2 / dof).max(1.0)))
+}
+
+/// Net displacement between the robust means of the first and last thirds of a track:
+/// (displacement, σ along it, the ego car's displacement between the thirds' mean times).
+pub fn net_displacement(obs: &[GroundObs], cfg: &RefineConfig) -> Option<(f64, f64, f64)> {
+    let n = obs.len();
+    if n < 3 {
+        return None;
+    }
+    let k = (n / 3).max(1);
+    let (a, ca) = robust_mean(&obs[..k], cfg)?;
+    let (b, cb) = robust_mean(&obs[n - k..], cfg)?;
+    let d = b - a;
+    let len = d.norm();
+    let u = if len > 1e-9 { d / len } else { Vector2::x() };
+    let sigma = (u.transpose() * (ca + cb) * u)[(0, 0)].max(0.0).sqrt();
+    let mean_cam =
+        |o: &[GroundObs]| o.iter().fold(Vector2::zeros(), |s, x| s + x.cam.coords) / o.len() as f64;
+    let ego = (mean_cam(&obs[n - k..]) - mean_cam(&obs[..k])).norm();
+    Some((len, sigma, ego))
+}
+
+/// Classifies a track (observations in time order).
+pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
+    let n = obs.len();
+    let prof = velocity_profile(obs);
+    let traversed = prof
+        .iter()
+        .zip(obs.windows(2).filter(|w| w[1].t > w[0].t))
+        .fold([0.0, 0.0], |acc, (v, w)| {
+            let dt = w[1].t - w[0].t;
+            [acc[0] + v.1 * dt, acc[1] + v.2 * dt]
+        });
+    let distance = (traversed[0].powi(2) + traversed[1].powi(2)).sqrt();
+    let zcr = zero_crossing_rate(&prof);
+    let duration = if n > 0 { obs[n - 1].t - obs[0].t } else { 0.0 };
+    let ego_speed = if n > 1 && duration > 0.0 {
+        (obs[n - 1].cam - obs[0].cam).norm() / duration
+    } else {
+        0.0
+    };
+    let bias_speed = cfg.robust.depth_bias * ego_speed;
+    let (speed, speed_sigma) = match fit_constant_velocity(obs, cfg) {
+        Some((v, cov)) => {
+            let s = v.norm();
+            let sigma = if s > 1e-6 {
+                let u = v / s;
+                (u.transpose() * cov * u)[(0, 0)].max(0.0).sqrt()
+            } else {
+                (cov.trace() / 2.0).max(0.0).sqrt()
+            };
+            (s, sigma)
+        }
+        None => (0.0, f64::INFINITY),
+    };
+    let (displacement, displacement_sigma, ego_disp) =
+        net_displacement(obs, cfg).unwrap_or((0.0, f64::INFINITY, 0.0));
+    let bias_displacement = cfg.robust.depth_bias * ego_disp;
+    let state = if n < cfg.min_frames {
+        MotionState::Undecided
+    } else {
+        match cfg.motion_rule {
+            MotionRule::Paper => {
+                if distance < cfg.static_distance || zcr >= cfg.zero_crossing_rate {
+                    MotionState::Static
+                } else {
+                    MotionState::Moving
+                }
+            }
+            MotionRule::Robust => {
+                let r = &cfg.robust;
+                let k = r.confidence_sigmas;
+                let moving_thr = r.moving_speed.max(bias_speed);
+                // Moving: a confidently high constant-velocity speed, or a confidently long
+                // net displacement (stop-and-go tracks fit a constant velocity badly).
+                let fast =
+                    speed - k * speed_sigma > moving_thr && speed * duration >= r.min_displacement;
+                let far = displacement - k * displacement_sigma
+                    > r.min_displacement.max(bias_displacement + 1.0);
+                // Static: both surely small.
+                let slow = speed + k * speed_sigma < r.static_speed + bias_speed;
+                let near =
+                    displacement + k * displacement_sigma < r.min_displacement + bias_displacement;
+                if fast || far {
+                    MotionState::Moving
+                } else if slow && near {
+                    MotionState::Static
+                } else {
+                    MotionState::Undecided
+                }
+            }
+        }
+    };
+    MotionEvidence {
+        rule: cfg.motion_rule,
+        state,
+        observations: n,
+        duration_s: duration,
+        traversed,
+        distance,
+        zero_crossing_rate: zcr,
+        speed,
+        speed_sigma,
+        ego_speed,
+        bias_speed,
+        displacement,
+        displacement_sigma,
+        bias_displacement,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    fn cfg(rule: MotionRule) -> RefineConfig {
+        RefineConfig {
+            motion_rule: rule,
+            ..RefineConfig::default()
+        }
+    }
+
+    /// A track at `p(t)`, observed every frame for `n` frames from an ego car driving
+    /// along x at `ego_v`, with monocular noise of σ = `frac` × depth along the ray.
+    fn track(
+        n: usize,
+        p: impl Fn(f64) -> Point2<f64>,
+        ego_v: f64,
+        frac: f64,
+        seed: u64,
+    ) -> Vec<GroundObs> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let g = Normal::new(0.0, 1.0).unwrap();
+        (0..n)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                let cam = Point2::new(0.0, ego_v * t);
+                let truth = p(t);
+                let d = truth - cam;
+                let depth = d.norm();
+                let e: f64 = g.sample(&mut rng);
+                let l: f64 = g.sample(&mut rng);
+                let r = d / depth;
+                let q = truth + r * (e * frac * depth) + Vector2::new(-r.y, r.x) * (l * 4.0 * frac);
+                GroundObs { t, p: q, cam }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn paper_rule_on_hand_made_tracks() {
+        let c = cfg(MotionRule::Paper);
+        // Parked, small noise: distance below 3 m.
+        let parked = track(30, |_| Point2::new(4.0, 20.0), 8.0, 0.0, 1);
+        let e = classify(&parked, &c);
+        assert_eq!(e.state, MotionState::Static);
+        assert!(e.distance < 3.0);
+        // Moving straight, exact positions: no zero-crossings.
+        let moving = track(30, |t| Point2::new(-3.0, 30.0 - 10.0 * t), 8.0, 0.0, 2);
+        let e = classify(&moving, &c);
+        assert_eq!((e.state, e.zero_crossing_rate), (MotionState::Moving, 0.0));
+        // Parked with outliers: the net distance exceeds 3 m (the last observation is
+        // 5 m off) but the velocity flips sign all the time: static by zero-crossings.
+        let mut jumpy: Vec<GroundObs> = (0..20)
+            .map(|i| GroundObs {
+                t: i as f64 * 0.1,
+                p: Point2::new(4.0, 20.0 + if i % 2 == 0 { 0.8 } else { -0.8 }),
+                cam: Point2::new(0.0, 0.0),
+            })
+            .collect();
+        jumpy[19].p.y += 5.0;
+        let e = classify(&jumpy, &c);
+        assert!(e.distance > 3.0 && e.zero_crossing_rate >= 0.4, "{e:?}");
+        assert_eq!(e.state, MotionState::Static);
+        // Short: undecided.
+        assert_eq!(classify(&moving[..5], &c).state, MotionState::Undecided);
+        // True time gaps: a track seen at frames 0, 5, 10 … moves 1 m per 0.5 s.
+        let gappy: Vec<GroundObs> = (0..8)
+            .map(|i| GroundObs {
+                t: i as f64 * 0.5,
+                p: Point2::new(0.0, i as f64),
+                cam: Point2::origin(),
+            })
+            .collect();
+        let v = velocity_profile(&gappy);
+        assert!(v.iter().all(|s| (s.2 - 2.0).abs() < 1e-12));
+    }
+
+    #[test]
+    fn robust_rule_on_noisy_monocular_tracks() {
+        let c = cfg(MotionRule::Robust);
+        let p = cfg(MotionRule::Paper);
+        let mut paper_wrong = 0;
+        for seed in 0..20 {
+            // Parked 25 m ahead, ego passing at 8 m/s, 5 % depth noise.
+            let parked = track(40, |_| Point2::new(5.0, 30.0), 8.0, 0.05, seed);
+            assert_ne!(
+                classify(&parked, &c).state,
+                MotionState::Moving,
+                "seed {seed}"
+            );
+            // Moving at 8 m/s alongside, 29 m away on average.
+            let moving = track(
+                40,
+                |t| Point2::new(-3.5, 25.0 + 8.0 * t + 8.0 * t),
+                8.0,
+                0.05,
+                100 + seed,
+            );
+            let e = classify(&moving, &c);
+            assert_eq!(e.state, MotionState::Moving, "seed {seed}: {e:?}");
+            if classify(&moving, &p).state != MotionState::Moving {
+                paper_wrong += 1;
+            }
+            // Moving in a curve.
+            let curve = track(
+                40,
+                |t| {
+                    Point2::new(
+                        10.0 * (0.4 * t).sin() * 5.0,
+                        20.0 + 30.0 * (1.0 - (0.4 * t).cos()),
+                    )
+                },
+                0.0,
+                0.05,
+                200 + seed,
+            );
+            assert_eq!(
+                classify(&curve, &c).state,
+                MotionState::Moving,
+                "seed {seed}"
+            );
+            // Stop and go: 2 s at 7 m/s, 2 s standing, 2 s at 7 m/s.
+            let sg = track(
+                60,
+                |t| Point2::new(3.5, 15.0 + 7.0 * t.min(2.0) + 7.0 * (t - 4.0).max(0.0)),
+                0.0,
+                0.05,
+                300 + seed,
+            );
+            assert_eq!(classify(&sg, &c).state, MotionState::Moving, "seed {seed}");
+        }
+        // The paper's zero-crossing test calls most of the noisy moving cars static.
+        assert!(paper_wrong >= 10, "{paper_wrong}");
+        // Parked, clean: static with a tight speed.
+        let clean = track(40, |_| Point2::new(5.0, 30.0), 8.0, 0.01, 7);
+        let e = classify(&clean, &c);
+        assert_eq!(e.state, MotionState::Static, "{e:?}");
+        // Short tracks stay undecided.
+        assert_eq!(classify(&clean[..5], &c).state, MotionState::Undecided);
+    }
+}

@@ -1,0 +1,414 @@
+//! The temporal terms: the static target (median position, yaw histogram mode) and the
+//! moving targets (piecewise-linear RANSAC lines, one global line, or an adaptive
+//! polynomial), and the losses that pull each observation towards them.
+
+use super::config::{MotionModel, RefineConfig};
+use crate::geometry::{angle_diff, wrap_angle};
+use nalgebra::{DMatrix, DVector, Point2, Vector2};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::f64::consts::PI;
+
+/// Where the temporal term wants an observation: ground position (x, z), height (camera y
+/// of the bottom), world yaw.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    /// Ground-plane position (world x, z).
+    pub p: Point2<f64>,
+    /// World y of the box bottom.
+    pub y: f64,
+    /// World yaw.
+    pub yaw: f64,
+}
+
+/// `L_temporal = λ_t ‖t − t*‖² + λ_r (yaw − yaw*)²` — Eq. (loss_static) and Eq.
+/// (loss_moving) of the paper (the same form, different targets); angle wrapped.
+pub fn temporal_loss(
+    t: &nalgebra::Point3<f64>,
+    yaw: f64,
+    target: &nalgebra::Point3<f64>,
+    target_yaw: f64,
+    cfg: &RefineConfig,
+) -> f64 {
+    cfg.lambda_t * (t - target).norm_squared() + cfg.lambda_r * angle_diff(yaw, target_yaw).powi(2)
+}
+
+/// The median of a slice (mean of the middle two for even lengths).
+pub fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let n = s.len();
+    if n == 0 {
+        return 0.0;
+    }
+    if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        (s[n / 2 - 1] + s[n / 2]) / 2.0
+    }
+}
+
+/// The static yaw: a `bins`-bin histogram over [−π, π), the most frequent bin (the first on
+/// ties), and the circular mean of the angles in it.
+pub fn yaw_mode(yaws: &[f64], bins: usize) -> f64 {
+    let w = 2.0 * PI / bins as f64;
+    let bin = |a: f64| (((wrap_angle(a) + PI) / w).floor() as usize).min(bins - 1);
+    let mut counts = vec![0usize; bins];
+    for &a in yaws {
+        counts[bin(a)] += 1;
+    }
+    let best = counts
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0)))
+        .map_or(0, |x| x.0);
+    let (s, c) = yaws
+        .iter()
+        .filter(|&&a| bin(a) == best)
+        .fold((0.0, 0.0), |acc, a| (acc.0 + a.sin(), acc.1 + a.cos()));
+    s.atan2(c)
+}
+
+/// The static target: the component-wise median position and the yaw histogram mode.
+pub fn static_target(p: &[Point2<f64>], y: &[f64], yaws: &[f64], cfg: &RefineConfig) -> Target {
+    let xs: Vec<f64> = p.iter().map(|q| q.x).collect();
+    let zs: Vec<f64> = p.iter().map(|q| q.y).collect();
+    Target {
+        p: Point2::new(median(&xs), median(&zs)),
+        y: median(y),
+        yaw: yaw_mode(yaws, cfg.yaw_bins),
+    }
+}
+
+/// A line `a + s·u` (unit `u`) fitted to points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Line {
+    /// A point on the line.
+    pub a: Point2<f64>,
+    /// Unit direction.
+    pub u: Vector2<f64>,
+}
+
+impl Line {
+    /// The orthogonal projection of `p` on the line.
+    pub fn project(&self, p: &Point2<f64>) -> Point2<f64> {
+        self.a + self.u * (p - self.a).dot(&self.u)
+    }
+    /// Distance of `p` from the line.
+    pub fn distance(&self, p: &Point2<f64>) -> f64 {
+        (p - self.project(p)).norm()
+    }
+}
+
+/// Total-least-squares line through points (principal direction).
+pub fn fit_line(pts: &[Point2<f64>]) -> Option<Line> {
+    if pts.len() < 2 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let c = pts.iter().fold(Vector2::zeros(), |a, p| a + p.coords) / n;
+    let (mut sxx, mut sxz, mut szz) = (0.0, 0.0, 0.0);
+    for p in pts {
+        let d = p.coords - c;
+        sxx += d.x * d.x;
+        sxz += d.x * d.y;
+        szz += d.y * d.y;
+    }
+    let angle = 0.5 * (2.0 * sxz).atan2(sxx - szz);
+    let u = Vector2::new(angle.cos(), angle.sin());
+    if !(u.x.is_finite() && u.y.is_finite()) {
+        return None;
+    }
+    Some(Line {
+        a: Point2::from(c),
+        u,
+    })
+}
+
+/// RANSAC line: two-point hypotheses, the largest inlier set within `threshold`, refit on
+/// the inliers by total least squares. Deterministic for a seed.
+pub fn ransac_line(
+    pts: &[Point2<f64>],
+    iterations: usize,
+    threshold: f64,
+    seed: u64,
+) -> Option<Line> {
+    if pts.len() < 3 {
+        return fit_line(pts);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut best: Vec<usize> = Vec::new();
+    for _ in 0..iterations {
+        let i = rng.random_range(0..pts.len());
+        let j = rng.random_range(0..pts.len());
+        if i == j || (pts[j] - pts[i]).norm() < 1e-6 {
+            continue;
+        }
+        let u = (pts[j] - pts[i]).normalize();
+        let l = Line { a: pts[i], u };
+        let inliers: Vec<usize> = (0..pts.len())
+            .filter(|&k| l.distance(&pts[k]) <= threshold)
+            .collect();
+        if inliers.len() > best.len() {
+            best = inliers;
+        }
+    }
+    if best.len() < 2 {
+        return fit_line(pts);
+    }
+    fit_line(&best.iter().map(|&k| pts[k]).collect::<Vec<_>>())
+}
+
+/// Orients a line along the motion: `u` points from earlier to later observations.
+pub fn orient(mut l: Line, pts_in_time_order: &[Point2<f64>]) -> Line {
+    let s: Vec<f64> = pts_in_time_order
+        .iter()
+        .map(|p| (p - l.a).dot(&l.u))
+        .collect();
+    let trend: f64 = s.windows(2).map(|w| w[1] - w[0]).sum();
+    if trend < 0.0 {
+        l.u = -l.u;
+    }
+    l
+}
+
+/// The line direction as a world yaw (same convention as KITTI's rotation_y in frame 0's
+/// camera: heading (cos ψ, −sin ψ) in the x–z plane).
+pub fn yaw_of(u: &Vector2<f64>) -> f64 {
+    (-u.y).atan2(u.x)
+}
+
+/// Moving targets for a track's observations (time order): `frames` are frame indices,
+/// `t` times, `p` ground positions, `y` bottom heights.
+pub fn moving_targets(
+    frames: &[u32],
+    t: &[f64],
+    p: &[Point2<f64>],
+    y: &[f64],
+    cfg: &RefineConfig,
+    seed: u64,
+) -> Vec<Target> {
+    let n = p.len();
+    match cfg.motion_model {
+        MotionModel::Linear => line_targets(&(0..n).collect::<Vec<_>>(), p, y, cfg, seed),
+        MotionModel::Pwlinear => {
+            // Segments of `segment_frames` frames from the first observation; a segment
+            // with fewer than 3 observations joins the one before it.
+            let f0 = frames.first().copied().unwrap_or(0);
+            let seg = |f: u32| (f - f0) / cfg.segment_frames;
+            let mut groups: Vec<Vec<usize>> = Vec::new();
+            for k in 0..n {
+                match groups.last_mut() {
+                    Some(g) if seg(frames[g[0]]) == seg(frames[k]) => g.push(k),
+                    _ => groups.push(vec![k]),
+                }
+            }
+            let mut merged: Vec<Vec<usize>> = Vec::new();
+            for g in groups {
+                match merged.last_mut() {
+                    Some(last) if g.len() < 3 || last.len() < 3 => last.extend(g),
+                    _ => merged.push(g),
+                }
+            }
+            let mut out = vec![
+                Target {
+                    p: Point2::origin(),
+                    y: 0.0,
+                    yaw: 0.0
+                };
+                n
+            ];
+            for (gi, g) in merged.iter().enumerate() {
+                for (k, tg) in
+                    g.iter()
+                        .zip(line_targets(g, p, y, cfg, seed.wrapping_add(gi as u64)))
+                {
+                    out[*k] = tg;
+                }
+            }
+            out
+        }
+        MotionModel::Spline => spline_targets(t, p, y),
+    }
+}
+
+fn line_targets(
+    idx: &[usize],
+    p: &[Point2<f64>],
+    y: &[f64],
+    cfg: &RefineConfig,
+    seed: u64,
+) -> Vec<Target> {
+    let pts: Vec<Point2<f64>> = idx.iter().map(|&k| p[k]).collect();
+    let ys: Vec<f64> = idx.iter().map(|&k| y[k]).collect();
+    let ymed = median(&ys);
+    match ransac_line(&pts, cfg.ransac_iterations, cfg.ransac_threshold, seed)
+        .map(|l| orient(l, &pts))
+    {
+        Some(l) => pts
+            .iter()
+            .map(|q| Target {
+                p: l.project(q),
+                y: ymed,
+                yaw: yaw_of(&l.u),
+            })
+            .collect(),
+        None => pts
+            .iter()
+            .map(|q| Target {
+                p: *q,
+                y: ymed,
+                yaw: 0.0,
+            })
+            .collect(),
+    }
+}
+
+/// Polynomial fit in time per ground axis; the degree (1…3) with the lowest mean squared
+/// error on the held-out half (every other observation) is refit on all observations.
+fn spline_targets(t: &[f64], p: &[Point2<f64>], y: &[f64]) -> Vec<Target> {
+    let n = t.len();
+    let ymed = median(y);
+    let t0 = t.first().copied().unwrap_or(0.0);
+    let fit = |idx: &[usize], deg: usize, axis: usize| -> Option<DVector<f64>> {
+        let a = DMatrix::from_fn(idx.len(), deg + 1, |r, c| (t[idx[r]] - t0).powi(c as i32));
+        let b = DVector::from_fn(
+            idx.len(),
+            |r, _| if axis == 0 { p[idx[r]].x } else { p[idx[r]].y },
+        );
+        a.svd(true, true).solve(&b, 1e-12).ok()
+    };
+    let eval = |c: &DVector<f64>, tt: f64| {
+        c.iter()
+            .enumerate()
+            .map(|(k, ck)| ck * (tt - t0).powi(k as i32))
+            .sum::<f64>()
+    };
+    let deriv = |c: &DVector<f64>, tt: f64| {
+        c.iter()
+            .enumerate()
+            .skip(1)
+            .map(|(k, ck)| ck * k as f64 * (tt - t0).powi(k as i32 - 1))
+            .sum::<f64>()
+    };
+    let all: Vec<usize> = (0..n).collect();
+    let train: Vec<usize> = (0..n).step_by(2).collect();
+    let test: Vec<usize> = (1..n).step_by(2).collect();
+    let mut best = (1usize, f64::INFINITY);
+    for deg in 1..=3usize {
+        if train.len() < deg + 2 || test.is_empty() {
+            break;
+        }
+        let (Some(cx), Some(cz)) = (fit(&train, deg, 0), fit(&train, deg, 1)) else {
+            continue;
+        };
+        let mse = test
+            .iter()
+            .map(|&k| (eval(&cx, t[k]) - p[k].x).powi(2) + (eval(&cz, t[k]) - p[k].y).powi(2))
+            .sum::<f64>()
+            / test.len() as f64;
+        if mse < best.1 {
+            best = (deg, mse);
+        }
+    }
+    let (Some(cx), Some(cz)) = (fit(&all, best.0, 0), fit(&all, best.0, 1)) else {
+        return p
+            .iter()
+            .map(|q| Target {
+                p: *q,
+                y: ymed,
+                yaw: 0.0,
+            })
+            .collect();
+    };
+    t.iter()
+        .map(|&tt| {
+            let v = Vector2::new(deriv(&cx, tt), deriv(&cz, tt));
+            Target {
+                p: Point2::new(eval(&cx, tt), eval(&cz, tt)),
+                y: ymed,
+                yaw: yaw_of(&v),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_and_histogram_mode_by_hand() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
+        // Five yaws near 1.0 and three flipped by π (all in one bin, −2.14). Bin 21 is
+        // [0.982, 1.178): it holds 0.99, 1.0, 1.01, 1.02 (4 > 3); 0.98 falls in bin 20.
+        // The mode is the circular mean of those four: 1.005.
+        let y = [0.98, 1.0, 1.02, 0.99, 1.01, 1.0 - PI, 1.0 - PI, 1.0 + PI];
+        assert!(
+            (yaw_mode(&y, 32) - 1.005).abs() < 1e-6,
+            "{}",
+            yaw_mode(&y, 32)
+        );
+        // Across ±π: angles 3.13 and −3.13 share the last/first bins' neighbourhood;
+        // the circular mean of {3.13, 3.12} stays near π, not 0.
+        let y = [3.13, 3.12, 3.125, -2.0];
+        assert!((yaw_mode(&y, 32) - 3.125).abs() < 1e-3);
+    }
+
+    #[test]
+    fn ransac_line_ignores_outliers() {
+        let mut pts: Vec<Point2<f64>> = (0..20)
+            .map(|i| Point2::new(i as f64, 2.0 * i as f64 + 1.0))
+            .collect();
+        pts[3] = Point2::new(3.0, 40.0);
+        pts[11] = Point2::new(11.0, -30.0);
+        let l = ransac_line(&pts, 100, 0.5, 1).unwrap();
+        let expect = Vector2::new(1.0, 2.0).normalize();
+        assert!((l.u.dot(&expect).abs() - 1.0).abs() < 1e-9);
+        assert!(l.distance(&Point2::new(5.0, 11.0)) < 1e-9);
+        // Oriented along the motion: from (0, 1) towards (19, 39).
+        let l = orient(l, &pts);
+        assert!(l.u.dot(&expect) > 0.0);
+    }
+
+    #[test]
+    fn yaw_wraps_across_pi() {
+        // Heading −x (world yaw π) from a line through points moving towards −x.
+        let pts: Vec<Point2<f64>> = (0..10).map(|i| Point2::new(-(i as f64), 0.0)).collect();
+        let l = orient(fit_line(&pts).unwrap(), &pts);
+        assert!((wrap_angle(yaw_of(&l.u)) - PI).abs() < 1e-9);
+        assert!(angle_diff(PI - 0.01, -PI + 0.01).abs() < 0.021);
+    }
+
+    #[test]
+    fn moving_models_follow_a_curve() {
+        let cfg = RefineConfig::default();
+        let n = 40;
+        let frames: Vec<u32> = (0..n).collect();
+        let t: Vec<f64> = frames.iter().map(|&f| f as f64 * 0.1).collect();
+        // A circle of radius 30 m at 10 m/s.
+        let p: Vec<Point2<f64>> = t
+            .iter()
+            .map(|&tt| Point2::new(30.0 * (tt / 3.0).sin(), 30.0 * (1.0 - (tt / 3.0).cos())))
+            .collect();
+        let y = vec![1.6; n as usize];
+        let err = |m: MotionModel| {
+            let c = RefineConfig {
+                motion_model: m,
+                ..cfg.clone()
+            };
+            let tg = moving_targets(&frames, &t, &p, &y, &c, 3);
+            tg.iter()
+                .zip(&p)
+                .map(|(a, b)| (a.p - b).norm())
+                .fold(0.0, f64::max)
+        };
+        let (pw, lin, sp) = (
+            err(MotionModel::Pwlinear),
+            err(MotionModel::Linear),
+            err(MotionModel::Spline),
+        );
+        assert!(pw < 0.2 && sp < 0.1 && lin > 1.0, "{pw} {lin} {sp}");
+    }
+}

@@ -1,0 +1,333 @@
+//! An AB3DMOT-style tracker in the world frame (frame 0's camera, ego-motion removed): a
+//! constant-velocity Kalman filter on (x, y, z, yaw, l, w, h, vx, vy, vz), Hungarian
+//! association (pathfinding's Kuhn–Munkres) on the Mahalanobis distance in the ground
+//! plane with a χ² gate, birth after `min_hits`, death after `max_age` misses, yaw flips by
+//! π undone before the update. Monocular positions are far noisier along the viewing ray
+//! than across it, so the measurement covariance is ray-aligned and grows with depth.
+
+use super::config::TrackerConfig;
+use super::motion::ray_covariance;
+use crate::geometry::angle_diff;
+use nalgebra::{Point2, SMatrix, SVector};
+use std::f64::consts::PI;
+
+type S10 = SVector<f64, 10>;
+type M10 = SMatrix<f64, 10, 10>;
+type M7x10 = SMatrix<f64, 7, 10>;
+type M7 = SMatrix<f64, 7, 7>;
+
+/// One detection as the tracker sees it (world frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WorldDet {
+    /// Frame index.
+    pub frame: u32,
+    /// Bottom centre, world (x right, y down, z forward of frame 0's camera).
+    pub p: nalgebra::Point3<f64>,
+    /// World yaw.
+    pub yaw: f64,
+    /// Length, width, height.
+    pub lwh: [f64; 3],
+    /// The camera's world ground position (x, z) at that frame.
+    pub cam: Point2<f64>,
+}
+
+/// A finished track: its id and the indices of its detections (time order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackOut {
+    /// Track id (0, 1, … in order of confirmation).
+    pub id: u32,
+    /// Indices into the detection list.
+    pub dets: Vec<usize>,
+}
+
+struct Live {
+    x: S10,
+    p: M10,
+    last_frame: u32,
+    hits: u32,
+    id: Option<u32>,
+    dets: Vec<usize>,
+}
+
+fn measurement(d: &WorldDet, yaw: f64) -> SVector<f64, 7> {
+    SVector::<f64, 7>::from_column_slice(&[d.p.x, d.p.y, d.p.z, yaw, d.lwh[0], d.lwh[1], d.lwh[2]])
+}
+
+fn meas_cov(d: &WorldDet, cfg: &TrackerConfig) -> M7 {
+    let g = ray_covariance(
+        Point2::new(d.p.x, d.p.z),
+        d.cam,
+        cfg.sigma_ray_frac,
+        cfg.sigma_ray_min,
+        cfg.sigma_lateral,
+    );
+    let mut r = M7::zeros();
+    r[(0, 0)] = g[(0, 0)];
+    r[(0, 2)] = g[(0, 1)];
+    r[(2, 0)] = g[(1, 0)];
+    r[(2, 2)] = g[(1, 1)];
+    r[(1, 1)] = 0.2f64.powi(2);
+    r[(3, 3)] = 0.35f64.powi(2);
+    for k in 4..7 {
+        r[(k, k)] = 0.3f64.powi(2);
+    }
+    r
+}
+
+fn h() -> M7x10 {
+    let mut h = M7x10::zeros();
+    for k in 0..7 {
+        h[(k, k)] = 1.0;
+    }
+    h
+}
+
+impl Live {
+    fn new(d: &WorldDet, idx: usize, cfg: &TrackerConfig) -> Self {
+        let mut x = S10::zeros();
+        x.fixed_rows_mut::<7>(0).copy_from(&measurement(d, d.yaw));
+        let mut p = M10::zeros();
+        p.fixed_view_mut::<7, 7>(0, 0).copy_from(&meas_cov(d, cfg));
+        for k in 7..10 {
+            p[(k, k)] = 10.0f64.powi(2);
+        }
+        p[(8, 8)] = 0.5;
+        Self {
+            x,
+            p,
+            last_frame: d.frame,
+            hits: 1,
+            id: None,
+            dets: vec![idx],
+        }
+    }
+
+    fn predicted(&self, frame: u32, dt_frame: f64, cfg: &TrackerConfig) -> (S10, M10) {
+        let dt = f64::from(frame.saturating_sub(self.last_frame)) * dt_frame;
+        let mut f = M10::identity();
+        for k in 0..3 {
+            f[(k, 7 + k)] = dt;
+        }
+        let q_a = cfg.accel_sigma.powi(2);
+        let mut q = M10::zeros();
+        for k in 0..3 {
+            let qa = if k == 1 { q_a * 0.01 } else { q_a };
+            q[(k, k)] = qa * dt.powi(4) / 4.0;
+            q[(k, 7 + k)] = qa * dt.powi(3) / 2.0;
+            q[(7 + k, k)] = qa * dt.powi(3) / 2.0;
+            q[(7 + k, 7 + k)] = qa * dt.powi(2);
+        }
+        q[(3, 3)] = 0.05 * dt.max(0.1);
+        for k in 4..7 {
+            q[(k, k)] = 1e-3;
+        }
+        (f * self.x, f * self.p * f.transpose() + q)
+    }
+
+    fn update(&mut self, d: &WorldDet, idx: usize, x: S10, p: M10, cfg: &TrackerConfig) {
+        // A heading more than 90° off the track's is taken as flipped by π.
+        let mut yaw = d.yaw;
+        if angle_diff(yaw, x[3]).abs() > PI / 2.0 {
+            yaw += PI;
+        }
+        let hm = h();
+        let z = measurement(d, yaw);
+        let mut y = z - hm * x;
+        y[3] = angle_diff(z[3], x[3]);
+        let s = hm * p * hm.transpose() + meas_cov(d, cfg);
+        let Some(s_inv) = s.try_inverse() else { return };
+        let k = p * hm.transpose() * s_inv;
+        self.x = x + k * y;
+        self.x[3] = crate::geometry::wrap_angle(self.x[3]);
+        self.p = (M10::identity() - k * hm) * p;
+        self.last_frame = d.frame;
+        self.hits += 1;
+        self.dets.push(idx);
+    }
+}
+
+/// Squared Mahalanobis distance of a detection to a predicted track, ground plane.
+fn ground_mahalanobis(x: &S10, p: &M10, d: &WorldDet, cfg: &TrackerConfig) -> f64 {
+    let r = meas_cov(d, cfg);
+    let s = nalgebra::Matrix2::new(
+        p[(0, 0)] + r[(0, 0)],
+        p[(0, 2)] + r[(0, 2)],
+        p[(2, 0)] + r[(2, 0)],
+        p[(2, 2)] + r[(2, 2)],
+    );
+    let v = nalgebra::Vector2::new(d.p.x - x[0], d.p.z - x[2]);
+    s.try_inverse()
+        .map_or(f64::INFINITY, |si| (v.transpose() * si * v)[(0, 0)])
+}
+
+/// Minimum-cost assignment of rows to columns (Kuhn–Munkres on a padded square matrix);
+/// pairs with cost at or above `forbidden` are dropped.
+pub fn hungarian(cost: &[Vec<f64>], forbidden: f64) -> Vec<(usize, usize)> {
+    let rows = cost.len();
+    let cols = cost.first().map_or(0, Vec::len);
+    if rows == 0 || cols == 0 {
+        return Vec::new();
+    }
+    let n = rows.max(cols);
+    let big = (forbidden * 1000.0).round() as i64 + 1;
+    let m = pathfinding::matrix::Matrix::from_fn(n, n, |(i, j)| {
+        if i < rows && j < cols && cost[i][j] < forbidden {
+            (cost[i][j] * 1000.0).round() as i64
+        } else {
+            big
+        }
+    });
+    let (_, assign) = pathfinding::kuhn_munkres::kuhn_munkres_min(&m);
+    assign
+        .into_iter()
+        .enumerate()
+        .filter(|&(i, j)| i < rows && j < cols && cost[i][j] < forbidden)
+        .collect()
+}
+
+/// Tracks detections (any order; processed frame by frame). `frame_dt` is seconds per frame.
+pub fn track(dets: &[WorldDet], cfg: &TrackerConfig, frame_dt: f64) -> Vec<TrackOut> {
+    let mut order: Vec<usize> = (0..dets.len()).collect();
+    order.sort_by_key(|&i| dets[i].frame);
+    let mut live: Vec<Live> = Vec::new();
+    let mut finished: Vec<Live> = Vec::new();
+    let mut next_id = 0u32;
+    let mut k = 0;
+    while k < order.len() {
+        let frame = dets[order[k]].frame;
+        let mut this: Vec<usize> = Vec::new();
+        while k < order.len() && dets[order[k]].frame == frame {
+            this.push(order[k]);
+            k += 1;
+        }
+        // A track missed in more than `max_age` frames in a row is finished.
+        let (dead, alive): (Vec<Live>, Vec<Live>) = live
+            .into_iter()
+            .partition(|t| frame - t.last_frame > cfg.max_age + 1);
+        finished.extend(dead);
+        live = alive;
+        let preds: Vec<(S10, M10)> = live
+            .iter()
+            .map(|t| t.predicted(frame, frame_dt, cfg))
+            .collect();
+        let cost: Vec<Vec<f64>> = preds
+            .iter()
+            .map(|(x, p)| {
+                this.iter()
+                    .map(|&i| ground_mahalanobis(x, p, &dets[i], cfg))
+                    .collect()
+            })
+            .collect();
+        let pairs = hungarian(&cost, cfg.gate_chi2);
+        let mut det_used = vec![false; this.len()];
+        for (ti, dj) in pairs {
+            let (x, p) = preds[ti];
+            live[ti].update(&dets[this[dj]], this[dj], x, p, cfg);
+            if live[ti].id.is_none() && live[ti].hits >= cfg.min_hits {
+                live[ti].id = Some(next_id);
+                next_id += 1;
+            }
+            det_used[dj] = true;
+        }
+        for (dj, &i) in this.iter().enumerate() {
+            if !det_used[dj] {
+                let mut t = Live::new(&dets[i], i, cfg);
+                if cfg.min_hits <= 1 {
+                    t.id = Some(next_id);
+                    next_id += 1;
+                }
+                live.push(t);
+            }
+        }
+    }
+    finished.extend(live);
+    let mut out: Vec<TrackOut> = finished
+        .into_iter()
+        .filter_map(|t| t.id.map(|id| TrackOut { id, dets: t.dets }))
+        .collect();
+    out.sort_by_key(|t| t.id);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn det(frame: u32, x: f64, z: f64, yaw: f64) -> WorldDet {
+        WorldDet {
+            frame,
+            p: nalgebra::Point3::new(x, 1.6, z),
+            yaw,
+            lwh: [4.2, 1.8, 1.5],
+            cam: Point2::new(0.0, 0.0),
+        }
+    }
+
+    #[test]
+    fn hungarian_minimises_total_cost() {
+        let c = vec![
+            vec![4.0, 1.0, 3.0],
+            vec![2.0, 0.0, 5.0],
+            vec![3.0, 2.0, 2.0],
+        ];
+        let mut a = hungarian(&c, 100.0);
+        a.sort();
+        assert_eq!(a, vec![(0, 1), (1, 0), (2, 2)]);
+        // Forbidden pairs are left out.
+        assert_eq!(hungarian(&[vec![200.0]], 100.0), vec![]);
+    }
+
+    #[test]
+    fn crossing_tracks_keep_their_identities_and_flips_are_undone() {
+        // Two cars crossing an X at 8 m/s, 20 m ahead; one detection of each per frame,
+        // listed in alternating order; the second car's yaw flips by π every 4th frame.
+        let mut dets = Vec::new();
+        for f in 0..30u32 {
+            let t = f as f64 * 0.1;
+            let a = det(f, -12.0 + 8.0 * t, 20.0 + 0.3 * t, 0.0);
+            let mut b = det(f, 12.0 - 8.0 * t, 20.5 - 0.3 * t, PI);
+            if f % 4 == 3 {
+                b.yaw -= PI;
+            }
+            if f % 2 == 0 {
+                dets.push(a);
+                dets.push(b);
+            } else {
+                dets.push(b);
+                dets.push(a);
+            }
+        }
+        let tracks = track(&dets, &TrackerConfig::default(), 0.1);
+        assert_eq!(tracks.len(), 2, "{tracks:?}");
+        for t in &tracks {
+            assert_eq!(t.dets.len(), 30);
+            // All of one car: x moves monotonically one way.
+            let xs: Vec<f64> = t.dets.iter().map(|&i| dets[i].p.x).collect();
+            let inc = xs.windows(2).all(|w| w[1] > w[0]);
+            let dec = xs.windows(2).all(|w| w[1] < w[0]);
+            assert!(inc || dec, "{xs:?}");
+        }
+    }
+
+    #[test]
+    fn birth_needs_hits_and_death_follows_misses() {
+        // A single detection is never confirmed; a car seen in frames 0–4, unseen 5–9,
+        // seen again 10–14 becomes two tracks with max_age 3 (one with max_age 5).
+        let mut dets = vec![det(0, 30.0, 30.0, 0.0)];
+        for f in (0..5).chain(10..15) {
+            dets.push(det(f, 0.0, 20.0, 0.0));
+        }
+        let cfg = TrackerConfig {
+            max_age: 5,
+            ..TrackerConfig::default()
+        };
+        assert_eq!(track(&dets, &cfg, 0.1).len(), 1);
+        let cfg = TrackerConfig {
+            max_age: 3,
+            ..TrackerConfig::default()
+        };
+        let tracks = track(&dets, &cfg, 0.1);
+        assert_eq!(tracks.len(), 2, "{tracks:?}");
+        assert!(tracks.iter().all(|t| !t.dets.contains(&0)));
+    }
+}
