@@ -148,6 +148,10 @@ struct EvalArgs {
     /// (precision and boxes per state, undecided boxes); also in the JSON under "motion".
     #[arg(long)]
     motion: Option<PathBuf>,
+    /// Also report tracking quality of the detections' track ids (a refine output's
+    /// label_02): ground-truth tracks covered by one track, identity switches.
+    #[arg(long)]
+    tracks: bool,
     /// Over which frames a ground-truth track's motion state is judged in the motion
     /// table: the predicted track's interval, or the whole ground-truth track.
     #[arg(long, value_enum, default_value = "interval")]
@@ -519,6 +523,11 @@ fn run_eval(args: EvalArgs) -> Result<ExitCode> {
         print!("{}", eval::format_sets_table(&rows, setting, true));
         println!();
         print!("{}", eval::format_sets_table(&rows, setting, false));
+    }
+    if args.tracks {
+        let stats = eval::tracking_stats(&args.gt, &args.det[0], &args.class, &opts)?;
+        println!();
+        print!("{}", stats.format());
     }
     let motion = match (&args.motion, &truth) {
         (Some(p), Some(t)) => {

@@ -4,6 +4,7 @@
 pub mod ap;
 pub mod input;
 pub mod motion;
+pub mod tracking;
 
 pub use ap::{
     ApTriple, ClassResult, Difficulty, EvalFrame, OverlapSetting, SettingResult, evaluate_class,
@@ -173,4 +174,50 @@ pub fn motion_table_scoped(
         motion::motion_table_add_scoped(&mut table, r, &t.labels, &t.poses, &cls, scope);
     }
     Ok(table)
+}
+
+/// Tracking figures of a tracked detection set (per-sequence `label_02` with track ids).
+pub fn tracking_stats(
+    gt: &Path,
+    det: &Path,
+    class: &str,
+    opts: &input::LoadOptions,
+) -> Result<tracking::TrackingStats> {
+    let input::LabelDir::PerSequence(gdir) = input::find_label_dir(gt)? else {
+        return Err(crate::Error::dataset(
+            gt,
+            "tracking figures need per-sequence label_02 ground truth",
+        ));
+    };
+    let ddir = match input::find_label_dir(det) {
+        Ok(input::LabelDir::PerSequence(d)) => d,
+        _ => det.to_path_buf(),
+    };
+    let cls = ObjectClass::parse(class);
+    let mut stats = tracking::TrackingStats::default();
+    let mut names: Vec<String> = std::fs::read_dir(&gdir)
+        .map_err(|e| crate::Error::io(&gdir, e))?
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            e.path()
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .map(str::to_string)
+        })
+        .filter(|s| s.parse::<u32>().is_ok())
+        .collect();
+    names.sort();
+    for s in names {
+        if !opts.sequences.is_empty() && !opts.sequences.contains(&s) {
+            continue;
+        }
+        let d = ddir.join(format!("{s}.txt"));
+        if !d.is_file() {
+            continue;
+        }
+        let g = read_label_02(&gdir.join(format!("{s}.txt")), None)?;
+        let p = read_label_02(&d, None)?;
+        tracking::add_sequence(&mut stats, &g, &p, &cls);
+    }
+    Ok(stats)
 }

@@ -142,6 +142,13 @@ pub struct RefineConfig {
     pub propagate_max_distance: f64,
     /// Time between frames (s).
     pub frame_dt: f64,
+    /// Fuse the motion direction of moving tracks with the detected yaws, each weighted
+    /// by its uncertainty (beyond the paper, whose `yaw_line` is the direction alone: on
+    /// noisy monocular positions a short stretch's direction is worse than the detector's
+    /// yaw).
+    pub fuse_detected_yaw: bool,
+    /// The detector's yaw σ assumed by that fusion (rad).
+    pub detected_yaw_sigma: f64,
     /// Give every box of a static or moving track the track's median size (beyond the
     /// paper, which refines the pose only).
     pub smooth_size: bool,
@@ -173,6 +180,8 @@ impl Default for RefineConfig {
             propagate_frames: 20,
             propagate_max_distance: 70.0,
             frame_dt: 0.1,
+            fuse_detected_yaw: true,
+            detected_yaw_sigma: 0.15,
             smooth_size: true,
             track_score: false,
             tracker: TrackerConfig::default(),

@@ -250,6 +250,7 @@ fn refine_track(
             &times,
             &ground,
             &ys,
+            &yaws,
             cfg,
             u64::from(t.id),
         )),

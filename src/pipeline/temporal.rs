@@ -185,6 +185,82 @@ pub fn moving_targets(
     t: &[f64],
     p: &[Point2<f64>],
     y: &[f64],
+    yaws: &[f64],
+    cfg: &RefineConfig,
+    seed: u64,
+) -> Vec<Target> {
+    let mut out = moving_targets_paper(frames, t, p, y, cfg, seed);
+    if cfg.fuse_detected_yaw && yaws.len() == p.len() {
+        fuse_yaws(&mut out, frames, p, yaws, cfg);
+    }
+    out
+}
+
+/// Fuses each target's motion-direction yaw with the detected yaws around it (a window of
+/// `segment_frames`), weighting each by its uncertainty: the direction of a short, noisy
+/// stretch of positions is poorly known, while a detector's yaw has σ ≈
+/// `detected_yaw_sigma`. Detected yaws more than 90° off the motion are flipped first.
+fn fuse_yaws(
+    out: &mut [Target],
+    frames: &[u32],
+    p: &[Point2<f64>],
+    yaws: &[f64],
+    cfg: &RefineConfig,
+) {
+    let n = p.len();
+    let half = cfg.segment_frames / 2;
+    let fused: Vec<f64> = (0..n)
+        .map(|k| {
+            let idx: Vec<usize> = (0..n)
+                .filter(|&j| frames[j] + half >= frames[k] && frames[j] <= frames[k] + half)
+                .collect();
+            let psi = out[k].yaw;
+            let u = Vector2::new(psi.cos(), -psi.sin());
+            let along: Vec<f64> = idx.iter().map(|&j| (p[j] - p[idx[0]]).dot(&u)).collect();
+            let extent = along.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                - along.iter().copied().fold(f64::INFINITY, f64::min);
+            let m = idx.len() as f64;
+            let mean_across = idx
+                .iter()
+                .map(|&j| (p[j] - p[idx[0]]).perp(&u))
+                .sum::<f64>()
+                / m;
+            let across = (idx
+                .iter()
+                .map(|&j| ((p[j] - p[idx[0]]).perp(&u) - mean_across).powi(2))
+                .sum::<f64>()
+                / m)
+                .sqrt()
+                .max(0.05);
+            let sigma_line = (across / (extent.max(0.1) * (m / 12.0).sqrt()))
+                .atan()
+                .max(1e-3);
+            let (mut sn, mut cs) = (0.0, 0.0);
+            for &j in &idx {
+                let mut a = yaws[j];
+                if angle_diff(a, psi).abs() > PI / 2.0 {
+                    a += PI;
+                }
+                sn += a.sin();
+                cs += a.cos();
+            }
+            let det = sn.atan2(cs);
+            let sigma_det = cfg.detected_yaw_sigma / m.sqrt();
+            let (wl, wd) = (1.0 / sigma_line.powi(2), 1.0 / sigma_det.powi(2));
+            wrap_angle(psi + angle_diff(det, psi) * wd / (wl + wd))
+        })
+        .collect();
+    for (t, y) in out.iter_mut().zip(fused) {
+        t.yaw = y;
+    }
+}
+
+/// The paper's moving targets: `t_smoothed` on the motion model, `yaw_line` its direction.
+pub fn moving_targets_paper(
+    frames: &[u32],
+    t: &[f64],
+    p: &[Point2<f64>],
+    y: &[f64],
     cfg: &RefineConfig,
     seed: u64,
 ) -> Vec<Target> {
@@ -398,7 +474,7 @@ mod tests {
                 motion_model: m,
                 ..cfg.clone()
             };
-            let tg = moving_targets(&frames, &t, &p, &y, &c, 3);
+            let tg = moving_targets_paper(&frames, &t, &p, &y, &c, 3);
             tg.iter()
                 .zip(&p)
                 .map(|(a, b)| (a.p - b).norm())

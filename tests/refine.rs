@@ -1,0 +1,143 @@
+//! `ttl refine` on real KITTI tracks and on a demo sequence.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod common;
+
+use std::path::Path;
+use time_to_label::eval::{self, input::LoadOptions};
+use time_to_label::kitti::Dataset;
+use time_to_label::pipeline::batch::{PosesChoice, refine_dataset, select_sequences};
+use time_to_label::pipeline::{MotionRule, RefineConfig};
+use time_to_label::scene::{NoiseModel, noise::perturb_path};
+
+fn bev_mod(gt: &Path, det: &Path) -> f64 {
+    eval::evaluate_dirs(gt, det, "Car", &LoadOptions::default())
+        .unwrap()
+        .settings[1]
+        .1
+        .bev
+        .r40[1]
+}
+
+#[test]
+fn temporal_refinement_on_real_tracks() {
+    let Some(k) = common::kitti() else { return };
+    let root = k.join("tracking");
+    let gt = root.join("training/label_02");
+    let t = tempfile::tempdir().unwrap();
+    // Monocular-like noise as measured in the tracks issue: depth σ 4 %, per frame.
+    let noise = NoiseModel {
+        depth_sigma: 0.04,
+        depth_bias_sigma: 0.0,
+        ..NoiseModel::default()
+    };
+    perturb_path(&gt, &t.path().join("det"), 1, &noise).unwrap();
+    let ds = Dataset::open(&root).unwrap();
+    let seqs = select_sequences(&ds, "all").unwrap();
+    assert_eq!(seqs.len(), 21);
+    let truth = eval::tracking_truth(&gt, &[]).unwrap();
+    let noisy = bev_mod(&gt, &t.path().join("det"));
+    let mut static_precision = Vec::new();
+    for rule in [MotionRule::Robust, MotionRule::Paper] {
+        let cfg = RefineConfig {
+            motion_rule: rule,
+            ..RefineConfig::default()
+        };
+        let out = t.path().join(format!("{rule:?}"));
+        refine_dataset(
+            &ds,
+            &seqs,
+            &t.path().join("det"),
+            &PosesChoice::Auto,
+            &cfg,
+            &out,
+            false,
+        )
+        .unwrap();
+        let refined = bev_mod(&gt, &out.join("label_02"));
+        let reports = eval::motion::read_reports(&out).unwrap();
+        let table = eval::motion_table(&reports, &truth, "Car").unwrap();
+        println!(
+            "{rule:?}: AP BEV@0.5 Moderate R40 {noisy:.2} → {refined:.2}; {}",
+            table.format().replace('\n', " | ")
+        );
+        if rule == MotionRule::Robust {
+            assert!(refined - noisy >= 5.0, "{noisy} → {refined}");
+            assert!(
+                table.static_.boxes >= 1000 && table.moving.boxes >= 1000,
+                "{table:?}"
+            );
+            assert!(
+                table.static_.precision >= 97.0 && table.moving.precision >= 93.0,
+                "{table:?}"
+            );
+        }
+        static_precision.push(table.static_.precision);
+    }
+    // The paper's zero-crossing rule calls noisy moving cars static.
+    assert!(
+        static_precision[1] < static_precision[0] - 5.0,
+        "{static_precision:?}"
+    );
+}
+
+/// On demo sequences the temporal term alone helps on some seeds and hurts on others
+/// (dense parked rows defeat the association; see the README), so this checks what holds
+/// on every seed: the report's shape and the static precision.
+#[test]
+fn refine_reports_on_a_demo_sequence() {
+    let t = tempfile::tempdir().unwrap();
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let cfg = time_to_label::scene::DemoConfig {
+        seed: 2,
+        frames: 100,
+        ..Default::default()
+    };
+    time_to_label::scene::write_demo(t.path(), &cfg, &space).unwrap();
+    let ds = Dataset::open(t.path()).unwrap();
+    let gt = t.path().join("training/label_02");
+    let det = t.path().join("training/detections");
+    let seqs = vec!["0000".to_string()];
+    let truth = eval::tracking_truth(&gt, &[]).unwrap();
+    for mode in [
+        time_to_label::pipeline::Mode::None,
+        time_to_label::pipeline::Mode::Temporal,
+    ] {
+        let rc = RefineConfig {
+            mode,
+            ..RefineConfig::default()
+        };
+        let out = t.path().join(format!("{mode:?}"));
+        refine_dataset(&ds, &seqs, &det, &PosesChoice::Oxts, &rc, &out, false).unwrap();
+        let table =
+            eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
+        println!(
+            "demo seed 2, {mode:?}: AP BEV@0.5 Moderate R40 {:.2}; {}",
+            bev_mod(&gt, &out.join("label_02")),
+            table.format().replace('\n', " | ")
+        );
+        assert!(
+            table.static_.boxes > 200 && table.static_.precision >= 97.0,
+            "{table:?}"
+        );
+        // The report has the documented shape and names the rule that ran.
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("report/0000.json")).unwrap())
+                .unwrap();
+        assert_eq!(v["schema"], "time-to-label/refine-report");
+        assert_eq!(v["config"]["motion_rule"], "robust");
+        let tr = &v["tracks"][0];
+        assert!(
+            tr["id"].is_u64()
+                && tr["state"].is_string()
+                && tr["evidence"]["zero_crossing_rate"].is_f64()
+        );
+        let o = &tr["observations"][0];
+        assert!(
+            o["frame"].is_u64()
+                && o["refined"]["location"].is_array()
+                && o["propagated"].is_boolean()
+        );
+        assert!(o["loss_before"]["temporal"].is_f64() && o["loss_after"]["temporal"].is_f64());
+    }
+}
