@@ -20,6 +20,28 @@ fn bev_mod(gt: &Path, det: &Path) -> f64 {
 }
 
 #[test]
+fn temporal_refinement_on_real_tracks_default_noise() {
+    let Some(k) = common::kitti() else { return };
+    let root = k.join("tracking");
+    let gt = root.join("training/label_02");
+    let t = tempfile::tempdir().unwrap();
+    perturb_path(&gt, &t.path().join("det"), 1, &NoiseModel::default()).unwrap();
+    let ds = Dataset::open(&root).unwrap();
+    let seqs = select_sequences(&ds, "all").unwrap();
+    let truth = eval::tracking_truth(&gt, &[]).unwrap();
+    let noisy = bev_mod(&gt, &t.path().join("det"));
+    let out = t.path().join("out");
+    refine_dataset(&ds, &seqs, &t.path().join("det"), &PosesChoice::Auto, &RefineConfig::default(), &out, false).unwrap();
+    let refined = bev_mod(&gt, &out.join("label_02"));
+    let table = eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
+    println!("default noise: AP BEV@0.5 Moderate R40 {noisy:.2} → {refined:.2}; {}", table.format().replace('\n', " | "));
+    // Measured: 28.20 → 33.20, static 97.18 % of 7628, moving 95.06 % of 6177.
+    assert!(refined - noisy >= 4.5, "{noisy} → {refined}");
+    assert!(table.static_.boxes >= 1000 && table.moving.boxes >= 1000, "{table:?}");
+    assert!(table.static_.precision >= 97.0 && table.moving.precision >= 93.0, "{table:?}");
+}
+
+#[test]
 fn temporal_refinement_on_real_tracks() {
     let Some(k) = common::kitti() else { return };
     let root = k.join("tracking");

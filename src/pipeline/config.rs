@@ -96,7 +96,7 @@ impl Default for RobustRuleConfig {
     fn default() -> Self {
         Self {
             moving_speed: 1.5,
-            static_speed: 0.5,
+            static_speed: 0.3,
             depth_bias: 0.08,
             confidence_sigmas: 2.0,
             min_displacement: 3.0,
@@ -175,7 +175,7 @@ impl Default for RefineConfig {
             segment_frames: 10,
             yaw_bins: 32,
             ransac_iterations: 60,
-            ransac_threshold: 1.0,
+            ransac_threshold: 2.0,
             propagate: true,
             propagate_frames: 20,
             propagate_max_distance: 70.0,
