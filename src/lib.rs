@@ -1,6 +1,7 @@
 //! time-to-label: make and curate 3D pseudo-labels for cars in driving sequences, refined
 //! with lidar and temporal consistency (Time-to-Label, see `ARCHITECTURE.md`).
 
+pub mod bench;
 pub mod ego;
 pub mod error;
 pub mod eval;

@@ -90,6 +90,22 @@ enum Command {
     /// track's motion, apply the temporal term, propagate static cars. Writes
     /// OUT/label_02/SSSS.txt and OUT/report/SSSS.json.
     Refine(RefineArgs),
+    /// Measure the Chamfer pose refinement on a fixed workload (the Python references'
+    /// workload in ../shared/perf): speed and final pose error.
+    Bench {
+        /// The workload JSON.
+        #[arg(long, default_value = "../shared/perf/workload.json")]
+        workload: PathBuf,
+        /// Optimiser: gn (damped Gauss–Newton) or adam.
+        #[arg(long, default_value = "gn")]
+        method: String,
+        /// Chamfer term: symmetric, visible or lidar-to-model.
+        #[arg(long, default_value = "symmetric")]
+        variant: String,
+        /// Threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+    },
     /// The PCA car shape space: build it from the built-in car models, or describe one.
     #[command(subcommand)]
     ShapeSpace(ShapeCommand),
@@ -317,6 +333,46 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Eval(args) => run_eval(args),
         Command::ShapeSpace(cmd) => run_shape(cmd),
         Command::Refine(args) => run_refine(args),
+        Command::Bench {
+            workload,
+            method,
+            variant,
+            threads,
+        } => {
+            use time_to_label::bench::{Method, chamfer_workload};
+            use time_to_label::pipeline::chamfer::ChamferVariant;
+            let method = match method.as_str() {
+                "gn" => Method::Gn,
+                "adam" => Method::Adam,
+                m => return Err(Error::Usage(format!("unknown --method {m}: gn or adam"))),
+            };
+            let variant = match variant.as_str() {
+                "symmetric" => ChamferVariant::Symmetric,
+                "visible" => ChamferVariant::Visible,
+                "lidar-to-model" => ChamferVariant::LidarToModel,
+                v => {
+                    return Err(Error::Usage(format!(
+                        "unknown --variant {v}: symmetric, visible or lidar-to-model"
+                    )));
+                }
+            };
+            let r = chamfer_workload(&workload, method, variant, threads)?;
+            println!(
+                "{} observations, {:?} {:?}, {} thread(s): {:.1} obs/s ({:.2} ms/obs); median error {:.2} m / {:.1}° → {:.2} m / {:.1}°; median final loss {:.2}",
+                r.observations,
+                method,
+                variant,
+                r.threads,
+                r.obs_per_s,
+                1000.0 / r.obs_per_s,
+                r.initial_t_error,
+                r.initial_yaw_error_deg,
+                r.t_error,
+                r.yaw_error_deg,
+                r.final_loss
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Demo {
             out,
             seed,

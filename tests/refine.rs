@@ -31,14 +31,33 @@ fn temporal_refinement_on_real_tracks_default_noise() {
     let truth = eval::tracking_truth(&gt, &[]).unwrap();
     let noisy = bev_mod(&gt, &t.path().join("det"));
     let out = t.path().join("out");
-    refine_dataset(&ds, &seqs, &t.path().join("det"), &PosesChoice::Auto, &RefineConfig::default(), &out, false).unwrap();
+    refine_dataset(
+        &ds,
+        &seqs,
+        &t.path().join("det"),
+        &PosesChoice::Auto,
+        &RefineConfig::default(),
+        &out,
+        false,
+    )
+    .unwrap();
     let refined = bev_mod(&gt, &out.join("label_02"));
-    let table = eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
-    println!("default noise: AP BEV@0.5 Moderate R40 {noisy:.2} → {refined:.2}; {}", table.format().replace('\n', " | "));
+    let table =
+        eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
+    println!(
+        "default noise: AP BEV@0.5 Moderate R40 {noisy:.2} → {refined:.2}; {}",
+        table.format().replace('\n', " | ")
+    );
     // Measured: 28.20 → 33.20, static 97.18 % of 7628, moving 95.06 % of 6177.
     assert!(refined - noisy >= 4.5, "{noisy} → {refined}");
-    assert!(table.static_.boxes >= 1000 && table.moving.boxes >= 1000, "{table:?}");
-    assert!(table.static_.precision >= 97.0 && table.moving.precision >= 93.0, "{table:?}");
+    assert!(
+        table.static_.boxes >= 1000 && table.moving.boxes >= 1000,
+        "{table:?}"
+    );
+    assert!(
+        table.static_.precision >= 97.0 && table.moving.precision >= 93.0,
+        "{table:?}"
+    );
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! temporal terms, and `refine_sequence` that ties them together.
 
 pub mod batch;
+pub mod chamfer;
 pub mod config;
 pub mod motion;
 pub mod refine;

@@ -1,0 +1,177 @@
+//! `ttl bench`: measured performance of the refinement kernels on fixed workloads.
+
+use crate::error::{Error, Result};
+use crate::geometry::angle_diff;
+use crate::pipeline::chamfer::{ChamferProblem, ChamferVariant, Pose, Reduction, ShapeCloud};
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Deserialize)]
+struct WPose {
+    t: [f64; 3],
+    yaw: f64,
+}
+
+#[derive(Deserialize)]
+struct WObs {
+    lidar: Vec<[f64; 3]>,
+    init: WPose,
+    #[serde(rename = "ref")]
+    reference: WPose,
+    gt: WPose,
+}
+
+#[derive(Deserialize)]
+struct WShape {
+    points: Vec<[f64; 3]>,
+    normals: Vec<[f64; 3]>,
+}
+
+#[derive(Deserialize)]
+struct WParams {
+    lambda_t: f64,
+    lambda_r: f64,
+    steps: usize,
+    adam_lr: f64,
+}
+
+#[derive(Deserialize)]
+struct Workload {
+    params: WParams,
+    shape: WShape,
+    observations: Vec<WObs>,
+}
+
+/// The optimiser to benchmark.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Damped Gauss–Newton.
+    Gn,
+    /// Adam (the references' optimiser).
+    Adam,
+}
+
+/// The result of one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct ChamferBench {
+    /// Observations refined.
+    pub observations: usize,
+    /// Threads used.
+    pub threads: usize,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+    /// Observations per second.
+    pub obs_per_s: f64,
+    /// Median translation error before, metres.
+    pub initial_t_error: f64,
+    /// Median yaw error before, degrees.
+    pub initial_yaw_error_deg: f64,
+    /// Median translation error after, metres.
+    pub t_error: f64,
+    /// Median yaw error after, degrees.
+    pub yaw_error_deg: f64,
+    /// Median final loss (the workload's sum convention).
+    pub final_loss: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() { 0.0 } else { v[v.len() / 2] }
+}
+
+/// Refines every observation of `../shared/perf/workload.json` (100 steps, λ_t 0.25,
+/// λ_r 2, the loss as a sum over points, the sensor at (0, 0, 1.73)) and reports speed and
+/// accuracy.
+pub fn chamfer_workload(
+    path: &Path,
+    method: Method,
+    variant: ChamferVariant,
+    threads: usize,
+) -> Result<ChamferBench> {
+    let text = crate::fsutil::read_text(path)?;
+    let w: Workload = serde_json::from_str(&text).map_err(|e| Error::Json {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    let shape = ShapeCloud::new(
+        w.shape.points.clone(),
+        w.shape
+            .normals
+            .iter()
+            .map(|n| Vector3::new(n[0], n[1], n[2]))
+            .collect(),
+    )
+    .ok_or_else(|| Error::dataset(path, "the workload's shape has no points"))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .thread_name(|i| format!("bench-{i}"))
+        .build()
+        .map_err(|e| Error::Usage(e.to_string()))?;
+    let pose = |p: &WPose| Pose {
+        t: Vector3::new(p.t[0], p.t[1], p.t[2]),
+        yaw: p.yaw,
+    };
+    let t0 = std::time::Instant::now();
+    let results: Vec<Option<(Pose, f64)>> = pool.install(|| {
+        w.observations
+            .par_iter()
+            .map(|o| {
+                let prob = ChamferProblem::new(
+                    &shape,
+                    &o.lidar,
+                    Point3::new(0.0, 0.0, 1.73),
+                    variant,
+                    Reduction::Sum,
+                )?
+                .with_reference(
+                    pose(&o.reference),
+                    w.params.lambda_t,
+                    w.params.lambda_r,
+                );
+                let (p, hist) = match method {
+                    Method::Gn => prob.refine_gn(pose(&o.init), w.params.steps),
+                    Method::Adam => {
+                        prob.refine_adam(pose(&o.init), w.params.steps, w.params.adam_lr)
+                    }
+                };
+                Some((p, hist.last().copied().unwrap_or(0.0)))
+            })
+            .collect()
+    });
+    let seconds = t0.elapsed().as_secs_f64();
+    let err = |p: &Pose, gt: &WPose| {
+        let g = pose(gt);
+        (
+            (p.t - g.t).norm(),
+            angle_diff(p.yaw, g.yaw).abs().to_degrees(),
+        )
+    };
+    let done: Vec<(&WObs, Pose, f64)> = w
+        .observations
+        .iter()
+        .zip(results)
+        .filter_map(|(o, r)| r.map(|(p, l)| (o, p, l)))
+        .collect();
+    Ok(ChamferBench {
+        observations: done.len(),
+        threads: threads.max(1),
+        seconds,
+        obs_per_s: done.len() as f64 / seconds.max(1e-9),
+        initial_t_error: median(
+            done.iter()
+                .map(|(o, _, _)| err(&pose(&o.init), &o.gt).0)
+                .collect(),
+        ),
+        initial_yaw_error_deg: median(
+            done.iter()
+                .map(|(o, _, _)| err(&pose(&o.init), &o.gt).1)
+                .collect(),
+        ),
+        t_error: median(done.iter().map(|(o, p, _)| err(p, &o.gt).0).collect()),
+        yaw_error_deg: median(done.iter().map(|(o, p, _)| err(p, &o.gt).1).collect()),
+        final_loss: median(done.iter().map(|(_, _, l)| *l).collect()),
+    })
+}
