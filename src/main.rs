@@ -193,7 +193,8 @@ struct RefineArgs {
     /// folder of SSSS.txt poses files.
     #[arg(long, default_value = "auto")]
     poses: String,
-    /// none: pass the estimates through (tracked); temporal: the temporal term.
+    /// none: pass the estimates through (tracked); temporal: the temporal term plus the
+    /// Chamfer term where lidar exists; chamfer: the Chamfer term alone (the baseline).
     #[arg(long, value_enum)]
     mode: Option<ModeArg>,
     /// The motion-state rule.
@@ -215,6 +216,7 @@ struct RefineArgs {
 enum ModeArg {
     None,
     Temporal,
+    Chamfer,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -440,6 +442,7 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         cfg.mode = match m {
             ModeArg::None => Mode::None,
             ModeArg::Temporal => Mode::Temporal,
+            ModeArg::Chamfer => Mode::Chamfer,
         };
     }
     if let Some(r) = a.motion_rule {

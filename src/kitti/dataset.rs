@@ -116,6 +116,7 @@ pub struct Sequence {
     labels: Option<LabelFiles>,
     velodyne: Option<FrameFiles>,
     images: Option<FrameFiles>,
+    masks: Option<FrameFiles>,
     oxts: Option<OxtsFiles>,
     /// Poses files for this sequence, in folder-name order.
     pub poses_files: Vec<PosesFile>,
@@ -409,6 +410,7 @@ fn tracking_split(split: &str, dir: &Path, notes: &mut Vec<String>) -> Vec<Seque
                 labels: labels.is_file().then_some(LabelFiles::Sequence(labels)),
                 velodyne: FrameFiles::scan(dir.join("velodyne").join(&name), 6, "bin"),
                 images: FrameFiles::scan(dir.join("image_02").join(&name), 6, "png"),
+                masks: FrameFiles::scan(dir.join("masks").join(&name), 6, "png"),
                 oxts: oxts.is_file().then_some(OxtsFiles::File(oxts)),
                 poses_files: pose_dirs
                     .iter()
@@ -443,6 +445,7 @@ fn object_split(split: &str, dir: &Path) -> Sequence {
         labels: FrameFiles::scan(dir.join("label_2"), 6, "txt").map(LabelFiles::PerFrame),
         velodyne: FrameFiles::scan(dir.join("velodyne"), 6, "bin"),
         images: FrameFiles::scan(dir.join("image_2"), 6, "png"),
+        masks: FrameFiles::scan(dir.join("masks"), 6, "png"),
         oxts: None,
         poses_files: Vec::new(),
         calib_cache: OnceLock::new(),
@@ -471,6 +474,7 @@ fn raw_sequence(day: &Path, drive: &Path) -> Result<Sequence> {
         labels: None,
         velodyne: FrameFiles::scan(drive.join("velodyne_points").join("data"), 10, "bin"),
         images: FrameFiles::scan(drive.join("image_02").join("data"), 10, "png"),
+        masks: None,
         oxts: oxts.is_dir().then_some(OxtsFiles::Dir(oxts)),
         poses_files: Vec::new(),
         calib_cache: OnceLock::new(),
@@ -656,6 +660,11 @@ impl Sequence {
     /// The velodyne file of `frame`, if present.
     pub fn velodyne_file(&self, frame: FrameIdx) -> Option<PathBuf> {
         self.velodyne.as_ref()?.get(frame)
+    }
+
+    /// The instance-mask file of `frame` (16-bit PNG, track id + 1 per pixel), if present.
+    pub fn mask_file(&self, frame: FrameIdx) -> Option<PathBuf> {
+        self.masks.as_ref()?.get(frame)
     }
 
     /// The image file of `frame`, if present.

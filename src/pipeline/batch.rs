@@ -67,12 +67,14 @@ pub fn select_sequences(ds: &Dataset, spec: &str) -> Result<Vec<String>> {
         .collect()
 }
 
-/// Builds one sequence's refinement input.
+/// Builds one sequence's refinement input (with each detection's lidar points when
+/// `with_lidar`).
 pub fn load_sequence(
     ds: &Dataset,
     name: &str,
     detections: &Path,
     poses: &PosesChoice,
+    with_lidar: bool,
 ) -> Result<SequenceInput> {
     let seq = ds
         .sequence(name)
@@ -122,14 +124,84 @@ pub fn load_sequence(
         .iter()
         .find_map(|&f| seq.frame(f).image_size().ok().flatten())
         .unwrap_or(ImageSize::KITTI);
+    let lidar = if with_lidar {
+        select_points(seq, &dets, calib.as_deref())?
+    } else {
+        Vec::new()
+    };
     Ok(SequenceInput {
         name: name.to_string(),
         detections: dets,
         poses: ego,
         poses_source: source,
-        p2: calib.map(|c| *c.p2()),
+        p2: calib.as_ref().map(|c| *c.p2()),
+        calib: calib.as_deref().cloned(),
+        lidar,
+        shape_space: None,
         image_size,
     })
+}
+
+/// Each Car detection's lidar points (velodyne frame), frame by frame in parallel: one scan
+/// (and mask) read per frame, none kept. Empty without velodyne scans.
+pub fn select_points(
+    seq: &crate::kitti::Sequence,
+    dets: &[crate::kitti::Label],
+    calib: Option<&crate::kitti::Calib>,
+) -> Result<Vec<Option<super::points::Selection>>> {
+    use super::points::{Mask, fit_ground, select};
+    let Some(calib) = calib else {
+        return Ok(vec![None; dets.len()]);
+    };
+    let mut by_frame: std::collections::BTreeMap<u32, Vec<usize>> =
+        std::collections::BTreeMap::new();
+    for (i, d) in dets.iter().enumerate() {
+        if let (Some(f), crate::kitti::ObjectClass::Car) = (d.frame, &d.class) {
+            by_frame.entry(f.0).or_default().push(i);
+        }
+    }
+    let per_frame: Vec<Result<Vec<(usize, super::points::Selection)>>> = by_frame
+        .par_iter()
+        .map(|(&f, idx)| {
+            let frame = seq.frame(FrameIdx(f));
+            let Some(points) = frame.points()? else {
+                return Ok(Vec::new());
+            };
+            let mask = match seq.mask_file(FrameIdx(f)) {
+                Some(p) => Some(Mask::read(&p)?),
+                None => None,
+            };
+            let ground = if mask.is_none() {
+                fit_ground(&points, u64::from(f))
+            } else {
+                None
+            };
+            Ok(idx
+                .iter()
+                .map(|&i| {
+                    let d = &dets[i];
+                    (
+                        i,
+                        select(
+                            &points,
+                            calib,
+                            &d.bbox,
+                            d.box3d.location.z,
+                            mask.as_ref(),
+                            ground.as_ref(),
+                        ),
+                    )
+                })
+                .collect())
+        })
+        .collect();
+    let mut out = vec![None; dets.len()];
+    for r in per_frame {
+        for (i, sel) in r? {
+            out[i] = Some(sel);
+        }
+    }
+    Ok(out)
 }
 
 /// Refines the named sequences and writes the results under `out`.
@@ -153,10 +225,18 @@ pub fn refine_dataset(
     } else {
         indicatif::ProgressBar::hidden()
     };
+    let shape_space = Some(std::sync::Arc::new(crate::shape::ShapeSpace::builtin()?));
     let results: Vec<Result<SequenceSummary>> = sequences
         .par_iter()
         .map(|name| {
-            let input = load_sequence(ds, name, detections, poses)?;
+            let mut input = load_sequence(
+                ds,
+                name,
+                detections,
+                poses,
+                cfg.mode != super::config::Mode::None && cfg.use_lidar,
+            )?;
+            input.shape_space = shape_space.clone();
             let r = refine_sequence(&input, cfg)?;
             write_atomic(
                 &out.join("label_02").join(format!("{name}.txt")),

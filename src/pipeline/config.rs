@@ -152,6 +152,12 @@ pub struct RefineConfig {
     /// Give every box of a static or moving track the track's median size (beyond the
     /// paper, which refines the pose only).
     pub smooth_size: bool,
+    /// Use the lidar where the dataset has scans (the Chamfer term).
+    pub use_lidar: bool,
+    /// Fewer lidar points than this: no Chamfer term for the observation (flagged).
+    pub chamfer_min_points: usize,
+    /// Which Chamfer term (the paper's symmetric one by default).
+    pub chamfer_variant: super::chamfer::ChamferVariant,
     /// Give every box of a static or moving track the track's mean score.
     pub track_score: bool,
     /// The tracker.
@@ -184,6 +190,9 @@ impl Default for RefineConfig {
             detected_yaw_sigma: 0.15,
             smooth_size: true,
             track_score: false,
+            use_lidar: true,
+            chamfer_min_points: 10,
+            chamfer_variant: super::chamfer::ChamferVariant::Symmetric,
             tracker: TrackerConfig::default(),
             robust: RobustRuleConfig::default(),
         }

@@ -5,6 +5,7 @@ pub mod batch;
 pub mod chamfer;
 pub mod config;
 pub mod motion;
+pub mod points;
 pub mod refine;
 pub mod temporal;
 pub mod track;

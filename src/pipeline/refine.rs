@@ -38,6 +38,13 @@ pub struct SequenceInput {
     pub poses_source: String,
     /// Camera 2's projection, for propagated boxes (no propagation without it).
     pub p2: Option<Matrix3x4<f64>>,
+    /// The calibration (needed for the lidar term).
+    pub calib: Option<crate::kitti::Calib>,
+    /// Per detection (same order as `detections`): its lidar points in the velodyne frame
+    /// and how they were chosen; empty when the sequence has no lidar or the mode is none.
+    pub lidar: Vec<Option<super::points::Selection>>,
+    /// The shape space for the model point clouds.
+    pub shape_space: Option<std::sync::Arc<crate::shape::ShapeSpace>>,
     /// The image size.
     pub image_size: ImageSize,
 }
@@ -47,6 +54,8 @@ pub struct SequenceInput {
 pub struct Losses {
     /// The temporal term (0 for undecided tracks, which have none).
     pub temporal: f64,
+    /// The Chamfer term (mean convention), when lidar was used.
+    pub chamfer: Option<f64>,
 }
 
 /// One observation in the report.
@@ -68,6 +77,13 @@ pub struct ObservationReport {
     pub loss_before: Losses,
     /// Losses after refinement.
     pub loss_after: Losses,
+    /// Lidar points of the observation (0 without lidar).
+    pub points: usize,
+    /// How they were chosen.
+    pub point_path: Option<super::points::PointPath>,
+    /// Whether the lidar term was wanted but there were too few points (the temporal
+    /// term alone, or the initial box in chamfer mode, was used).
+    pub lidar_fallback: bool,
 }
 
 /// One track in the report.
@@ -262,6 +278,18 @@ fn refine_track(
         w: median(&ds.iter().map(|d| d.lwh[1]).collect::<Vec<_>>()),
         l: median(&ds.iter().map(|d| d.lwh[0]).collect::<Vec<_>>()),
     };
+    let model = input
+        .shape_space
+        .as_ref()
+        .filter(|_| cfg.mode != Mode::None)
+        .and_then(|space| {
+            let dets: Vec<&Label> = t
+                .dets
+                .iter()
+                .map(|&k| &input.detections[world_idx[k]])
+                .collect();
+            track_model(space, &dets, &med_dims, t.id)
+        });
     let mean_score = t
         .dets
         .iter()
@@ -273,7 +301,7 @@ fn refine_track(
     for (k, d) in ds.iter().enumerate() {
         let det = &input.detections[world_idx[t.dets[k]]];
         let pose = poses[d.frame as usize];
-        let (loss_before, loss_after, refined) = match &targets {
+        let (mut loss_before, mut loss_after, mut refined) = match &targets {
             Some(tg) => {
                 let g = tg[k];
                 let target_w = Point3::new(g.p.x, g.y, g.p.y);
@@ -288,8 +316,14 @@ fn refine_track(
                         det.box3d.dims
                     };
                     (
-                        before,
-                        0.0,
+                        Losses {
+                            temporal: before,
+                            chamfer: None,
+                        },
+                        Losses {
+                            temporal: 0.0,
+                            chamfer: None,
+                        },
                         Box3d {
                             location: loc,
                             dims,
@@ -297,11 +331,56 @@ fn refine_track(
                         },
                     )
                 } else {
-                    (before, before, det.box3d)
+                    (
+                        Losses {
+                            temporal: before,
+                            chamfer: None,
+                        },
+                        Losses {
+                            temporal: before,
+                            chamfer: None,
+                        },
+                        det.box3d,
+                    )
                 }
             }
-            None => (0.0, 0.0, det.box3d),
+            None => (
+                Losses {
+                    temporal: 0.0,
+                    chamfer: None,
+                },
+                Losses {
+                    temporal: 0.0,
+                    chamfer: None,
+                },
+                det.box3d,
+            ),
         };
+        // The lidar term: L = L_CD (+ L_temporal towards the target found above).
+        let det_idx = world_idx[t.dets[k]];
+        let lidar = input.lidar.get(det_idx).and_then(|x| x.as_ref());
+        let mut fallback = false;
+        if let (true, Some((pts, _)), Some(calib), Some(model)) =
+            (refine, lidar, input.calib.as_ref(), model.as_ref())
+        {
+            if pts.len() >= cfg.chamfer_min_points {
+                let reference =
+                    (cfg.mode == Mode::Temporal && targets.is_some()).then_some(refined);
+                let (b, before_cd, after_cd) =
+                    chamfer_refine(model, pts, calib, &det.box3d, reference.as_ref(), cfg);
+                loss_before.chamfer = Some(before_cd);
+                loss_after.chamfer = Some(after_cd);
+                if let Some(r) = reference {
+                    loss_after.temporal = box_temporal(&b, &r, cfg);
+                }
+                refined = Box3d {
+                    dims: refined.dims,
+                    ..b
+                };
+            } else {
+                fallback = true;
+            }
+        }
         let mut out = det.clone();
         out.track_id = Some(TrackId(t.id));
         out.box3d = refined;
@@ -320,12 +399,11 @@ fn refine_track(
             refined,
             score: det.score.unwrap_or(0.0),
             propagated: false,
-            loss_before: Losses {
-                temporal: loss_before,
-            },
-            loss_after: Losses {
-                temporal: loss_after,
-            },
+            loss_before,
+            loss_after,
+            points: lidar.map_or(0, |l| l.0.len()),
+            point_path: lidar.map(|l| l.1),
+            lidar_fallback: fallback,
         });
     }
     // Propagate a static pose into nearby frames where the car was missed.
@@ -388,8 +466,17 @@ fn refine_track(
                 refined: b,
                 score,
                 propagated: true,
-                loss_before: Losses { temporal: 0.0 },
-                loss_after: Losses { temporal: 0.0 },
+                loss_before: Losses {
+                    temporal: 0.0,
+                    chamfer: None,
+                },
+                loss_after: Losses {
+                    temporal: 0.0,
+                    chamfer: None,
+                },
+                points: 0,
+                point_path: None,
+                lidar_fallback: false,
             });
         }
         observations.sort_by_key(|o| o.frame);
@@ -403,4 +490,84 @@ fn refine_track(
         },
         labels,
     )
+}
+
+/// The model point cloud of a track: the decoded median shape code when the detections
+/// carry one of the space's length, else the mean shape scaled to the median box.
+fn track_model(
+    space: &crate::shape::ShapeSpace,
+    dets: &[&Label],
+    dims: &Dimensions,
+    seed: u32,
+) -> Option<super::chamfer::ShapeCloud> {
+    use rand::SeedableRng;
+    let k = space.k();
+    let mesh = if k > 0 && dets.iter().all(|d| d.extra.len() == k) {
+        let code: Vec<f64> = (0..k)
+            .map(|i| median(&dets.iter().map(|d| d.extra[i]).collect::<Vec<_>>()))
+            .collect();
+        space.decode(&code)
+    } else {
+        space.mean_scaled(dims.l, dims.w, dims.h)
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(u64::from(seed));
+    let samples = mesh.sample_surface(800, &mut rng);
+    super::chamfer::ShapeCloud::new(
+        samples.iter().map(|(p, _)| [p.x, p.y, p.z]).collect(),
+        samples.iter().map(|(_, n)| *n).collect(),
+    )
+}
+
+/// Camera box → velodyne pose (bottom centre, yaw about the velodyne z axis).
+fn box_to_velo(b: &Box3d, calib: &crate::kitti::Calib) -> super::chamfer::Pose {
+    let p = calib.cam_to_velo(&b.location);
+    let h = calib.t_velo_cam.fixed_view::<3, 3>(0, 0) * heading(b.rotation_y);
+    super::chamfer::Pose {
+        t: p.coords,
+        yaw: h.y.atan2(h.x),
+    }
+}
+
+/// Velodyne pose → camera box of the given size.
+fn velo_to_box(p: &super::chamfer::Pose, dims: Dimensions, calib: &crate::kitti::Calib) -> Box3d {
+    let loc = calib.velo_to_cam(&Point3::from(p.t));
+    let h = calib.t_cam_velo.fixed_view::<3, 3>(0, 0) * Vector3::new(p.yaw.cos(), p.yaw.sin(), 0.0);
+    Box3d {
+        location: loc,
+        dims,
+        rotation_y: wrap_angle((-h.z).atan2(h.x)),
+    }
+}
+
+/// The temporal term between two camera boxes of one frame.
+fn box_temporal(b: &Box3d, r: &Box3d, cfg: &RefineConfig) -> f64 {
+    temporal_loss(&b.location, b.rotation_y, &r.location, r.rotation_y, cfg)
+}
+
+/// Minimises `L_CD` (mean convention) `+ L_temporal` towards `reference` when given, over
+/// (t, yaw) in the velodyne frame, starting from the detection. Returns the box and the
+/// Chamfer term before and after.
+fn chamfer_refine(
+    model: &super::chamfer::ShapeCloud,
+    pts: &[[f64; 3]],
+    calib: &crate::kitti::Calib,
+    init: &Box3d,
+    reference: Option<&Box3d>,
+    cfg: &RefineConfig,
+) -> (Box3d, f64, f64) {
+    use super::chamfer::{ChamferProblem, Reduction};
+    let sensor = Point3::origin();
+    let Some(mut prob) =
+        ChamferProblem::new(model, pts, sensor, cfg.chamfer_variant, Reduction::Mean)
+    else {
+        return (*init, 0.0, 0.0);
+    };
+    if let Some(r) = reference {
+        prob = prob.with_reference(box_to_velo(r, calib), cfg.lambda_t, cfg.lambda_r);
+    }
+    let start = box_to_velo(init, calib);
+    let before = prob.linearise(&start).chamfer;
+    let (p, _) = prob.refine_gn(start, cfg.steps as usize);
+    let after = prob.linearise(&p).chamfer;
+    (velo_to_box(&p, init.dims, calib), before, after)
 }

@@ -1,0 +1,261 @@
+//! Which lidar points belong to a car. With an instance mask (`masks/SSSS/NNNNNN.png`,
+//! 16-bit, one id per pixel, as `ttl demo` writes): the points whose image projection falls
+//! on the mask instance that covers most of the detection's 2D box. Without: the points in
+//! the 2D box's frustum, within a depth gate around the initial estimate, above the ground
+//! (a plane fitted per scan by RANSAC), the largest Euclidean cluster.
+
+use crate::geometry::Rect;
+use crate::kitti::calib::Calib;
+use crate::kitti::velodyne::VeloPoint;
+use nalgebra::{Point3, Vector3};
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// An observation's lidar points (velodyne frame) and how they were chosen.
+pub type Selection = (Vec<[f64; 3]>, PointPath);
+
+/// How an observation's points were chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PointPath {
+    /// By the instance mask.
+    Mask,
+    /// By the frustum, depth gate, ground removal and clustering.
+    Frustum,
+}
+
+/// An instance mask.
+pub struct Mask {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// Instance id per pixel, row-major (0 = none).
+    pub ids: Vec<u16>,
+}
+
+impl Mask {
+    /// Reads a 16-bit (or 8-bit) grayscale PNG mask.
+    pub fn read(path: &std::path::Path) -> crate::Result<Self> {
+        let img = image::open(path).map_err(|e| crate::Error::Image {
+            path: path.to_path_buf(),
+            what: e.to_string(),
+        })?;
+        let l = img.into_luma16();
+        Ok(Self {
+            width: l.width(),
+            height: l.height(),
+            ids: l.into_raw(),
+        })
+    }
+
+    fn at(&self, u: f64, v: f64) -> u16 {
+        if u < 0.0 || v < 0.0 || u >= self.width as f64 || v >= self.height as f64 {
+            return 0;
+        }
+        self.ids[v as usize * self.width as usize + u as usize]
+    }
+
+    /// The instance covering most of a box (at least 20 % of it), if any.
+    pub fn instance_in(&self, b: &Rect) -> Option<u16> {
+        let mut count: HashMap<u16, usize> = HashMap::new();
+        let (x0, x1) = (
+            b.x1.max(0.0) as u32,
+            (b.x2.min(self.width as f64 - 1.0)).max(0.0) as u32,
+        );
+        let (y0, y1) = (
+            b.y1.max(0.0) as u32,
+            (b.y2.min(self.height as f64 - 1.0)).max(0.0) as u32,
+        );
+        let mut total = 0usize;
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                total += 1;
+                let id = self.ids[y as usize * self.width as usize + x as usize];
+                if id > 0 {
+                    *count.entry(id).or_default() += 1;
+                }
+            }
+        }
+        let (id, n) = count
+            .into_iter()
+            .max_by_key(|&(id, n)| (n, std::cmp::Reverse(id)))?;
+        (n * 5 >= total).then_some(id)
+    }
+}
+
+/// A ground plane `n·p = d` in the velodyne frame (n up).
+#[derive(Debug, Clone, Copy)]
+pub struct Plane {
+    /// Unit normal.
+    pub n: Vector3<f64>,
+    /// Offset.
+    pub d: f64,
+}
+
+impl Plane {
+    /// Height of a point above the plane.
+    pub fn height(&self, p: &Point3<f64>) -> f64 {
+        self.n.dot(&p.coords) - self.d
+    }
+}
+
+/// RANSAC ground plane from the scan's low points (z below −1 m, the sensor ≈ 1.7 m up).
+pub fn fit_ground(points: &[VeloPoint], seed: u64) -> Option<Plane> {
+    let low: Vec<Point3<f64>> = points
+        .iter()
+        .filter(|p| p.z < -1.0 && (p.x * p.x + p.y * p.y) < 40.0 * 40.0)
+        .step_by(4)
+        .map(|p| Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)))
+        .collect();
+    if low.len() < 50 {
+        return None;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut best: Option<(usize, Plane)> = None;
+    for _ in 0..80 {
+        let (a, b, c) = (
+            low[rng.random_range(0..low.len())],
+            low[rng.random_range(0..low.len())],
+            low[rng.random_range(0..low.len())],
+        );
+        let Some(mut n) = (b - a).cross(&(c - a)).try_normalize(1e-9) else {
+            continue;
+        };
+        if n.z < 0.0 {
+            n = -n;
+        }
+        if n.z < 0.9 {
+            continue;
+        }
+        let pl = Plane {
+            n,
+            d: n.dot(&a.coords),
+        };
+        let inl = low.iter().filter(|p| pl.height(p).abs() < 0.1).count();
+        if best.as_ref().is_none_or(|b| inl > b.0) {
+            best = Some((inl, pl));
+        }
+    }
+    best.map(|b| b.1)
+}
+
+/// The points of one detection. `depth` is its initial camera depth (m).
+pub fn select(
+    points: &[VeloPoint],
+    calib: &Calib,
+    bbox: &Rect,
+    depth: f64,
+    mask: Option<&Mask>,
+    ground: Option<&Plane>,
+) -> (Vec<[f64; 3]>, PointPath) {
+    let instance = mask.and_then(|m| m.instance_in(bbox));
+    let gate = 2.0 + 0.1 * depth;
+    let mut out: Vec<Point3<f64>> = Vec::new();
+    for p in points {
+        let pv = Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
+        if pv.x < 0.5 {
+            continue;
+        }
+        let pc = calib.velo_to_cam(&pv);
+        let Some(px) = calib.project_cam(&pc) else {
+            continue;
+        };
+        match (mask, instance) {
+            (Some(m), Some(id)) => {
+                if m.at(px.x, px.y) == id && (pc.z - depth).abs() < gate {
+                    out.push(pv);
+                }
+            }
+            _ => {
+                let inside =
+                    px.x >= bbox.x1 && px.x <= bbox.x2 && px.y >= bbox.y1 && px.y <= bbox.y2;
+                let above = ground.is_none_or(|g| g.height(&pv) > 0.15);
+                if inside && above && (pc.z - depth).abs() < gate {
+                    out.push(pv);
+                }
+            }
+        }
+    }
+    let path = if instance.is_some() {
+        PointPath::Mask
+    } else {
+        PointPath::Frustum
+    };
+    if path == PointPath::Frustum {
+        out = largest_cluster(&out, 0.6);
+    }
+    (out.iter().map(|p| [p.x, p.y, p.z]).collect(), path)
+}
+
+/// The largest Euclidean cluster (points linked within `radius`), by a grid hash.
+pub fn largest_cluster(pts: &[Point3<f64>], radius: f64) -> Vec<Point3<f64>> {
+    if pts.len() < 2 {
+        return pts.to_vec();
+    }
+    let key = |p: &Point3<f64>| {
+        (
+            (p.x / radius).floor() as i64,
+            (p.y / radius).floor() as i64,
+            (p.z / radius).floor() as i64,
+        )
+    };
+    let mut grid: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
+    for (i, p) in pts.iter().enumerate() {
+        grid.entry(key(p)).or_default().push(i);
+    }
+    let mut label = vec![usize::MAX; pts.len()];
+    let mut best = (0usize, 0usize);
+    let mut next = 0;
+    for s in 0..pts.len() {
+        if label[s] != usize::MAX {
+            continue;
+        }
+        let mut stack = vec![s];
+        label[s] = next;
+        let mut size = 0;
+        while let Some(i) = stack.pop() {
+            size += 1;
+            let (kx, ky, kz) = key(&pts[i]);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        if let Some(cell) = grid.get(&(kx + dx, ky + dy, kz + dz)) {
+                            for &j in cell {
+                                if label[j] == usize::MAX && (pts[j] - pts[i]).norm() <= radius {
+                                    label[j] = next;
+                                    stack.push(j);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if size > best.1 {
+            best = (next, size);
+        }
+        next += 1;
+    }
+    pts.iter()
+        .zip(&label)
+        .filter(|(_, l)| **l == best.0)
+        .map(|(p, _)| *p)
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn largest_cluster_keeps_the_car_not_the_pole() {
+        let mut pts: Vec<Point3<f64>> = (0..50)
+            .map(|i| Point3::new(10.0 + (i % 10) as f64 * 0.2, (i / 10) as f64 * 0.2, -1.0))
+            .collect();
+        pts.extend((0..5).map(|i| Point3::new(14.0, 3.0, -1.5 + i as f64 * 0.3)));
+        let c = largest_cluster(&pts, 0.6);
+        assert_eq!(c.len(), 50);
+    }
+}

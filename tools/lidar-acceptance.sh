@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Lidar acceptance on demo sequences of seeds no test uses: AP BEV@0.5 and AP 3D@0.5
+# (Moderate, R40) for --mode none, chamfer and temporal, with the paper's symmetric Chamfer
+# term and the visibility-aware variant, plus the motion table.
+# Usage: tools/lidar-acceptance.sh [WORKDIR] [SEEDS...]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+W=${1:-/tmp/ttl-lidar-acceptance}; shift || true
+SEEDS=${*:-11 12 13 14 15}
+cargo build --release --quiet
+T=target/release/ttl
+mkdir -p "$W"
+for seed in $SEEDS; do
+  D=$W/seed$seed
+  [ -d "$D/training" ] || $T demo "$D" --seed "$seed" > /dev/null
+  for variant in symmetric visible; do
+    echo "{\"chamfer_variant\":\"$variant\"}" > "$W/$variant.json"
+    line="seed $seed $variant:"
+    for mode in none chamfer temporal; do
+      out=$D/$variant-$mode
+      $T refine "$D" --detections "$D/training/detections" --mode $mode --config "$W/$variant.json" --out "$out" > /dev/null
+      ap=$($T eval --gt "$D" --det "$out/label_02" | awk '/AP_R40@0.70, 0.50, 0.50/ {f=1; next} f && /^bev/ {split($3,a,","); b=a[1]} f && /^3d/ {split($3,c,","); d=c[1]; f=0} END {printf "%s/%s", b, d}')
+      line="$line $mode $ap"
+    done
+    motion=$($T eval --gt "$D" --det "$out/label_02" --motion "$out" | awk '/^(static|moving)/ {printf "%s %s%% (%s) ", $1, $3, $2}')
+    echo "$line | $motion"
+  done
+done
