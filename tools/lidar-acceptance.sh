@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Lidar acceptance on demo sequences of seeds no test uses: AP BEV@0.5 and AP 3D@0.5
 # (Moderate, R40) for --mode none, chamfer and temporal, with the paper's symmetric Chamfer
-# term and the visibility-aware variant, plus the motion table.
+# term, the visibility-aware variant, and that variant with the lidar pre-pass, plus the
+# motion table of the temporal run.
 # Usage: tools/lidar-acceptance.sh [WORKDIR] [SEEDS...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,8 +14,10 @@ mkdir -p "$W"
 for seed in $SEEDS; do
   D=$W/seed$seed
   [ -d "$D/training" ] || $T demo "$D" --seed "$seed" > /dev/null
-  for variant in symmetric visible; do
-    echo "{\"chamfer_variant\":\"$variant\"}" > "$W/$variant.json"
+  echo '{"chamfer_variant":"symmetric"}' > "$W/symmetric.json"
+  echo '{"chamfer_variant":"visible"}' > "$W/visible.json"
+  echo '{"chamfer_variant":"visible","lidar_prepass":true}' > "$W/visible-prepass.json"
+  for variant in symmetric visible visible-prepass; do
     line="seed $seed $variant:"
     for mode in none chamfer temporal; do
       out=$D/$variant-$mode

@@ -154,6 +154,11 @@ pub struct RefineConfig {
     pub smooth_size: bool,
     /// Use the lidar where the dataset has scans (the Chamfer term).
     pub use_lidar: bool,
+    /// Temporal mode with lidar: fit each detection by the Chamfer term first, then track,
+    /// classify and build the temporal targets on those poses. Off by default (the
+    /// paper's single optimisation); with the `visible` variant it lifts AP a lot on the
+    /// demo sequences (README).
+    pub lidar_prepass: bool,
     /// Fewer lidar points than this: no Chamfer term for the observation (flagged).
     pub chamfer_min_points: usize,
     /// Which Chamfer term (the paper's symmetric one by default).
@@ -191,6 +196,7 @@ impl Default for RefineConfig {
             smooth_size: true,
             track_score: false,
             use_lidar: true,
+            lidar_prepass: false,
             chamfer_min_points: 10,
             chamfer_variant: super::chamfer::ChamferVariant::Symmetric,
             tracker: TrackerConfig::default(),

@@ -153,8 +153,15 @@ fn rigid_inverse(t: &Matrix4<f64>) -> Matrix4<f64> {
 }
 
 /// Refines one sequence.
-pub fn refine_sequence(input: &SequenceInput, cfg: &RefineConfig) -> Result<RefinedSequence> {
+pub fn refine_sequence(original: &SequenceInput, cfg: &RefineConfig) -> Result<RefinedSequence> {
     cfg.validate().map_err(Error::Usage)?;
+    let prepared;
+    let input = if cfg.mode == Mode::Temporal && cfg.lidar_prepass {
+        prepared = lidar_prepass(original, cfg);
+        &prepared
+    } else {
+        original
+    };
     let poses = &input.poses.t_cam0_cami;
     let mut world = Vec::new();
     let mut world_idx = Vec::new();
@@ -191,7 +198,7 @@ pub fn refine_sequence(input: &SequenceInput, cfg: &RefineConfig) -> Result<Refi
     }
     let results: Vec<(TrackReport, Vec<Label>)> = tracks
         .par_iter()
-        .map(|t| refine_track(t, &world, &world_idx, input, cfg))
+        .map(|t| refine_track(t, &world, &world_idx, input, &original.detections, cfg))
         .collect();
     let mut labels: Vec<Label> = Vec::new();
     let mut reports = Vec::new();
@@ -240,6 +247,7 @@ fn refine_track(
     world: &[WorldDet],
     world_idx: &[usize],
     input: &SequenceInput,
+    originals: &[Label],
     cfg: &RefineConfig,
 ) -> (TrackReport, Vec<Label>) {
     let poses = &input.poses.t_cam0_cami;
@@ -395,7 +403,11 @@ fn refine_track(
         observations.push(ObservationReport {
             frame: FrameIdx(d.frame),
             detection: Some(world_idx[t.dets[k]]),
-            initial: Some(det.box3d),
+            initial: Some(
+                originals
+                    .get(world_idx[t.dets[k]])
+                    .map_or(det.box3d, |o| o.box3d),
+            ),
             refined,
             score: det.score.unwrap_or(0.0),
             propagated: false,
@@ -570,4 +582,35 @@ fn chamfer_refine(
     let (p, _) = prob.refine_gn(start, cfg.steps as usize);
     let after = prob.linearise(&p).chamfer;
     (velo_to_box(&p, init.dims, calib), before, after)
+}
+
+/// The lidar pre-pass: each Car detection with enough points is first fitted alone by the
+/// Chamfer term (its own shape code, or the mean shape scaled to its box), so that the
+/// tracker, the motion rule and the temporal targets see lidar-accurate positions (the
+/// paper's rule gets its chance again); the combined loss then starts from these poses.
+fn lidar_prepass(input: &SequenceInput, cfg: &RefineConfig) -> SequenceInput {
+    let mut out = input.clone();
+    let (Some(calib), Some(space)) = (input.calib.as_ref(), input.shape_space.as_ref()) else {
+        return out;
+    };
+    let refined: Vec<Option<Box3d>> = input
+        .detections
+        .par_iter()
+        .enumerate()
+        .map(|(i, d)| {
+            let (pts, _) = input.lidar.get(i)?.as_ref()?;
+            if d.class != ObjectClass::Car || pts.len() < cfg.chamfer_min_points {
+                return None;
+            }
+            let model = track_model(space, &[d], &d.box3d.dims, i as u32)?;
+            Some(chamfer_refine(&model, pts, calib, &d.box3d, None, cfg).0)
+        })
+        .collect();
+    for (d, r) in out.detections.iter_mut().zip(refined) {
+        if let Some(b) = r {
+            d.box3d = b;
+            d.alpha = wrap_angle(b.rotation_y - b.location.x.atan2(b.location.z));
+        }
+    }
+    out
 }
