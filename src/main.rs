@@ -464,6 +464,21 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         dir => PosesChoice::Dir(PathBuf::from(dir)),
     };
     let ds = Dataset::open(&a.root)?;
+    if ds.layout == time_to_label::kitti::Layout::Object {
+        let t0 = std::time::Instant::now();
+        let s =
+            time_to_label::pipeline::batch::refine_object_layout(&ds, &a.detections, &cfg, &a.out)?;
+        println!(
+            "{} samples, {} detections: {} refined by the Chamfer term, {} with too few points; {:.2} s → {}",
+            s.frames,
+            s.detections,
+            s.refined,
+            s.too_few_points,
+            t0.elapsed().as_secs_f64(),
+            a.out.join("label_2").display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
     let seqs = select_sequences(&ds, &a.seq)?;
     let t0 = std::time::Instant::now();
     let done = refine_dataset(&ds, &seqs, &a.detections, &poses, &cfg, &a.out, true)?;

@@ -182,3 +182,62 @@ fn refine_reports_on_a_demo_sequence() {
         assert!(o["loss_before"]["temporal"].is_f64() && o["loss_after"]["temporal"].is_f64());
     }
 }
+
+#[test]
+fn chamfer_on_single_object_frames() {
+    let Some(k) = common::kitti() else { return };
+    let root = k.join("object");
+    let t = tempfile::tempdir().unwrap();
+    let det = t.path().join("det");
+    std::fs::create_dir_all(&det).unwrap();
+    // The ground truth as detections, every Car moved 0.6 m right and 0.8 m further away.
+    let mut shifted = Vec::new();
+    for f in ["000000", "000001", "000002"] {
+        let mut labels = time_to_label::kitti::labels::read_label_2(
+            &root.join(format!("training/label_2/{f}.txt")),
+        )
+        .unwrap();
+        for l in &mut labels {
+            l.score = Some(0.9);
+            if l.class == time_to_label::kitti::ObjectClass::Car {
+                l.box3d.location.x += 0.6;
+                l.box3d.location.z += 0.8;
+                shifted.push((f, l.box3d));
+            }
+        }
+        time_to_label::kitti::labels::write_label_2(&det.join(format!("{f}.txt")), &labels)
+            .unwrap();
+    }
+    let ds = Dataset::open(&root).unwrap();
+    let cfg = RefineConfig {
+        mode: time_to_label::pipeline::Mode::Chamfer,
+        chamfer_variant: time_to_label::pipeline::chamfer::ChamferVariant::Visible,
+        ..RefineConfig::default()
+    };
+    let out = t.path().join("out");
+    let s = time_to_label::pipeline::batch::refine_object_layout(&ds, &det, &cfg, &out).unwrap();
+    assert_eq!((s.frames, s.refined), (3, 1), "{s:?}");
+    // The near car (34 m, 67 points) comes back towards the truth.
+    let gt = time_to_label::kitti::labels::read_label_2(&root.join("training/label_2/000002.txt"))
+        .unwrap();
+    let refined =
+        time_to_label::kitti::labels::read_label_2(&out.join("label_2/000002.txt")).unwrap();
+    let car = |v: &[time_to_label::kitti::Label]| {
+        v.iter()
+            .find(|l| l.class == time_to_label::kitti::ObjectClass::Car)
+            .unwrap()
+            .box3d
+    };
+    let (g, r) = (car(&gt), car(&refined));
+    let before = ((0.6f64).powi(2) + (0.8f64).powi(2)).sqrt();
+    let after =
+        ((g.location.x - r.location.x).powi(2) + (g.location.z - r.location.z).powi(2)).sqrt();
+    println!("object 000002: ground-plane error {before:.2} m → {after:.2} m");
+    assert!(after < 0.6 * before, "{after}");
+    // Fields that were not edited are written back as read.
+    let text = std::fs::read_to_string(out.join("label_2/000001.txt")).unwrap();
+    assert!(
+        text.contains("DontCare -1 -1 -10 503.89 169.71 590.61 190.13"),
+        "{text}"
+    );
+}

@@ -410,7 +410,9 @@ fn tracking_split(split: &str, dir: &Path, notes: &mut Vec<String>) -> Vec<Seque
                 labels: labels.is_file().then_some(LabelFiles::Sequence(labels)),
                 velodyne: FrameFiles::scan(dir.join("velodyne").join(&name), 6, "bin"),
                 images: FrameFiles::scan(dir.join("image_02").join(&name), 6, "png"),
-                masks: FrameFiles::scan(dir.join("masks").join(&name), 6, "png"),
+                masks: FrameFiles::scan(dir.join("masks").join(&name), 6, "png")
+                    .filter(|m| !m.present.is_empty())
+                    .or_else(|| FrameFiles::scan(dir.join("masks").join(&name), 6, "json")),
                 oxts: oxts.is_file().then_some(OxtsFiles::File(oxts)),
                 poses_files: pose_dirs
                     .iter()
@@ -662,7 +664,8 @@ impl Sequence {
         self.velodyne.as_ref()?.get(frame)
     }
 
-    /// The instance-mask file of `frame` (16-bit PNG, track id + 1 per pixel), if present.
+    /// The instance-mask file of `frame` (16-bit PNG with an id per pixel, or COCO RLE
+    /// JSON), if present.
     pub fn mask_file(&self, frame: FrameIdx) -> Option<PathBuf> {
         self.masks.as_ref()?.get(frame)
     }

@@ -262,3 +262,104 @@ pub fn refine_dataset(
     bar.finish_and_clear();
     results.into_iter().collect()
 }
+
+/// What one object-layout run did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ObjectSummary {
+    /// Samples written.
+    pub frames: usize,
+    /// Detections read.
+    pub detections: usize,
+    /// Detections refined by the Chamfer term.
+    pub refined: usize,
+    /// Detections with too few points (written unchanged).
+    pub too_few_points: usize,
+}
+
+/// Single frames on the object layout: every `label_2`-format detection file
+/// `detections/NNNNNN.txt` of a sample is refined by the Chamfer term alone (there are no
+/// tracks) and written to `out/label_2/NNNNNN.txt`; other fields stay as read.
+pub fn refine_object_layout(
+    ds: &Dataset,
+    detections: &Path,
+    cfg: &RefineConfig,
+    out: &Path,
+) -> Result<ObjectSummary> {
+    use super::points::{Mask, fit_ground, select};
+    let space = std::sync::Arc::new(crate::shape::ShapeSpace::builtin()?);
+    let seq = ds
+        .sequences
+        .first()
+        .ok_or_else(|| Error::dataset(&ds.root, "no samples"))?;
+    let frames = seq.frames()?;
+    let results: Vec<Result<Option<ObjectSummary>>> = frames
+        .par_iter()
+        .map(|&f| {
+            let dp = detections.join(format!("{:06}.txt", f.0));
+            if !dp.is_file() {
+                return Ok(None);
+            }
+            let mut dets = crate::kitti::labels::read_label_2(&dp)?;
+            let mut s = ObjectSummary {
+                frames: 1,
+                detections: dets.len(),
+                ..ObjectSummary::default()
+            };
+            let frame = seq.frame(f);
+            if cfg.mode != super::config::Mode::None
+                && let (Ok(calib), Some(points)) = (frame.calib(), frame.points()?)
+            {
+                let mask = match seq.mask_file(f) {
+                    Some(p) => Some(Mask::read(&p)?),
+                    None => None,
+                };
+                let ground = if mask.is_none() {
+                    fit_ground(&points, u64::from(f.0))
+                } else {
+                    None
+                };
+                for (i, d) in dets.iter_mut().enumerate() {
+                    if d.class != crate::kitti::ObjectClass::Car {
+                        continue;
+                    }
+                    let (pts, _) = select(
+                        &points,
+                        &calib,
+                        &d.bbox,
+                        d.box3d.location.z,
+                        mask.as_ref(),
+                        ground.as_ref(),
+                    );
+                    if pts.len() < cfg.chamfer_min_points {
+                        s.too_few_points += 1;
+                        continue;
+                    }
+                    if let Some(b) =
+                        super::refine::chamfer_single(&space, d, &pts, &calib, cfg, i as u32)
+                    {
+                        d.box3d = b;
+                        d.alpha = crate::geometry::wrap_angle(
+                            b.rotation_y - b.location.x.atan2(b.location.z),
+                        );
+                        s.refined += 1;
+                    }
+                }
+            }
+            write_atomic(
+                &out.join("label_2").join(format!("{:06}.txt", f.0)),
+                format_labels(&dets, LabelFormat::Object).as_bytes(),
+            )?;
+            Ok(Some(s))
+        })
+        .collect();
+    let mut total = ObjectSummary::default();
+    for r in results {
+        if let Some(s) = r? {
+            total.frames += s.frames;
+            total.detections += s.detections;
+            total.refined += s.refined;
+            total.too_few_points += s.too_few_points;
+        }
+    }
+    Ok(total)
+}

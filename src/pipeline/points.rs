@@ -26,6 +26,7 @@ pub enum PointPath {
 }
 
 /// An instance mask.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Mask {
     /// Width.
     pub width: u32,
@@ -36,8 +37,11 @@ pub struct Mask {
 }
 
 impl Mask {
-    /// Reads a 16-bit (or 8-bit) grayscale PNG mask.
+    /// Reads a mask file: a COCO RLE JSON (`.json`) or a 16-bit (or 8-bit) grayscale PNG.
     pub fn read(path: &std::path::Path) -> crate::Result<Self> {
+        if path.extension().is_some_and(|e| e == "json") {
+            return Self::read_coco(path);
+        }
         let img = image::open(path).map_err(|e| crate::Error::Image {
             path: path.to_path_buf(),
             what: e.to_string(),
@@ -47,6 +51,93 @@ impl Mask {
             width: l.width(),
             height: l.height(),
             ids: l.into_raw(),
+        })
+    }
+
+    /// Reads COCO RLE instance masks as Mask R-CNN tools write them: a JSON list of
+    /// `{"size": [h, w], "counts": "<compressed RLE>" | [run lengths], …}` (or
+    /// `{"segmentation": {…}}` per entry). Instance k of the list (0-based) gets id k + 1;
+    /// where instances overlap the later one wins.
+    pub fn read_coco(path: &std::path::Path) -> crate::Result<Self> {
+        let bad = |what: String| crate::Error::dataset(path, what);
+        let text = crate::fsutil::read_text(path)?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| crate::Error::Json {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        let list = v
+            .as_array()
+            .ok_or_else(|| bad("expected a JSON list of RLE masks".into()))?;
+        let mut size: Option<(usize, usize)> = None;
+        let mut ids: Vec<u16> = Vec::new();
+        for (k, entry) in list.iter().enumerate() {
+            let rle = entry.get("segmentation").unwrap_or(entry);
+            let sz = rle
+                .get("size")
+                .and_then(|s| s.as_array())
+                .ok_or_else(|| bad(format!("mask {k}: no \"size\": [h, w]")))?;
+            let (h, w) = match (
+                sz.first().and_then(serde_json::Value::as_u64),
+                sz.get(1).and_then(serde_json::Value::as_u64),
+            ) {
+                (Some(h), Some(w)) if h > 0 && w > 0 && h * w <= 50_000_000 => {
+                    (h as usize, w as usize)
+                }
+                _ => return Err(bad(format!("mask {k}: size must be two positive integers"))),
+            };
+            match size {
+                None => {
+                    size = Some((h, w));
+                    ids = vec![0; h * w];
+                }
+                Some(s) if s != (h, w) => {
+                    return Err(bad(format!(
+                        "mask {k}: size {h}×{w} differs from the first mask's {}×{}",
+                        s.0, s.1
+                    )));
+                }
+                _ => {}
+            }
+            let counts: Vec<u64> = match rle.get("counts") {
+                Some(serde_json::Value::String(s)) => decode_rle_string(s)
+                    .ok_or_else(|| bad(format!("mask {k}: malformed compressed RLE")))?,
+                Some(serde_json::Value::Array(a)) => a
+                    .iter()
+                    .map(|x| {
+                        x.as_u64().ok_or_else(|| {
+                            bad(format!(
+                                "mask {k}: run lengths must be non-negative integers"
+                            ))
+                        })
+                    })
+                    .collect::<crate::Result<_>>()?,
+                _ => return Err(bad(format!("mask {k}: no \"counts\""))),
+            };
+            let total: u64 = counts.iter().sum();
+            if total != (h * w) as u64 {
+                return Err(bad(format!(
+                    "mask {k}: run lengths cover {total} pixels, the image has {}",
+                    h * w
+                )));
+            }
+            let id = u16::try_from(k + 1).map_err(|_| bad("more than 65535 instances".into()))?;
+            let mut i = 0usize;
+            for (r, &c) in counts.iter().enumerate() {
+                let c = c as usize;
+                if r % 2 == 1 {
+                    // Column-major: pixel index i is (row i % h, column i / h).
+                    for j in i..i + c {
+                        ids[(j % h) * w + j / h] = id;
+                    }
+                }
+                i += c;
+            }
+        }
+        let (h, w) = size.unwrap_or((0, 0));
+        Ok(Self {
+            width: w as u32,
+            height: h as u32,
+            ids,
         })
     }
 
@@ -83,6 +174,34 @@ impl Mask {
             .max_by_key(|&(id, n)| (n, std::cmp::Reverse(id)))?;
         (n * 5 >= total).then_some(id)
     }
+}
+
+/// Decodes COCO's compressed RLE string (pycocotools' `rleFrString`).
+pub fn decode_rle_string(s: &str) -> Option<Vec<u64>> {
+    let b = s.as_bytes();
+    let mut counts: Vec<i64> = Vec::new();
+    let mut p = 0;
+    while p < b.len() {
+        let (mut x, mut k, mut more) = (0i64, 0u32, true);
+        while more {
+            let c = i64::from(*b.get(p)?) - 48;
+            if !(0..64).contains(&c) || k > 12 {
+                return None;
+            }
+            x |= (c & 0x1f) << (5 * k);
+            more = c & 0x20 != 0;
+            p += 1;
+            k += 1;
+            if !more && (c & 0x10) != 0 {
+                x |= -1i64 << (5 * k);
+            }
+        }
+        if counts.len() > 2 {
+            x += counts[counts.len() - 2];
+        }
+        counts.push(x);
+    }
+    counts.into_iter().map(|c| u64::try_from(c).ok()).collect()
 }
 
 /// A ground plane `n·p = d` in the velodyne frame (n up).
@@ -248,6 +367,27 @@ pub fn largest_cluster(pts: &[Point3<f64>], radius: f64) -> Vec<Point3<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn coco_rle_masks_decode() {
+        // Compressed RLE of a 4×3 mask (h = 4, w = 3) with the middle column set, as
+        // pycocotools encodes counts [4, 4, 4]: "444" (each < 16, no delta for the first 3).
+        assert_eq!(decode_rle_string("444"), Some(vec![4, 4, 4]));
+        let t = tempfile::tempdir().unwrap();
+        let p = t.path().join("m.json");
+        std::fs::write(&p, r#"[{"size": [4, 3], "counts": "444"}, {"segmentation": {"size": [4, 3], "counts": [11, 1]}}]"#).unwrap();
+        let m = Mask::read(&p).unwrap();
+        assert_eq!((m.width, m.height), (3, 4));
+        // Column 1 is instance 1; the last pixel (row 3, column 2) is instance 2.
+        assert_eq!(m.ids, vec![0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 1, 2]);
+        std::fs::write(&p, r#"[{"size": [4, 3], "counts": [5, 4]}]"#).unwrap();
+        assert!(
+            Mask::read(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("cover 9 pixels")
+        );
+    }
 
     #[test]
     fn largest_cluster_keeps_the_car_not_the_pole() {

@@ -614,3 +614,17 @@ fn lidar_prepass(input: &SequenceInput, cfg: &RefineConfig) -> SequenceInput {
     }
     out
 }
+
+/// One detection fitted alone by the Chamfer term (its shape code, or the mean shape
+/// scaled to its box): the box, or `None` when no model could be built.
+pub fn chamfer_single(
+    space: &crate::shape::ShapeSpace,
+    det: &Label,
+    pts: &[[f64; 3]],
+    calib: &crate::kitti::Calib,
+    cfg: &RefineConfig,
+    seed: u32,
+) -> Option<Box3d> {
+    let model = track_model(space, &[det], &det.box3d.dims, seed)?;
+    Some(chamfer_refine(&model, pts, calib, &det.box3d, None, cfg).0)
+}
