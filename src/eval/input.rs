@@ -87,6 +87,28 @@ fn det_boxes(path: &Path) -> Result<Vec<Label>> {
     }
 }
 
+/// The detections of a file, none for a missing one with `--missing-as-empty`, else an
+/// error naming it.
+fn detections_or_empty(
+    dp: &Path,
+    opts: &LoadOptions,
+    what: &str,
+    name: &str,
+) -> Result<Vec<Label>> {
+    if dp.is_file() {
+        det_boxes(dp)
+    } else if opts.missing_as_empty {
+        Ok(Vec::new())
+    } else {
+        Err(Error::dataset(
+            dp,
+            format!(
+                "ground-truth {what} {name} has no detection file (pass --missing-as-empty to count it as no detections)"
+            ),
+        ))
+    }
+}
+
 /// Options for loading.
 #[derive(Debug, Clone, Default)]
 pub struct LoadOptions {
@@ -105,18 +127,7 @@ pub fn load(gt: &Path, det: &Path, opts: &LoadOptions) -> Result<Vec<(FrameKey, 
                 let frame = FrameIdx(s.parse().unwrap_or(0));
                 let gp = g.join(format!("{s}.txt"));
                 let dp = det.join(format!("{s}.txt"));
-                let dt = if dp.is_file() {
-                    det_boxes(&dp)?
-                } else if opts.missing_as_empty {
-                    Vec::new()
-                } else {
-                    return Err(Error::dataset(
-                        &dp,
-                        format!(
-                            "ground-truth frame {s} has no detection file (pass --missing-as-empty to count it as no detections)"
-                        ),
-                    ));
-                };
+                let dt = detections_or_empty(&dp, opts, "frame", &s)?;
                 let gt = read_label_2(&gp)?;
                 out.push((
                     (String::new(), frame),
@@ -142,18 +153,7 @@ pub fn load(gt: &Path, det: &Path, opts: &LoadOptions) -> Result<Vec<(FrameKey, 
                 let gp = g.join(format!("{s}.txt"));
                 let dp = det_dir.join(format!("{s}.txt"));
                 let gt = read_label_02(&gp, None)?;
-                let dt = if dp.is_file() {
-                    det_boxes(&dp)?
-                } else if opts.missing_as_empty {
-                    Vec::new()
-                } else {
-                    return Err(Error::dataset(
-                        &dp,
-                        format!(
-                            "ground-truth sequence {s} has no detection file (pass --missing-as-empty to count it as no detections)"
-                        ),
-                    ));
-                };
+                let dt = detections_or_empty(&dp, opts, "sequence", &s)?;
                 out.extend(pool_sequence(&s, gt, dt));
             }
             for want in &opts.sequences {

@@ -94,20 +94,10 @@ pub fn ray_covariance(
     rr * s_ray * s_ray + (Matrix2::identity() - rr) * sigma_lat * sigma_lat
 }
 
-/// Robust constant-velocity fit `p(t) = p₀ + v (t − t̄)` by iteratively reweighted
-/// generalised least squares (Huber, k = 2.5) with ray-aligned covariances. Returns
-/// (v, covariance of v).
-pub fn fit_constant_velocity(
-    obs: &[GroundObs],
-    cfg: &RefineConfig,
-) -> Option<(Vector2<f64>, Matrix2<f64>)> {
-    if obs.len() < 3 {
-        return None;
-    }
-    let tbar = obs.iter().map(|o| o.t).sum::<f64>() / obs.len() as f64;
+/// The information matrices (inverse ray-aligned covariances) of the observations.
+fn information(obs: &[GroundObs], cfg: &RefineConfig) -> Vec<Matrix2<f64>> {
     let tc = &cfg.tracker;
-    let w_info: Vec<Matrix2<f64>> = obs
-        .iter()
+    obs.iter()
         .map(|o| {
             ray_covariance(
                 o.p,
@@ -119,7 +109,21 @@ pub fn fit_constant_velocity(
             .try_inverse()
             .unwrap_or_else(Matrix2::identity)
         })
-        .collect();
+        .collect()
+}
+
+/// Robust constant-velocity fit `p(t) = p₀ + v (t − t̄)` by iteratively reweighted
+/// generalised least squares (Huber, k = 2.5) with ray-aligned covariances. Returns
+/// (v, covariance of v).
+pub fn fit_constant_velocity(
+    obs: &[GroundObs],
+    cfg: &RefineConfig,
+) -> Option<(Vector2<f64>, Matrix2<f64>)> {
+    if obs.len() < 3 {
+        return None;
+    }
+    let tbar = obs.iter().map(|o| o.t).sum::<f64>() / obs.len() as f64;
+    let w_info = information(obs, cfg);
     let mut huber = vec![1.0; obs.len()];
     let mut theta = Vector4::zeros();
     let mut jinv = Matrix4::identity();
@@ -167,21 +171,7 @@ pub fn robust_mean(obs: &[GroundObs], cfg: &RefineConfig) -> Option<(Point2<f64>
     if obs.is_empty() {
         return None;
     }
-    let tc = &cfg.tracker;
-    let info: Vec<Matrix2<f64>> = obs
-        .iter()
-        .map(|o| {
-            ray_covariance(
-                o.p,
-                o.cam,
-                tc.sigma_ray_frac,
-                tc.sigma_ray_min,
-                tc.sigma_lateral,
-            )
-            .try_inverse()
-            .unwrap_or_else(Matrix2::identity)
-        })
-        .collect();
+    let info = information(obs, cfg);
     let mut w = vec![1.0; obs.len()];
     let mut mean = obs[0].p.coords;
     let mut cov = Matrix2::identity();

@@ -1071,7 +1071,14 @@ pub struct DemoSummary {
     pub mean_points: usize,
 }
 
-fn png_rgb(path: &FsPath, w: u32, h: u32, rgb: &[u8]) -> Result<()> {
+/// Writes pixel bytes as a PNG (fast compression), atomically.
+fn write_png(
+    path: &FsPath,
+    w: u32,
+    h: u32,
+    bytes: &[u8],
+    color: image::ExtendedColorType,
+) -> Result<()> {
     use image::ImageEncoder;
     let mut buf = Vec::new();
     image::codecs::png::PngEncoder::new_with_quality(
@@ -1079,7 +1086,7 @@ fn png_rgb(path: &FsPath, w: u32, h: u32, rgb: &[u8]) -> Result<()> {
         image::codecs::png::CompressionType::Fast,
         image::codecs::png::FilterType::Sub,
     )
-    .write_image(rgb, w, h, image::ExtendedColorType::Rgb8)
+    .write_image(bytes, w, h, color)
     .map_err(|e| Error::Image {
         path: path.to_path_buf(),
         what: e.to_string(),
@@ -1087,21 +1094,14 @@ fn png_rgb(path: &FsPath, w: u32, h: u32, rgb: &[u8]) -> Result<()> {
     write_atomic(path, &buf)
 }
 
+fn png_rgb(path: &FsPath, w: u32, h: u32, rgb: &[u8]) -> Result<()> {
+    write_png(path, w, h, rgb, image::ExtendedColorType::Rgb8)
+}
+
 fn png_u16(path: &FsPath, w: u32, h: u32, v: &[u16]) -> Result<()> {
-    use image::ImageEncoder;
+    // 16-bit samples in native byte order, as the encoder expects.
     let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_ne_bytes()).collect();
-    let mut buf = Vec::new();
-    image::codecs::png::PngEncoder::new_with_quality(
-        &mut buf,
-        image::codecs::png::CompressionType::Fast,
-        image::codecs::png::FilterType::Sub,
-    )
-    .write_image(&bytes, w, h, image::ExtendedColorType::L16)
-    .map_err(|e| Error::Image {
-        path: path.to_path_buf(),
-        what: e.to_string(),
-    })?;
-    write_atomic(path, &buf)
+    write_png(path, w, h, &bytes, image::ExtendedColorType::L16)
 }
 
 /// Generates and writes a sequence under `out/training/`.
