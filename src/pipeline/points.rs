@@ -150,6 +150,9 @@ impl Mask {
 
     /// The instance covering most of a box (at least 20 % of it), if any.
     pub fn instance_in(&self, b: &Rect) -> Option<u16> {
+        if self.ids.is_empty() || self.ids.len() != self.width as usize * self.height as usize {
+            return None;
+        }
         let mut count: HashMap<u16, usize> = HashMap::new();
         let (x0, x1) = (
             b.x1.max(0.0) as u32,
@@ -380,6 +383,10 @@ mod tests {
         assert_eq!((m.width, m.height), (3, 4));
         // Column 1 is instance 1; the last pixel (row 3, column 2) is instance 2.
         assert_eq!(m.ids, vec![0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 1, 2]);
+        // An empty list is an empty mask: no instance anywhere, no panic.
+        std::fs::write(&p, "[]").unwrap();
+        let empty = Mask::read(&p).unwrap();
+        assert_eq!(empty.instance_in(&Rect { x1: 0.0, y1: 0.0, x2: 10.0, y2: 10.0 }), None);
         std::fs::write(&p, r#"[{"size": [4, 3], "counts": [5, 4]}]"#).unwrap();
         assert!(
             Mask::read(&p)
