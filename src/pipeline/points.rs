@@ -386,7 +386,15 @@ mod tests {
         // An empty list is an empty mask: no instance anywhere, no panic.
         std::fs::write(&p, "[]").unwrap();
         let empty = Mask::read(&p).unwrap();
-        assert_eq!(empty.instance_in(&Rect { x1: 0.0, y1: 0.0, x2: 10.0, y2: 10.0 }), None);
+        assert_eq!(
+            empty.instance_in(&Rect {
+                x1: 0.0,
+                y1: 0.0,
+                x2: 10.0,
+                y2: 10.0
+            }),
+            None
+        );
         std::fs::write(&p, r#"[{"size": [4, 3], "counts": [5, 4]}]"#).unwrap();
         assert!(
             Mask::read(&p)
