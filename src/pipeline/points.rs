@@ -148,6 +148,38 @@ impl Mask {
         self.ids[v as usize * self.width as usize + u as usize]
     }
 
+    /// The instances covering at least `min_share` of a box, most covering first.
+    pub fn instances_in(&self, b: &Rect, min_share: f64) -> Vec<u16> {
+        if self.ids.is_empty() || self.ids.len() != self.width as usize * self.height as usize {
+            return Vec::new();
+        }
+        let mut count: HashMap<u16, usize> = HashMap::new();
+        let (x0, x1) = (
+            b.x1.max(0.0) as u32,
+            (b.x2.min(self.width as f64 - 1.0)).max(0.0) as u32,
+        );
+        let (y0, y1) = (
+            b.y1.max(0.0) as u32,
+            (b.y2.min(self.height as f64 - 1.0)).max(0.0) as u32,
+        );
+        let mut total = 0usize;
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                total += 1;
+                let id = self.ids[y as usize * self.width as usize + x as usize];
+                if id > 0 {
+                    *count.entry(id).or_default() += 1;
+                }
+            }
+        }
+        let mut v: Vec<(u16, usize)> = count
+            .into_iter()
+            .filter(|&(_, n)| n as f64 >= min_share * total as f64)
+            .collect();
+        v.sort_by_key(|&(id, n)| (std::cmp::Reverse(n), id));
+        v.into_iter().map(|x| x.0).collect()
+    }
+
     /// The instance covering most of a box (at least 20 % of it), if any.
     pub fn instance_in(&self, b: &Rect) -> Option<u16> {
         if self.ids.is_empty() || self.ids.len() != self.width as usize * self.height as usize {
@@ -272,9 +304,9 @@ pub fn select(
     mask: Option<&Mask>,
     ground: Option<&Plane>,
 ) -> (Vec<[f64; 3]>, PointPath) {
-    let instance = mask.and_then(|m| m.instance_in(bbox));
     let gate = 2.0 + 0.1 * depth;
-    let mut out: Vec<Point3<f64>> = Vec::new();
+    // Candidate points: in front, projecting into the box, within the depth gate.
+    let mut cand: Vec<(Point3<f64>, f64, (f64, f64))> = Vec::new();
     for p in points {
         let pv = Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
         if pv.x < 0.5 {
@@ -284,31 +316,50 @@ pub fn select(
         let Some(px) = calib.project_cam(&pc) else {
             continue;
         };
-        match (mask, instance) {
-            (Some(m), Some(id)) => {
-                if m.at(px.x, px.y) == id && (pc.z - depth).abs() < gate {
-                    out.push(pv);
-                }
-            }
-            _ => {
-                let inside =
-                    px.x >= bbox.x1 && px.x <= bbox.x2 && px.y >= bbox.y1 && px.y <= bbox.y2;
-                let above = ground.is_none_or(|g| g.height(&pv) > 0.15);
-                if inside && above && (pc.z - depth).abs() < gate {
-                    out.push(pv);
-                }
-            }
+        let inside = px.x >= bbox.x1 && px.x <= bbox.x2 && px.y >= bbox.y1 && px.y <= bbox.y2;
+        if inside && (pc.z - depth).abs() < gate {
+            cand.push((pv, pc.z, (px.x, px.y)));
         }
     }
-    let path = if instance.is_some() {
-        PointPath::Mask
-    } else {
-        PointPath::Frustum
-    };
-    if path == PointPath::Frustum {
-        out = largest_cluster(&out, 0.6);
+    if let Some(m) = mask {
+        // Of the instances covering at least 10 % of the box, the one whose points lie
+        // nearest the detection's depth (an occluding or occluded neighbour covers the box
+        // too, at another depth).
+        let ids = m.instances_in(bbox, 0.1);
+        let mut best: Option<(f64, Vec<Point3<f64>>)> = None;
+        for &id in &ids {
+            let on: Vec<&(Point3<f64>, f64, (f64, f64))> =
+                cand.iter().filter(|c| m.at(c.2.0, c.2.1) == id).collect();
+            if on.is_empty() {
+                continue;
+            }
+            let mut z: Vec<f64> = on.iter().map(|c| c.1).collect();
+            z.sort_by(f64::total_cmp);
+            let dz = (z[z.len() / 2] - depth).abs();
+            if best.as_ref().is_none_or(|b| dz < b.0) {
+                best = Some((dz, on.iter().map(|c| c.0).collect()));
+            }
+        }
+        if let Some((_, pts)) = best {
+            return (
+                pts.iter().map(|p| [p.x, p.y, p.z]).collect(),
+                PointPath::Mask,
+            );
+        }
+        if !ids.is_empty() {
+            return (Vec::new(), PointPath::Mask);
+        }
     }
-    (out.iter().map(|p| [p.x, p.y, p.z]).collect(), path)
+    let above: Vec<Point3<f64>> = cand
+        .iter()
+        .filter(|c| ground.is_none_or(|g| g.height(&c.0) > 0.15))
+        .map(|c| c.0)
+        .collect();
+    let out = largest_cluster(&above, 0.6);
+    (
+        out.iter().map(|p| [p.x, p.y, p.z]).collect(),
+        PointPath::Frustum,
+    )
 }
 
 /// The largest Euclidean cluster (points linked within `radius`), by a grid hash.
