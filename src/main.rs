@@ -180,7 +180,8 @@ struct EvalArgs {
 /// Options of `ttl refine`.
 #[derive(clap::Args)]
 struct RefineArgs {
-    /// The dataset root (tracking layout).
+    /// The dataset root: tracking layout (sequences), or object layout (single frames,
+    /// Chamfer only; detections are label_2 files NNNNNN.txt, output OUT/label_2/).
     root: PathBuf,
     /// Sequences: SSSS, a comma-separated list, or all.
     #[arg(long, default_value = "all")]
