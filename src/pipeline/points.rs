@@ -182,32 +182,7 @@ impl Mask {
 
     /// The instance covering most of a box (at least 20 % of it), if any.
     pub fn instance_in(&self, b: &Rect) -> Option<u16> {
-        if self.ids.is_empty() || self.ids.len() != self.width as usize * self.height as usize {
-            return None;
-        }
-        let mut count: HashMap<u16, usize> = HashMap::new();
-        let (x0, x1) = (
-            b.x1.max(0.0) as u32,
-            (b.x2.min(self.width as f64 - 1.0)).max(0.0) as u32,
-        );
-        let (y0, y1) = (
-            b.y1.max(0.0) as u32,
-            (b.y2.min(self.height as f64 - 1.0)).max(0.0) as u32,
-        );
-        let mut total = 0usize;
-        for y in y0..=y1 {
-            for x in x0..=x1 {
-                total += 1;
-                let id = self.ids[y as usize * self.width as usize + x as usize];
-                if id > 0 {
-                    *count.entry(id).or_default() += 1;
-                }
-            }
-        }
-        let (id, n) = count
-            .into_iter()
-            .max_by_key(|&(id, n)| (n, std::cmp::Reverse(id)))?;
-        (n * 5 >= total).then_some(id)
+        self.instances_in(b, 0.2).first().copied()
     }
 }
 
