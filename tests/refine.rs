@@ -48,7 +48,7 @@ fn temporal_refinement_on_real_tracks_default_noise() {
         "default noise: AP BEV@0.5 Moderate R40 {noisy:.2} → {refined:.2}; {}",
         table.format().replace('\n', " | ")
     );
-    // Measured: 28.20 → 33.20, static 97.18 % of 7628, moving 95.06 % of 6177.
+    // Measured: 28.20 → 33.20, static 97.15 % of 7535, moving 95.40 % of 6146.
     assert!(refined - noisy >= 4.5, "{noisy} → {refined}");
     assert!(
         table.static_.boxes >= 1000 && table.moving.boxes >= 1000,

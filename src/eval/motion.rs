@@ -83,21 +83,14 @@ pub fn gt_states(
     poses: &EgoPoses,
     class: &ObjectClass,
 ) -> BTreeMap<TrackId, MotionState> {
-    let mut world: BTreeMap<TrackId, Vec<Point3<f64>>> = BTreeMap::new();
-    for l in gt {
-        let (Some(t), Some(f)) = (l.track_id, l.frame) else {
-            continue;
-        };
-        if &l.class != class {
-            continue;
-        }
-        if let Some(p) = poses.to_world(f.0 as usize, &box_centre(&l.box3d)) {
-            world.entry(t).or_default().push(p);
-        }
-    }
-    world
+    gt_world(gt, poses, class)
         .into_iter()
-        .map(|(t, ps)| (t, gt_track_state(&ps)))
+        .map(|(t, v)| {
+            (
+                t,
+                gt_track_state(&v.iter().map(|x| x.1).collect::<Vec<_>>()),
+            )
+        })
         .collect()
 }
 
@@ -245,7 +238,8 @@ fn gt_world(
 }
 
 /// Builds the motion table for one sequence's report against its ground truth, judging
-/// ground-truth states over `scope`.
+/// ground-truth states over `scope`. Boxes are matched per frame, one to one
+/// ([`match_boxes`]), all of the frame's refined boxes against its ground truth.
 pub fn motion_table_add_scoped(
     table: &mut MotionTable,
     report: &MotionReport,
@@ -254,99 +248,62 @@ pub fn motion_table_add_scoped(
     class: &ObjectClass,
     scope: GtScope,
 ) {
-    if scope == GtScope::Track {
-        motion_table_add(table, report, gt, poses, class);
-        return;
-    }
     let world = gt_world(gt, poses, class);
-    for v in world.values() {
-        let s = gt_track_state(&v.iter().map(|x| x.1).collect::<Vec<_>>());
+    let whole: BTreeMap<TrackId, MotionState> = world
+        .iter()
+        .map(|(t, v)| {
+            (
+                *t,
+                gt_track_state(&v.iter().map(|x| x.1).collect::<Vec<_>>()),
+            )
+        })
+        .collect();
+    for s in whole.values() {
         table.gt_tracks[match s {
             MotionState::Static => 0,
             MotionState::Moving => 1,
             MotionState::Undecided => 2,
         }] += 1;
     }
+    // The frames each predicted track spans.
+    let spans: BTreeMap<u32, (FrameIdx, FrameIdx)> = report
+        .tracks
+        .iter()
+        .filter_map(|t| {
+            let f0 = t.observations.iter().map(|o| o.frame).min()?;
+            let f1 = t.observations.iter().map(|o| o.frame).max()?;
+            Some((t.id, (f0, f1)))
+        })
+        .collect();
     let mut cache: BTreeMap<(u32, TrackId), MotionState> = BTreeMap::new();
-    for t in &report.tracks {
-        let (Some(f0), Some(f1)) = (
-            t.observations.iter().map(|o| o.frame).min(),
-            t.observations.iter().map(|o| o.frame).max(),
-        ) else {
-            continue;
-        };
-        for o in &t.observations {
-            let g: Vec<&Label> = gt
-                .iter()
-                .filter(|l| l.frame == Some(o.frame) && &l.class == class)
-                .collect();
-            let gb: Vec<Box3d> = g.iter().map(|l| l.box3d).collect();
-            let m = match_boxes(&[o.refined], &gb)[0];
-            let row = match t.state {
-                MotionState::Static => &mut table.static_,
-                MotionState::Moving => &mut table.moving,
-                MotionState::Undecided => {
-                    table.undecided += 1;
-                    continue;
-                }
-            };
-            let truth = m.and_then(|j| g[j].track_id).map(|gid| {
-                *cache.entry((t.id, gid)).or_insert_with(|| {
-                    let pts: Vec<Point3<f64>> = world
-                        .get(&gid)
-                        .map(|v| {
-                            v.iter()
-                                .filter(|(f, _)| *f >= f0 && *f <= f1)
-                                .map(|x| x.1)
-                                .collect()
-                        })
-                        .unwrap_or_default();
-                    gt_track_state(&pts)
-                })
-            });
-            match truth {
-                Some(MotionState::Undecided) | None => row.unmatched += 1,
-                Some(s) => {
-                    row.boxes += 1;
-                    if s == t.state {
-                        row.correct += 1;
-                    }
-                }
-            }
+    let mut truth_of = |track: u32, gid: TrackId| -> MotionState {
+        match scope {
+            GtScope::Track => whole.get(&gid).copied().unwrap_or(MotionState::Undecided),
+            GtScope::Interval => *cache.entry((track, gid)).or_insert_with(|| {
+                let (f0, f1) = spans
+                    .get(&track)
+                    .copied()
+                    .unwrap_or((FrameIdx(0), FrameIdx(u32::MAX)));
+                let pts: Vec<Point3<f64>> = world
+                    .get(&gid)
+                    .map(|v| {
+                        v.iter()
+                            .filter(|(f, _)| *f >= f0 && *f <= f1)
+                            .map(|x| x.1)
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                gt_track_state(&pts)
+            }),
         }
-    }
-    for row in [&mut table.static_, &mut table.moving] {
-        row.precision = if row.boxes > 0 {
-            100.0 * row.correct as f64 / row.boxes as f64
-        } else {
-            0.0
-        };
-    }
-}
-
-/// Builds the motion table for one sequence's report against its ground truth.
-pub fn motion_table_add(
-    table: &mut MotionTable,
-    report: &MotionReport,
-    gt: &[Label],
-    poses: &EgoPoses,
-    class: &ObjectClass,
-) {
-    let states = gt_states(gt, poses, class);
-    for s in states.values() {
-        table.gt_tracks[match s {
-            MotionState::Static => 0,
-            MotionState::Moving => 1,
-            MotionState::Undecided => 2,
-        }] += 1;
-    }
-    let mut by_frame: BTreeMap<FrameIdx, Vec<(MotionState, Box3d)>> = BTreeMap::new();
+    };
+    let mut by_frame: BTreeMap<FrameIdx, Vec<(u32, MotionState, Box3d)>> = BTreeMap::new();
     for t in &report.tracks {
         for o in &t.observations {
             by_frame
                 .entry(o.frame)
                 .or_default()
-                .push((t.state, o.refined));
+                .push((t.id, t.state, o.refined));
         }
     }
     for (frame, boxes) in by_frame {
@@ -355,9 +312,9 @@ pub fn motion_table_add(
             .filter(|l| l.frame == Some(frame) && &l.class == class)
             .collect();
         let gb: Vec<Box3d> = g.iter().map(|l| l.box3d).collect();
-        let pb: Vec<Box3d> = boxes.iter().map(|b| b.1).collect();
+        let pb: Vec<Box3d> = boxes.iter().map(|b| b.2).collect();
         for (k, m) in match_boxes(&pb, &gb).into_iter().enumerate() {
-            let pred = boxes[k].0;
+            let (track, pred, _) = boxes[k];
             let row = match pred {
                 MotionState::Static => &mut table.static_,
                 MotionState::Moving => &mut table.moving,
@@ -366,10 +323,10 @@ pub fn motion_table_add(
                     continue;
                 }
             };
-            let truth = m
+            match m
                 .and_then(|j| g[j].track_id)
-                .and_then(|t| states.get(&t).copied());
-            match truth {
+                .map(|gid| truth_of(track, gid))
+            {
                 Some(MotionState::Undecided) | None => row.unmatched += 1,
                 Some(s) => {
                     row.boxes += 1;
@@ -387,6 +344,18 @@ pub fn motion_table_add(
             0.0
         };
     }
+}
+
+/// Builds the motion table for one sequence's report, judging each ground-truth track
+/// over its whole length.
+pub fn motion_table_add(
+    table: &mut MotionTable,
+    report: &MotionReport,
+    gt: &[Label],
+    poses: &EgoPoses,
+    class: &ObjectClass,
+) {
+    motion_table_add_scoped(table, report, gt, poses, class, GtScope::Track);
 }
 
 impl MotionTable {
