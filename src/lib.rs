@@ -1,6 +1,7 @@
 //! time-to-label: make and curate 3D pseudo-labels for cars in driving sequences, refined
 //! with lidar and temporal consistency (Time-to-Label, see `ARCHITECTURE.md`).
 
+pub mod app;
 pub mod bench;
 pub mod ego;
 pub mod error;
@@ -10,6 +11,7 @@ pub mod geometry;
 pub mod info;
 pub mod kitti;
 pub mod pipeline;
+pub mod review;
 pub mod scene;
 pub mod shape;
 

@@ -11,8 +11,9 @@ use time_to_label::{Error, Result, fsutil, info};
 #[derive(Parser)]
 #[command(name = "ttl", version, about, long_about = None)]
 struct Cli {
+    /// Without a command, the review app opens on the built-in demo sequence.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
@@ -109,6 +110,106 @@ enum Command {
     /// The PCA car shape space: build it from the built-in car models, or describe one.
     #[command(subcommand)]
     ShapeSpace(ShapeCommand),
+    /// Open the review app on a sequence (the built-in demo sequence without ROOT).
+    Review(ViewArgs),
+    /// Draw the whole app offscreen into a PNG (scripted screenshots).
+    Render {
+        #[command(flatten)]
+        view: ViewArgs,
+        /// The PNG to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Size in points, WxH.
+        #[arg(long, default_value = "1600x1000")]
+        size: String,
+        /// Give up after this many seconds (the refinement runs first when there is no
+        /// session yet).
+        #[arg(long, default_value_t = 600)]
+        timeout: u64,
+    },
+    /// List the saved review sessions: path, dataset, sequence, tracks decided of total,
+    /// last change.
+    Sessions {
+        /// The sessions folder (default: $TTL_SESSIONS_DIR, else the user's data folder).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+    },
+    /// Export a review session's accepted tracks: OUT/label_02/SSSS.txt,
+    /// OUT/label_2/NNNNNN.txt and OUT/manifest.json (atomically).
+    Export {
+        /// The session file (see `ttl sessions`).
+        session: PathBuf,
+        /// The export folder (refused inside a dataset or over ground truth).
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace an existing export.
+        #[arg(long)]
+        force: bool,
+        /// The self-training iteration, written to the manifest.
+        #[arg(long, default_value_t = 1)]
+        iteration: u32,
+    },
+    /// Apply review actions to a session from the command line, saving after each as the
+    /// app's autosave does: accept:ID, reject:ID, static:ID, moving:ID, undecided:ID,
+    /// reject-box:ID:FRAME, restore-box:ID:FRAME, undo, redo. State changes are recorded;
+    /// re-refine in the app or with `ttl review`.
+    Decide {
+        /// The session file.
+        session: PathBuf,
+        /// The actions, in order.
+        #[arg(required = true)]
+        actions: Vec<String>,
+        /// Apply the list this many times (a stress loop for crash tests).
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
+    },
+    /// Measure the app's data path on a sequence: start-up (open + session), per-frame
+    /// load and draw-data preparation, peak memory.
+    BenchApp {
+        #[command(flatten)]
+        view: ViewArgs,
+        /// Frames to step through (all when not given).
+        #[arg(long)]
+        frames: Option<u32>,
+        /// Also write the figures as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+#[derive(clap::Args, Clone)]
+struct ViewArgs {
+    /// The dataset root (the built-in demo sequence when left out).
+    root: Option<PathBuf>,
+    /// The sequence (the first when left out).
+    #[arg(long)]
+    seq: Option<String>,
+    /// Detections: a file, or a folder of SSSS.txt (default: SPLIT/detections/).
+    #[arg(long)]
+    detections: Option<PathBuf>,
+    /// Show a `ttl refine --out` folder instead of refining on open.
+    #[arg(long)]
+    refined: Option<PathBuf>,
+    /// Start on this frame.
+    #[arg(long)]
+    frame: Option<u32>,
+    /// Select this track.
+    #[arg(long)]
+    select: Option<u32>,
+}
+
+impl ViewArgs {
+    fn launch(&self) -> time_to_label::app::LaunchOptions {
+        time_to_label::app::LaunchOptions {
+            root: self.root.clone(),
+            sequence: self.seq.clone(),
+            detections: self.detections.clone(),
+            refined: self.refined.clone(),
+            frame: self.frame,
+            select: self.select,
+            sessions_dir: None,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -273,7 +374,87 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> Result<ExitCode> {
-    match cli.command {
+    let Some(command) = cli.command else {
+        time_to_label::app::run(Default::default())?;
+        return Ok(ExitCode::SUCCESS);
+    };
+    match command {
+        Command::Review(v) => {
+            time_to_label::app::run(v.launch())?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Render {
+            view,
+            out,
+            size,
+            timeout,
+        } => {
+            let (w, h) = size
+                .split_once('x')
+                .and_then(|(w, h)| Some((w.parse::<f32>().ok()?, h.parse::<f32>().ok()?)))
+                .filter(|(w, h)| *w >= 200.0 && *h >= 200.0 && *w <= 8192.0 && *h <= 8192.0)
+                .ok_or_else(|| {
+                    Error::Usage(format!(
+                        "--size {size}: expected WxH, e.g. 1600x1000 (200–8192)"
+                    ))
+                })?;
+            time_to_label::app::render::render_png(
+                view.launch(),
+                [w, h],
+                &out,
+                std::time::Duration::from_secs(timeout),
+            )?;
+            println!("{}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sessions { dir } => {
+            use time_to_label::review::session::{format_time, list_sessions, sessions_dir};
+            let dir = dir.unwrap_or_else(sessions_dir);
+            let list = list_sessions(&dir)?;
+            if list.is_empty() {
+                println!("no sessions in {}", dir.display());
+            }
+            for s in list {
+                match s.error {
+                    None => println!(
+                        "{}\t{}\t{}\t{}/{} tracks decided\t{}",
+                        s.path.display(),
+                        s.dataset.display(),
+                        s.sequence,
+                        s.decided,
+                        s.tracks,
+                        format_time(s.modified_ms)
+                    ),
+                    Some(e) => println!("{}\tunreadable: {e}", s.path.display()),
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Export {
+            session,
+            out,
+            force,
+            iteration,
+        } => {
+            use time_to_label::review::Session;
+            use time_to_label::review::export::export_session;
+            let s = Session::load(&session)?;
+            let r = export_session(&s, &session, &out, force, iteration)?;
+            println!(
+                "{} accepted tracks, {} boxes, {} label_2 files → {}",
+                r.tracks,
+                r.boxes,
+                r.frames,
+                r.out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Decide {
+            session,
+            actions,
+            repeat,
+        } => run_decide(&session, &actions, repeat),
+        Command::BenchApp { view, frames, json } => run_bench_app(&view, frames, json.as_deref()),
         Command::Info { root, json } => {
             let ds = Dataset::open(&root)?;
             let report = info::inspect(&ds);
@@ -634,6 +815,164 @@ fn run_eval(args: EvalArgs) -> Result<ExitCode> {
         let text = serde_json::to_string_pretty(&doc)
             .map_err(|e| Error::Usage(format!("cannot serialise the results: {e}")))?;
         fsutil::write_atomic(&out, text.as_bytes())?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn parse_action(a: &str) -> Result<Option<time_to_label::review::Action>> {
+    use time_to_label::kitti::{FrameIdx, TrackId};
+    use time_to_label::pipeline::motion::MotionState;
+    use time_to_label::review::Action;
+    let parts: Vec<&str> = a.split(':').collect();
+    let num = |i: usize| -> Result<u32> {
+        parts.get(i).and_then(|p| p.parse().ok()).ok_or_else(|| {
+            Error::Usage(format!("action {a:?}: expected a number in part {}", i + 1))
+        })
+    };
+    Ok(Some(match parts[0] {
+        "undo" | "redo" => return Ok(None),
+        "accept" => Action::Accept {
+            track: TrackId(num(1)?),
+        },
+        "reject" => Action::Reject {
+            track: TrackId(num(1)?),
+        },
+        "static" | "moving" | "undecided" => Action::SetState {
+            track: TrackId(num(1)?),
+            state: match parts[0] {
+                "static" => MotionState::Static,
+                "moving" => MotionState::Moving,
+                _ => MotionState::Undecided,
+            },
+        },
+        "reject-box" => Action::RejectBox {
+            track: TrackId(num(1)?),
+            frame: FrameIdx(num(2)?),
+        },
+        "restore-box" => Action::RestoreBox {
+            track: TrackId(num(1)?),
+            frame: FrameIdx(num(2)?),
+        },
+        other => {
+            return Err(Error::Usage(format!(
+                "unknown action {other:?}: accept, reject, static, moving, undecided, reject-box, restore-box, undo, redo"
+            )));
+        }
+    }))
+}
+
+fn run_decide(path: &std::path::Path, actions: &[String], repeat: usize) -> Result<ExitCode> {
+    use time_to_label::review::Session;
+    use time_to_label::review::decision::now_ms;
+    let mut s = Session::load(path)?;
+    let parsed: Vec<(String, Option<time_to_label::review::Action>)> = actions
+        .iter()
+        .map(|a| Ok((a.clone(), parse_action(a)?)))
+        .collect::<Result<_>>()?;
+    for (_, a) in &parsed {
+        if let Some(a) = a
+            && s.track(a.track()).is_none()
+        {
+            return Err(Error::Usage(format!(
+                "{}: no track {} in this session",
+                path.display(),
+                a.track().0
+            )));
+        }
+    }
+    let mut applied = 0usize;
+    for _ in 0..repeat {
+        for (name, a) in &parsed {
+            let t = now_ms();
+            let changed = match a {
+                Some(a) => s.decisions.apply(a.clone(), t),
+                None if name == "undo" => s.decisions.undo(t).is_some(),
+                None => s.decisions.redo(t).is_some(),
+            };
+            if changed {
+                s.modified_ms = t;
+                s.save(path)?;
+                applied += 1;
+            }
+        }
+    }
+    println!(
+        "{applied} changes saved; {}/{} tracks decided",
+        s.decided(),
+        s.tracks.len()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_bench_app(
+    view: &ViewArgs,
+    frames: Option<u32>,
+    json: Option<&std::path::Path>,
+) -> Result<ExitCode> {
+    use time_to_label::app::{demo_root, ensure_demo, worker::prepare_frame};
+    use time_to_label::review::session::{open_session, sessions_dir};
+    use time_to_label::review::source::ReviewSource;
+    let root = match &view.root {
+        Some(r) => r.clone(),
+        None => {
+            let r = demo_root();
+            ensure_demo(&r)?;
+            r
+        }
+    };
+    let t0 = std::time::Instant::now();
+    let source = ReviewSource::open(&root, view.seq.as_deref(), view.detections.as_deref())?;
+    let opened = open_session(&sessions_dir().join(source.key().file_name()))?;
+    let first = prepare_frame(&source, 0);
+    let startup = t0.elapsed().as_secs_f64();
+    let n = frames.unwrap_or(source.frames).min(source.frames);
+    let mut ms = Vec::new();
+    let mut points = 0usize;
+    for f in 0..n {
+        let p = prepare_frame(&source, f);
+        points = points.max(p.points.len());
+        ms.push(p.prepare_ms);
+    }
+    ms.sort_by(f64::total_cmp);
+    let q = |x: f64| {
+        ms.get(((ms.len() as f64 - 1.0) * x).round() as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let peak = std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(0.0, |kb| kb / 1024.0);
+    let report = serde_json::json!({
+        "root": root,
+        "sequence": source.sequence,
+        "frames": n,
+        "max_points": points,
+        "startup_s": startup,
+        "session": matches!(opened, time_to_label::review::Opened::Restored(_)),
+        "frame_ms_median": q(0.5),
+        "frame_ms_p95": q(0.95),
+        "frame_ms_max": q(1.0),
+        "peak_rss_mb": peak,
+        "first_frame_ms": first.prepare_ms,
+    });
+    println!(
+        "{}: {} frames, up to {} points; start-up {:.3} s; step (load + prepare) median {:.1} ms, p95 {:.1} ms, max {:.1} ms; peak RSS {:.0} MB",
+        source.sequence,
+        n,
+        points,
+        startup,
+        q(0.5),
+        q(0.95),
+        q(1.0),
+        peak
+    );
+    if let Some(p) = json {
+        fsutil::write_atomic(p, report.to_string().as_bytes())?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -56,8 +56,26 @@ pub struct TrackerConfig {
     pub gate_chi2: f64,
     /// Acceleration σ of the constant-velocity model (m/s²).
     pub accel_sigma: f64,
-    /// Detections below this score are not tracked.
+    /// Detections below this score are not tracked (`null` in JSON: no minimum).
+    #[serde(with = "score_floor")]
     pub min_score: f64,
+}
+
+/// A score floor in JSON: a number, or `null` for none (−∞, which JSON cannot write).
+mod score_floor {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NEG_INFINITY))
+    }
 }
 
 impl Default for TrackerConfig {
@@ -239,5 +257,19 @@ impl RefineConfig {
             return Err("zero_crossing_rate must lie in 0…1".into());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_config_round_trips_through_json() {
+        let c = RefineConfig::default();
+        let text = serde_json::to_string(&c).unwrap();
+        let back: RefineConfig = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, c);
+        assert_eq!(back.tracker.min_score, f64::NEG_INFINITY);
     }
 }

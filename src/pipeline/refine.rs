@@ -19,6 +19,8 @@ use crate::kitti::labels::{FrameIdx, Label, ObjectClass, TrackId};
 use nalgebra::{Matrix3x4, Matrix4, Point2, Point3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// The report schema name.
 pub const REPORT_SCHEMA: &str = "time-to-label/refine-report";
@@ -152,8 +154,53 @@ fn rigid_inverse(t: &Matrix4<f64>) -> Matrix4<f64> {
     crate::ego::rigid_inverse(t)
 }
 
+/// What a reviewer changed before a (re-)refinement.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    /// Motion state forced per track id (the classifier's evidence is still reported).
+    pub states: BTreeMap<u32, MotionState>,
+    /// Refine only these tracks (all when `None`); untracked detections are then left out of
+    /// the labels.
+    pub only: Option<BTreeSet<u32>>,
+}
+
 /// Refines one sequence.
 pub fn refine_sequence(original: &SequenceInput, cfg: &RefineConfig) -> Result<RefinedSequence> {
+    refine_sequence_with(original, cfg, &Overrides::default())
+}
+
+/// Progress of a refinement, shared with another thread: tracks done of total, and a
+/// cancel switch checked between tracks.
+#[derive(Debug, Default)]
+pub struct Progress {
+    /// Tracks refined so far.
+    pub done: AtomicUsize,
+    /// Tracks to refine (set once tracking is done).
+    pub total: AtomicUsize,
+    /// Set to stop early (the refinement then returns an error saying so).
+    pub cancel: AtomicBool,
+}
+
+/// The error message of a cancelled refinement.
+pub const CANCELLED: &str = "refinement cancelled";
+
+/// Refines one sequence with a reviewer's overrides. The tracker is deterministic, so track
+/// ids are the same as in [`refine_sequence`] for the same input and configuration.
+pub fn refine_sequence_with(
+    original: &SequenceInput,
+    cfg: &RefineConfig,
+    overrides: &Overrides,
+) -> Result<RefinedSequence> {
+    refine_sequence_progress(original, cfg, overrides, &Progress::default())
+}
+
+/// [`refine_sequence_with`], reporting progress and honouring a cancel request.
+pub fn refine_sequence_progress(
+    original: &SequenceInput,
+    cfg: &RefineConfig,
+    overrides: &Overrides,
+    progress: &Progress,
+) -> Result<RefinedSequence> {
     cfg.validate().map_err(Error::Usage)?;
     let prepared;
     let input = if cfg.mode == Mode::Temporal && cfg.lidar_prepass {
@@ -196,10 +243,34 @@ pub fn refine_sequence(original: &SequenceInput, cfg: &RefineConfig) -> Result<R
             in_track[world_idx[k]] = true;
         }
     }
-    let results: Vec<(TrackReport, Vec<Label>)> = tracks
-        .par_iter()
-        .map(|t| refine_track(t, &world, &world_idx, input, &original.detections, cfg))
+    let chosen: Vec<&TrackOut> = tracks
+        .iter()
+        .filter(|t| overrides.only.as_ref().is_none_or(|o| o.contains(&t.id)))
         .collect();
+    progress.total.store(chosen.len(), Ordering::Relaxed);
+    let results: Vec<Option<(TrackReport, Vec<Label>)>> = chosen
+        .par_iter()
+        .map(|t| {
+            if progress.cancel.load(Ordering::Relaxed) {
+                return None;
+            }
+            let forced = overrides.states.get(&t.id).copied();
+            let r = refine_track(
+                t,
+                &world,
+                &world_idx,
+                input,
+                &original.detections,
+                cfg,
+                forced,
+            );
+            progress.done.fetch_add(1, Ordering::Relaxed);
+            Some(r)
+        })
+        .collect();
+    let Some(results) = results.into_iter().collect::<Option<Vec<_>>>() else {
+        return Err(Error::Usage(CANCELLED.into()));
+    };
     let mut labels: Vec<Label> = Vec::new();
     let mut reports = Vec::new();
     let mut per_state = [0usize; 3];
@@ -216,7 +287,7 @@ pub fn refine_sequence(original: &SequenceInput, cfg: &RefineConfig) -> Result<R
         .detections
         .iter()
         .enumerate()
-        .filter(|(i, _)| !in_track[*i])
+        .filter(|(i, _)| !in_track[*i] && overrides.only.is_none())
         .map(|(_, d)| {
             let mut d = d.clone();
             d.track_id = None;
@@ -249,6 +320,7 @@ fn refine_track(
     input: &SequenceInput,
     originals: &[Label],
     cfg: &RefineConfig,
+    forced: Option<MotionState>,
 ) -> (TrackReport, Vec<Label>) {
     let poses = &input.poses.t_cam0_cami;
     let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
@@ -261,7 +333,7 @@ fn refine_track(
         })
         .collect();
     let evidence = classify(&obs, cfg);
-    let state = evidence.state;
+    let state = forced.unwrap_or(evidence.state);
     let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
     let ys: Vec<f64> = ds.iter().map(|d| d.p.y).collect();
     let yaws: Vec<f64> = ds.iter().map(|d| d.yaw).collect();

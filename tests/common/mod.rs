@@ -24,3 +24,27 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     s.sort_by(f64::total_cmp);
     s[((s.len() - 1) as f64 * q).round() as usize]
 }
+
+/// A small demo sequence (seed, frames) written once per test process under a temporary
+/// folder; returns its root.
+pub fn demo_sequence(seed: u64, frames: usize) -> PathBuf {
+    use std::sync::Mutex;
+    static MADE: Mutex<Vec<(u64, usize, PathBuf)>> = Mutex::new(Vec::new());
+    let mut made = MADE.lock().unwrap();
+    if let Some((_, _, p)) = made.iter().find(|(s, f, _)| *s == seed && *f == frames) {
+        return p.clone();
+    }
+    let dir = tempfile::tempdir()
+        .unwrap()
+        .keep()
+        .join(format!("demo-{seed}-{frames}"));
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let cfg = time_to_label::scene::DemoConfig {
+        seed,
+        frames,
+        ..Default::default()
+    };
+    time_to_label::scene::write_demo(&dir, &cfg, &space).unwrap();
+    made.push((seed, frames, dir.clone()));
+    dir
+}

@@ -1,0 +1,1029 @@
+//! The review app (egui/eframe, wgpu): camera, bird's-eye view, velocity profile and track
+//! table on one frame cursor, refinement in a worker thread, the review workflow on the
+//! keyboard. Every decision goes through the library ([`crate::review`]); the UI only
+//! draws the shared [`model::Model`] and turns input into [`model::ViewEvent`]s.
+
+pub mod bev;
+pub mod bev_gpu;
+pub mod camera;
+pub mod model;
+pub mod render;
+pub mod style;
+pub mod table;
+pub mod velocity;
+pub mod worker;
+
+use crate::error::{Error, Result};
+use crate::review::decision::Action;
+use crate::review::export::export_session;
+use crate::review::session::{Opened, open_session, sessions_dir};
+use crate::review::source::ReviewSource;
+use model::{Model, ViewEvent};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, sync_channel};
+use worker::{FrameLoader, Job, RefineWorker, WorkerEvent};
+
+/// What to open.
+#[derive(Debug, Clone, Default)]
+pub struct LaunchOptions {
+    /// The dataset root (the built-in demo sequence when `None`).
+    pub root: Option<PathBuf>,
+    /// The sequence (the first when `None`).
+    pub sequence: Option<String>,
+    /// The detections (a file or a folder of `SSSS.txt`).
+    pub detections: Option<PathBuf>,
+    /// A `ttl refine --out` folder to show instead of refining on open.
+    pub refined: Option<PathBuf>,
+    /// The frame to start on.
+    pub frame: Option<u32>,
+    /// Select this track on start.
+    pub select: Option<u32>,
+    /// The sessions folder (default: [`sessions_dir`]).
+    pub sessions_dir: Option<PathBuf>,
+}
+
+/// Where the built-in demo sequence lives: `$TTL_DEMO_DIR`, else the user's cache folder.
+pub fn demo_root() -> PathBuf {
+    if let Some(d) = std::env::var_os("TTL_DEMO_DIR") {
+        return PathBuf::from(d);
+    }
+    dirs::cache_dir()
+        .unwrap_or_else(std::env::temp_dir)
+        .join("time-to-label")
+        .join("demo")
+}
+
+/// Makes the demo sequence at `root` unless it is already there (written to a temporary
+/// folder and renamed, so a half-written demo is never used).
+pub fn ensure_demo(root: &Path) -> Result<()> {
+    if root.join("demo.json").is_file() {
+        return Ok(());
+    }
+    let parent = root.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+    let tmp = parent.join(format!(".demo-tmp-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    let space = crate::shape::ShapeSpace::builtin()?;
+    let cfg = crate::scene::DemoConfig {
+        seed: 1,
+        ..Default::default()
+    };
+    crate::scene::write_demo(&tmp, &cfg, &space)?;
+    if root.exists() {
+        std::fs::remove_dir_all(root).map_err(|e| Error::io(root, e))?;
+    }
+    std::fs::rename(&tmp, root).map_err(|e| Error::io(root, e))
+}
+
+/// Everything of one open sequence.
+pub struct Loaded {
+    /// The shared model.
+    pub model: Model,
+    worker: RefineWorker,
+    loader: FrameLoader,
+    camera: camera::CameraView,
+    /// The bird's-eye view's state.
+    pub bev: bev::BevView,
+    velocity: velocity::VelocityView,
+    table: table::TableView,
+    playing: bool,
+    last_step: f64,
+    /// Seconds the last refinement took.
+    pub refine_seconds: Option<f64>,
+    /// The last worker failure.
+    pub worker_error: Option<String>,
+    /// Where each view was drawn last (for tests and scripted clicks).
+    pub rects: ViewRects,
+}
+
+/// Screen rectangles of the views, as last drawn.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ViewRects {
+    /// The camera image (and its scale: screen points per image pixel).
+    pub camera: Option<(egui::Rect, f32)>,
+    /// The bird's-eye view.
+    pub bev: Option<egui::Rect>,
+    /// The velocity profile.
+    pub velocity: Option<egui::Rect>,
+    /// The right-hand panel (review and track table).
+    pub table: Option<egui::Rect>,
+}
+
+enum Phase {
+    Preparing {
+        what: String,
+        rx: Receiver<Result<Box<Loaded>>>,
+    },
+    Ready(Box<Loaded>),
+    Failed(String),
+}
+
+/// The app.
+pub struct TtlApp {
+    phase: Phase,
+    opts: LaunchOptions,
+    gpu: bool,
+    recent: Vec<PathBuf>,
+    show_help: bool,
+    ctx: egui::Context,
+    /// Messages for the status line (export results and the like).
+    pub notice: Option<String>,
+}
+
+/// Storage key of the recent datasets.
+const RECENT_KEY: &str = "ttl-recent";
+
+fn open_loaded(opts: &LaunchOptions, gpu: bool, ctx: &egui::Context) -> Result<Box<Loaded>> {
+    let root = match &opts.root {
+        Some(r) => r.clone(),
+        None => {
+            let r = demo_root();
+            ensure_demo(&r)?;
+            r
+        }
+    };
+    let source = Arc::new(ReviewSource::open(
+        &root,
+        opts.sequence.as_deref(),
+        opts.detections.as_deref(),
+    )?);
+    let session_path = opts
+        .sessions_dir
+        .clone()
+        .unwrap_or_else(sessions_dir)
+        .join(source.key().file_name());
+    let mut errors = Vec::new();
+    let session = match open_session(&session_path)? {
+        Opened::Fresh => None,
+        Opened::Restored(s) => Some(*s),
+        Opened::SetAside { kept, error } => {
+            errors.push(format!(
+                "the saved session could not be read ({error}); it was kept at {} and a new session started",
+                kept.display()
+            ));
+            None
+        }
+    };
+    let mut model = Model::new(source.clone(), session, session_path);
+    model.errors = errors;
+    if let Some(f) = opts.frame {
+        model.set_frame(f);
+    }
+    let c1 = ctx.clone();
+    let mut worker = RefineWorker::start(source.clone(), move || c1.request_repaint());
+    let c2 = ctx.clone();
+    let loader = FrameLoader::start(source, move || c2.request_repaint());
+    if model.session.is_none() {
+        match &opts.refined {
+            Some(dir) => {
+                let r = model.source.read_refined(dir)?;
+                model.on_refined(&r, false);
+            }
+            None => {
+                let job = Job::All {
+                    config: model.config.clone(),
+                    overrides: Default::default(),
+                };
+                worker.submit(job).map_err(Error::Usage)?;
+            }
+        }
+    }
+    if let Some(t) = opts.select {
+        model.select(Some(crate::kitti::TrackId(t)), opts.frame.is_none());
+    }
+    loader.request(model.frame);
+    Ok(Box::new(Loaded {
+        model,
+        worker,
+        loader,
+        camera: Default::default(),
+        bev: bev::BevView {
+            gpu,
+            ..Default::default()
+        },
+        velocity: Default::default(),
+        table: Default::default(),
+        playing: false,
+        last_step: 0.0,
+        refine_seconds: None,
+        worker_error: None,
+        rects: ViewRects::default(),
+    }))
+}
+
+impl TtlApp {
+    /// Creates the app (registers the lidar pipeline when wgpu is there).
+    pub fn new(cc: &eframe::CreationContext<'_>, opts: LaunchOptions) -> Self {
+        let gpu = match &cc.wgpu_render_state {
+            Some(rs) => {
+                bev_gpu::register(rs);
+                true
+            }
+            None => false,
+        };
+        let recent = cc
+            .storage
+            .and_then(|s| eframe::get_value::<Vec<PathBuf>>(s, RECENT_KEY))
+            .unwrap_or_default();
+        cc.egui_ctx.set_visuals(egui::Visuals::dark());
+        // Hack (the monospace font) as a fallback gives the proportional text its arrows.
+        let mut fonts = egui::FontDefinitions::default();
+        if let Some(mono) = fonts
+            .families
+            .get(&egui::FontFamily::Monospace)
+            .and_then(|f| f.first().cloned())
+            && let Some(p) = fonts.families.get_mut(&egui::FontFamily::Proportional)
+        {
+            p.push(mono);
+        }
+        cc.egui_ctx.set_fonts(fonts);
+        let mut app = Self {
+            phase: Phase::Failed(String::new()),
+            opts: opts.clone(),
+            gpu,
+            recent,
+            show_help: false,
+            ctx: cc.egui_ctx.clone(),
+            notice: None,
+        };
+        app.open(opts);
+        app
+    }
+
+    /// Opens a dataset in the background.
+    pub fn open(&mut self, opts: LaunchOptions) {
+        if let Phase::Ready(l) = &mut self.phase {
+            let _ = l.model.save();
+        }
+        let what = match &opts.root {
+            Some(r) => format!("opening {}", r.display()),
+            None => format!(
+                "preparing the demo sequence in {} (first start only)",
+                demo_root().display()
+            ),
+        };
+        if let Some(r) = &opts.root {
+            self.recent.retain(|x| x != r);
+            self.recent.insert(0, r.clone());
+            self.recent.truncate(8);
+        }
+        let (tx, rx) = sync_channel(1);
+        let ctx = self.ctx.clone();
+        let gpu = self.gpu;
+        self.opts = opts.clone();
+        let spawned = std::thread::Builder::new()
+            .name("ttl-open".into())
+            .spawn(move || {
+                let _ = tx.send(open_loaded(&opts, gpu, &ctx));
+                ctx.request_repaint();
+            });
+        self.phase = match spawned {
+            Ok(_) => Phase::Preparing { what, rx },
+            Err(e) => Phase::Failed(format!("cannot start loading: {e}")),
+        };
+    }
+
+    /// The loaded sequence, when ready.
+    pub fn loaded(&self) -> Option<&Loaded> {
+        match &self.phase {
+            Phase::Ready(l) => Some(l),
+            _ => None,
+        }
+    }
+
+    /// The loaded sequence, mutable.
+    pub fn loaded_mut(&mut self) -> Option<&mut Loaded> {
+        match &mut self.phase {
+            Phase::Ready(l) => Some(l),
+            _ => None,
+        }
+    }
+
+    /// The error that stopped opening, if any.
+    pub fn failure(&self) -> Option<&str> {
+        match &self.phase {
+            Phase::Failed(e) => Some(e),
+            _ => None,
+        }
+    }
+
+    /// Whether nothing is pending: opened, refined, the current frame decoded, no re-refinement
+    /// running. Headless renders wait for this.
+    pub fn settled(&self) -> bool {
+        match &self.phase {
+            Phase::Ready(l) => {
+                !l.worker.busy()
+                    && l.model.session.is_some()
+                    && l.model.current().is_some()
+                    && l.model.refining_tracks.is_empty()
+            }
+            Phase::Failed(_) => true,
+            Phase::Preparing { .. } => false,
+        }
+    }
+
+    fn poll(&mut self) {
+        if let Phase::Preparing { rx, .. } = &self.phase
+            && let Ok(r) = rx.try_recv()
+        {
+            self.phase = match r {
+                Ok(l) => Phase::Ready(l),
+                Err(e) => Phase::Failed(e.to_string()),
+            };
+        }
+        let Phase::Ready(l) = &mut self.phase else {
+            return;
+        };
+        while let Some(ev) = l.worker.poll() {
+            match ev {
+                WorkerEvent::Stage(s) => l.model.stage = Some(s),
+                WorkerEvent::Refined {
+                    result,
+                    partial,
+                    seconds,
+                } => {
+                    l.model.on_refined(&result, partial);
+                    l.model.stage = None;
+                    l.refine_seconds = Some(seconds);
+                }
+                WorkerEvent::Failed(e) => {
+                    l.model.stage = None;
+                    l.model.refining_tracks.clear();
+                    l.model.errors.push(format!("refinement failed: {e}"));
+                    l.worker_error = Some(e);
+                }
+                WorkerEvent::Cancelled => {
+                    l.model.stage = None;
+                    l.model.refining_tracks.clear();
+                    l.model.status = "refinement cancelled".into();
+                }
+            }
+        }
+        for f in l.loader.poll() {
+            l.model.insert_frame(f);
+        }
+        if l.model.current().is_none() {
+            l.loader.forget(l.model.frame);
+            l.loader.request(l.model.frame);
+        }
+        // Autosave shortly after a change.
+        if let Some(t) = l.model.dirty_since {
+            let wait = std::time::Duration::from_millis(300);
+            if t.elapsed() >= wait {
+                if let Err(e) = l.model.save() {
+                    l.model.errors.push(format!("autosave failed: {e}"));
+                    l.model.dirty_since = None;
+                }
+            } else {
+                self.ctx.request_repaint_after(wait);
+            }
+        }
+    }
+
+    /// Applies a view's event.
+    pub fn apply(&mut self, ev: ViewEvent) {
+        let Phase::Ready(l) = &mut self.phase else {
+            return;
+        };
+        let job = match ev {
+            ViewEvent::Select(t) => {
+                l.model.select(t, false);
+                None
+            }
+            ViewEvent::SelectAndJump(t) => {
+                l.model.select(Some(t), true);
+                None
+            }
+            ViewEvent::Frame(f) => {
+                l.model.set_frame(f);
+                None
+            }
+            ViewEvent::Act(a) => l.model.act(a),
+        };
+        if let Some(j) = job
+            && let Err(e) = l.worker.submit(j)
+        {
+            l.model.errors.push(e);
+        }
+    }
+
+    /// Undo (or redo).
+    pub fn undo(&mut self, redo: bool) {
+        let Phase::Ready(l) = &mut self.phase else {
+            return;
+        };
+        if let Some(j) = l.model.undo(redo)
+            && let Err(e) = l.worker.submit(j)
+        {
+            l.model.errors.push(e);
+        }
+    }
+
+    /// Re-runs the refinement of the whole sequence with the reviewer's overrides.
+    pub fn refine_all(&mut self) {
+        let Phase::Ready(l) = &mut self.phase else {
+            return;
+        };
+        let overrides = crate::pipeline::refine::Overrides {
+            states: l
+                .model
+                .session
+                .as_ref()
+                .map(|s| s.decisions.state_overrides())
+                .unwrap_or_default(),
+            only: None,
+        };
+        let job = Job::All {
+            config: l.model.config.clone(),
+            overrides,
+        };
+        if let Err(e) = l.worker.submit(job) {
+            l.model.errors.push(e);
+        }
+    }
+
+    /// Saves the session now (what quitting does).
+    pub fn save_now(&mut self) -> Result<()> {
+        match self.loaded_mut() {
+            Some(l) => l.model.save(),
+            None => Ok(()),
+        }
+    }
+
+    /// Exports the session to `out`.
+    pub fn export_to(&mut self, out: &Path, force: bool) -> Result<()> {
+        let Phase::Ready(l) = &mut self.phase else {
+            return Err(Error::Usage("nothing is open".into()));
+        };
+        l.model.save()?;
+        let s = l
+            .model
+            .session
+            .as_ref()
+            .ok_or_else(|| Error::Usage("the refinement has not finished yet".into()))?;
+        let r = export_session(s, &l.model.session_path, out, force, 1)?;
+        self.notice = Some(format!(
+            "exported {} tracks, {} boxes to {}",
+            r.tracks,
+            r.boxes,
+            r.out.display()
+        ));
+        Ok(())
+    }
+
+    fn keyboard(&mut self, ctx: &egui::Context) {
+        if ctx.egui_wants_keyboard_input() {
+            return;
+        }
+        use egui::{Key, Modifiers};
+        let (events, mods) = ctx.input(|i| (i.events.clone(), i.modifiers));
+        let mut acts: Vec<ViewEvent> = Vec::new();
+        let mut undo: Option<bool> = None;
+        let Some(l) = self.loaded_mut() else {
+            return;
+        };
+        let sel = l.model.selected;
+        let frame = l.model.frame;
+        for e in &events {
+            match e {
+                egui::Event::Text(t) if t == "?" => self.show_help = !self.show_help,
+                egui::Event::Key {
+                    key,
+                    pressed: true,
+                    modifiers,
+                    ..
+                } => {
+                    let Some(l) = self.loaded_mut() else {
+                        return;
+                    };
+                    let cmd = modifiers.command || modifiers.ctrl;
+                    match key {
+                        Key::Z if cmd => undo = Some(modifiers.shift),
+                        Key::Y if cmd => undo = Some(true),
+                        Key::ArrowRight => acts.push(ViewEvent::Frame(frame + 1)),
+                        Key::ArrowLeft => acts.push(ViewEvent::Frame(frame.saturating_sub(1))),
+                        Key::Home => acts.push(ViewEvent::Frame(0)),
+                        Key::End => acts.push(ViewEvent::Frame(u32::MAX)),
+                        Key::Space => l.playing = !l.playing,
+                        Key::J => l.model.step_track(-1),
+                        Key::K => l.model.step_track(1),
+                        Key::F => {
+                            let f = !l.bev.follow_ego;
+                            l.bev.set_follow(f, &l.model);
+                        }
+                        Key::Escape => {
+                            self.show_help = false;
+                            acts.push(ViewEvent::Select(None));
+                        }
+                        _ if *modifiers != Modifiers::NONE && *modifiers != Modifiers::SHIFT => {}
+                        Key::A | Key::R | Key::S | Key::M | Key::U | Key::X => {
+                            if let Some(t) = sel {
+                                let a = match key {
+                                    Key::A => Action::Accept { track: t },
+                                    Key::R => Action::Reject { track: t },
+                                    Key::S => Action::SetState {
+                                        track: t,
+                                        state: crate::pipeline::motion::MotionState::Static,
+                                    },
+                                    Key::M => Action::SetState {
+                                        track: t,
+                                        state: crate::pipeline::motion::MotionState::Moving,
+                                    },
+                                    Key::U => Action::SetState {
+                                        track: t,
+                                        state: crate::pipeline::motion::MotionState::Undecided,
+                                    },
+                                    _ => {
+                                        if l.model.box_rejected(t, frame) {
+                                            Action::RestoreBox {
+                                                track: t,
+                                                frame: crate::kitti::FrameIdx(frame),
+                                            }
+                                        } else {
+                                            Action::RejectBox {
+                                                track: t,
+                                                frame: crate::kitti::FrameIdx(frame),
+                                            }
+                                        }
+                                    }
+                                };
+                                acts.push(ViewEvent::Act(a));
+                            }
+                        }
+                        Key::Num1 => l.model.layers.initial = !l.model.layers.initial,
+                        Key::Num2 => l.model.layers.refined = !l.model.layers.refined,
+                        Key::Num3 => l.model.layers.ground_truth = !l.model.layers.ground_truth,
+                        Key::Num4 => {
+                            l.model.layers.lidar_in_camera = !l.model.layers.lidar_in_camera;
+                        }
+                        Key::Num5 => l.model.layers.masks = !l.model.layers.masks,
+                        _ => {}
+                    }
+                }
+                _ => {}
+            }
+        }
+        let _ = mods;
+        for a in acts {
+            self.apply(a);
+        }
+        if let Some(r) = undo {
+            self.undo(r);
+        }
+    }
+
+    fn menu(&mut self, ui: &mut egui::Ui) {
+        let mut open: Option<LaunchOptions> = None;
+        let mut export = false;
+        let mut refine = false;
+        egui::MenuBar::new().ui(ui, |ui| {
+            ui.menu_button("File", |ui| {
+                if ui.button("Open dataset…").clicked()
+                    && let Some(dir) = rfd::FileDialog::new().pick_folder()
+                {
+                    open = Some(LaunchOptions {
+                        root: Some(dir),
+                        ..Default::default()
+                    });
+                }
+                ui.menu_button("Recent", |ui| {
+                    if self.recent.is_empty() {
+                        ui.label("none yet");
+                    }
+                    for r in &self.recent {
+                        if ui.button(r.display().to_string()).clicked() {
+                            open = Some(LaunchOptions {
+                                root: Some(r.clone()),
+                                ..Default::default()
+                            });
+                        }
+                    }
+                });
+                if ui.button("Open the demo sequence").clicked() {
+                    open = Some(LaunchOptions::default());
+                }
+                ui.separator();
+                if ui.button("Export…").clicked() {
+                    export = true;
+                }
+                if ui.button("Re-run refinement").clicked() {
+                    refine = true;
+                }
+            });
+            if let Some(l) = self.loaded_mut() {
+                ui.menu_button("View", |ui| {
+                    let ly = &mut l.model.layers;
+                    ui.checkbox(&mut ly.initial, "initial boxes (1)");
+                    ui.checkbox(&mut ly.refined, "refined boxes (2)");
+                    ui.checkbox(&mut ly.ground_truth, "ground truth (3)");
+                    ui.checkbox(&mut ly.lidar_in_camera, "lidar in camera (4)");
+                    ui.checkbox(&mut ly.masks, "instance masks (5)");
+                });
+            }
+            if ui.button("Help (?)").clicked() {
+                self.show_help = !self.show_help;
+            }
+            ui.separator();
+            // The sequence picker.
+            if let Some(l) = self.loaded() {
+                let cur = l.model.source.sequence.clone();
+                let names = l.model.source.dataset.sequence_names();
+                let root = l.model.source.dataset.root.clone();
+                let name = root.file_name().map_or_else(
+                    || root.display().to_string(),
+                    |n| n.to_string_lossy().into_owned(),
+                );
+                ui.label(name).on_hover_text(root.display().to_string());
+                egui::ComboBox::from_id_salt("sequence")
+                    .selected_text(format!("sequence {cur}"))
+                    .show_ui(ui, |ui| {
+                        for n in names {
+                            if ui.selectable_label(n == cur, &n).clicked() && n != cur {
+                                open = Some(LaunchOptions {
+                                    root: Some(root.clone()),
+                                    sequence: Some(n.clone()),
+                                    detections: self.opts.detections.clone(),
+                                    ..Default::default()
+                                });
+                            }
+                        }
+                    });
+            }
+        });
+        if refine {
+            self.refine_all();
+        }
+        if export
+            && let Some(dir) = rfd::FileDialog::new().set_title("Export to").pick_folder()
+            && let Err(e) = self.export_to(&dir, false)
+        {
+            self.notice = Some(format!("export refused: {e}"));
+        }
+        if let Some(o) = open {
+            self.open(o);
+        }
+    }
+
+    fn timeline(ui: &mut egui::Ui, l: &mut Loaded) -> Option<ViewEvent> {
+        let n = l.model.frame_count().max(1);
+        let mut ev = None;
+        ui.horizontal(|ui| {
+            if ui
+                .button(if l.playing { "||" } else { "▶" })
+                .on_hover_text("play / pause (space)")
+                .clicked()
+            {
+                l.playing = !l.playing;
+            }
+            if ui.button("◀").on_hover_text("previous frame (←)").clicked() {
+                ev = Some(ViewEvent::Frame(l.model.frame.saturating_sub(1)));
+            }
+            if ui.button("▶|").on_hover_text("next frame (→)").clicked() {
+                ev = Some(ViewEvent::Frame(l.model.frame + 1));
+            }
+            let mut f = l.model.frame;
+            ui.spacing_mut().slider_width = (ui.available_width() - 140.0).max(100.0);
+            if ui
+                .add(egui::Slider::new(&mut f, 0..=n - 1).text(format!("/ {}", n - 1)))
+                .changed()
+            {
+                ev = Some(ViewEvent::Frame(f));
+            }
+        });
+        ev
+    }
+
+    fn status(ui: &mut egui::Ui, l: &mut Loaded, notice: &Option<String>) {
+        ui.horizontal(|ui| {
+            if let Some(stage) = l.model.stage {
+                let (done, total) = l.worker.progress();
+                ui.spinner();
+                if total > 0 {
+                    ui.add(
+                        egui::ProgressBar::new(done as f32 / total as f32)
+                            .desired_width(160.0)
+                            .text(format!("{stage} {done}/{total}")),
+                    );
+                } else {
+                    ui.label(stage);
+                }
+                if ui.button("cancel").clicked() {
+                    l.worker.cancel();
+                }
+            } else if !l.model.refining_tracks.is_empty() {
+                ui.spinner();
+                ui.label("re-refining the track…");
+            }
+            let (done, total) = l.model.progress();
+            ui.label(format!("reviewed {done} / {total} tracks"));
+            ui.add(
+                egui::ProgressBar::new(if total > 0 {
+                    done as f32 / total as f32
+                } else {
+                    0.0
+                })
+                .desired_width(100.0),
+            );
+            ui.label(if l.model.dirty_since.is_some() {
+                "unsaved"
+            } else {
+                "saved"
+            });
+            if let Some(n) = notice {
+                ui.label(n);
+            }
+            if let Some(e) = l.model.errors.last() {
+                ui.colored_label(egui::Color32::LIGHT_RED, e);
+            }
+        });
+    }
+
+    fn review_panel(ui: &mut egui::Ui, l: &Loaded) -> Option<ViewEvent> {
+        let m = &l.model;
+        let mut ev = None;
+        ui.heading("Review");
+        if !m.source.missing.is_empty() {
+            for w in &m.source.missing {
+                ui.colored_label(egui::Color32::from_rgb(230, 190, 90), w);
+            }
+        }
+        let Some(t) = m.selected else {
+            ui.label("J / K: previous / next track in the review queue");
+            return None;
+        };
+        let d = m.decision(t);
+        let st = m.state_of(t);
+        ui.horizontal(|ui| {
+            ui.colored_label(
+                style::state_colour(st),
+                format!(
+                    "track {} · {}{}{}",
+                    t.0,
+                    style::state_word(st),
+                    if d.state.is_some() { " (reviewer)" } else { "" },
+                    style::verdict_mark(d.verdict)
+                ),
+            );
+        });
+        if let Some(q) = m.queue.iter().find(|e| e.track == t)
+            && !q.reasons.is_empty()
+        {
+            ui.label(format!("needs a look: {}", q.reasons.join("; ")));
+        }
+        if let Some(g) = m.gt_states.get(&t) {
+            ui.label(format!("ground truth: {}", style::state_word(*g)));
+        }
+        ui.horizontal_wrapped(|ui| {
+            use crate::pipeline::motion::MotionState as S;
+            let mut b = |ui: &mut egui::Ui, label: &str, tip: &str, a: Action| {
+                if ui.button(label).on_hover_text(tip).clicked() {
+                    ev = Some(ViewEvent::Act(a));
+                }
+            };
+            b(ui, "Accept", "A", Action::Accept { track: t });
+            b(ui, "Reject", "R", Action::Reject { track: t });
+            b(
+                ui,
+                "Static",
+                "S",
+                Action::SetState {
+                    track: t,
+                    state: S::Static,
+                },
+            );
+            b(
+                ui,
+                "Moving",
+                "M",
+                Action::SetState {
+                    track: t,
+                    state: S::Moving,
+                },
+            );
+            b(
+                ui,
+                "Undecided",
+                "U",
+                Action::SetState {
+                    track: t,
+                    state: S::Undecided,
+                },
+            );
+            let f = crate::kitti::FrameIdx(m.frame);
+            if m.box_rejected(t, m.frame) {
+                b(
+                    ui,
+                    "Restore box",
+                    "X",
+                    Action::RestoreBox { track: t, frame: f },
+                );
+            } else {
+                b(
+                    ui,
+                    "Reject box",
+                    "X",
+                    Action::RejectBox { track: t, frame: f },
+                );
+            }
+        });
+        ev
+    }
+
+    fn help(&mut self, ctx: &egui::Context) {
+        let mut open = self.show_help;
+        egui::Window::new("Shortcuts")
+            .open(&mut open)
+            .collapsible(false)
+            .resizable(false)
+            .show(ctx, |ui| {
+                egui::Grid::new("keys").num_columns(2).show(ui, |ui| {
+                    for (k, what) in SHORTCUTS {
+                        ui.strong(*k);
+                        ui.label(*what);
+                        ui.end_row();
+                    }
+                });
+            });
+        self.show_help = open;
+    }
+
+    /// Draws the whole app into `ui` (what `eframe` and the headless renders call).
+    pub fn draw(&mut self, ui: &mut egui::Ui) {
+        self.poll();
+        let ctx = ui.ctx().clone();
+        // Drag and drop of a dataset folder.
+        let dropped: Option<PathBuf> = ctx.input(|i| {
+            i.raw
+                .dropped_files
+                .iter()
+                .find_map(|f| Some(f.path().to_path_buf()).filter(|p| !p.as_os_str().is_empty()))
+        });
+        if let Some(p) = dropped {
+            self.open(LaunchOptions {
+                root: Some(p),
+                ..Default::default()
+            });
+        }
+        self.keyboard(&ctx);
+        egui::Panel::top("menu").show(ui, |ui| self.menu(ui));
+        let notice = self.notice.clone();
+        let mut events: Vec<ViewEvent> = Vec::new();
+        match &mut self.phase {
+            Phase::Preparing { what, .. } => {
+                let what = what.clone();
+                egui::CentralPanel::default().show(ui, |ui| {
+                    ui.centered_and_justified(|ui| {
+                        ui.horizontal(|ui| {
+                            ui.spinner();
+                            ui.label(what);
+                        });
+                    });
+                });
+            }
+            Phase::Failed(e) => {
+                let e = e.clone();
+                egui::CentralPanel::default().show(ui, |ui| {
+                    ui.heading("Could not open the dataset");
+                    ui.colored_label(egui::Color32::LIGHT_RED, e);
+                    ui.label("File → Open dataset… or drop a KITTI folder on this window.");
+                });
+            }
+            Phase::Ready(l) => {
+                // Playback at 10 Hz.
+                let now = ctx.input(|i| i.time);
+                if l.playing {
+                    if now - l.last_step >= 0.1 {
+                        l.last_step = now;
+                        if l.model.frame + 1 >= l.model.frame_count() {
+                            l.playing = false;
+                        } else {
+                            events.push(ViewEvent::Frame(l.model.frame + 1));
+                        }
+                    }
+                    ctx.request_repaint_after(std::time::Duration::from_millis(30));
+                }
+                egui::Panel::bottom("timeline").show(ui, |ui| {
+                    Self::status(ui, l, &notice);
+                    if let Some(e) = Self::timeline(ui, l) {
+                        events.push(e);
+                    }
+                });
+                egui::Panel::right("tracks")
+                    .default_size(380.0)
+                    .resizable(true)
+                    .show(ui, |ui| {
+                        l.rects.table = Some(ui.max_rect());
+                        if let Some(e) = Self::review_panel(ui, l) {
+                            events.push(e);
+                        }
+                        ui.separator();
+                        if let Some(e) = l.table.ui(ui, &l.model) {
+                            events.push(e);
+                        }
+                    });
+                egui::CentralPanel::default().show(ui, |ui| {
+                    let w = ui.available_width();
+                    let cam_h = (w * 375.0 / 1242.0).min(ui.available_height() * 0.5);
+                    ui.allocate_ui(egui::Vec2::new(w, cam_h), |ui| {
+                        if let Some(e) = l.camera.ui(ui, &l.model) {
+                            events.push(e);
+                        }
+                    });
+                    l.rects.camera = l.camera.placed;
+                    ui.separator();
+                    let rest = ui.available_size();
+                    ui.horizontal(|ui| {
+                        ui.allocate_ui(egui::Vec2::new(rest.x * 0.5, rest.y), |ui| {
+                            l.rects.bev = Some(ui.max_rect());
+                            ui.vertical(|ui| {
+                                if let Some(e) = l.bev.ui(ui, &l.model) {
+                                    events.push(e);
+                                }
+                            });
+                        });
+                        ui.separator();
+                        ui.allocate_ui(egui::Vec2::new(ui.available_width(), rest.y), |ui| {
+                            l.rects.velocity = Some(ui.max_rect());
+                            ui.vertical(|ui| {
+                                if let Some(e) = l.velocity.ui(ui, &l.model) {
+                                    events.push(e);
+                                }
+                            });
+                        });
+                    });
+                });
+            }
+        }
+        for e in events {
+            self.apply(e);
+        }
+        self.help(&ctx);
+    }
+}
+
+/// The shortcut sheet.
+pub const SHORTCUTS: &[(&str, &str)] = &[
+    ("← / →", "previous / next frame"),
+    ("Home / End", "first / last frame"),
+    ("Space", "play / pause"),
+    ("J / K", "previous / next track in the review queue"),
+    (
+        "A / R",
+        "accept / reject the track (then the next that needs a look)",
+    ),
+    (
+        "S / M / U",
+        "set the track static / moving / undecided (re-refines it)",
+    ),
+    ("X", "reject / restore the track's box in this frame"),
+    ("Ctrl+Z / Ctrl+Shift+Z", "undo / redo"),
+    (
+        "1 … 5",
+        "layers: initial, refined, ground truth, lidar in camera, masks",
+    ),
+    ("F", "bird's-eye view follows the ego car"),
+    ("Esc", "clear the selection"),
+    ("?", "this sheet"),
+];
+
+impl eframe::App for TtlApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.draw(ui);
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        eframe::set_value(storage, RECENT_KEY, &self.recent);
+        if let Some(l) = self.loaded_mut()
+            && l.model.dirty_since.is_some()
+        {
+            let _ = l.model.save();
+        }
+    }
+
+    fn on_exit(&mut self) {
+        if let Some(l) = self.loaded_mut()
+            && let Err(e) = l.model.save()
+        {
+            eprintln!("time-to-label: could not save the session: {e}");
+        }
+    }
+}
+
+/// Opens the app window.
+pub fn run(opts: LaunchOptions) -> Result<()> {
+    let native = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default()
+            .with_inner_size([1600.0, 1000.0])
+            .with_title("time-to-label")
+            .with_drag_and_drop(true),
+        renderer: eframe::Renderer::Wgpu,
+        ..Default::default()
+    };
+    eframe::run_native(
+        "time-to-label",
+        native,
+        Box::new(move |cc| Ok(Box::new(TtlApp::new(cc, opts)))),
+    )
+    .map_err(|e| Error::Usage(format!("cannot open the window: {e}")))
+}

@@ -1,0 +1,194 @@
+//! The review app, headless (egui_kittest + wgpu): snapshots of the whole app and of each
+//! view on a demo sequence, and interaction tests.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod app_harness;
+mod common;
+
+use app_harness::*;
+use egui::{Key, Modifiers, Pos2};
+use egui_kittest::kittest::Queryable;
+use time_to_label::app::camera::box_lines;
+use time_to_label::kitti::TrackId;
+
+/// The demo every app test opens: seed 3, 40 frames (no other test uses it).
+fn demo() -> std::path::PathBuf {
+    common::demo_sequence(3, 40)
+}
+
+/// A box of the current frame whose image centre lies inside no other box: (track, screen
+/// position of its centre).
+fn clickable_box(
+    h: &egui_kittest::Harness<'static, time_to_label::app::TtlApp>,
+) -> Option<(TrackId, Pos2)> {
+    let l = h.state().loaded()?;
+    let m = &l.model;
+    let p2 = *m.source.calib.as_ref()?.p2();
+    let (rect, scale) = l.rects.camera?;
+    let boxes = m.by_frame.get(&m.frame)?;
+    let extent = |b: &time_to_label::geometry::Box3d| {
+        let mut r = egui::Rect::NOTHING;
+        for (a, c) in box_lines(&p2, b) {
+            r.extend_with(a);
+            r.extend_with(c);
+        }
+        r
+    };
+    let mut best: Option<(f32, TrackId, Pos2)> = None;
+    for fb in boxes {
+        let e = extent(&fb.refined);
+        if !e.is_positive() {
+            continue;
+        }
+        let c = e.center();
+        let covered = boxes
+            .iter()
+            .any(|o| o.track != fb.track && extent(&o.refined).contains(c));
+        let screen = rect.min + c.to_vec2() * scale;
+        if covered || !rect.contains(screen) {
+            continue;
+        }
+        if best.is_none_or(|b| e.area() > b.0) {
+            best = Some((e.area(), fb.track, screen));
+        }
+    }
+    best.map(|b| (b.1, b.2))
+}
+
+#[test]
+fn whole_app_and_each_view_snapshots() {
+    let sessions = tempfile::tempdir().unwrap();
+    let mut opts = options(&demo(), sessions.path());
+    opts.frame = Some(20);
+    opts.select = Some(3);
+    let mut h = harness(opts);
+    settle(&mut h);
+    let img = render(&mut h);
+    check_snapshot(&img, "app_demo");
+    publish("app_demo");
+    let rects = h.state().loaded().unwrap().rects;
+    let ppp = h.ctx.pixels_per_point();
+    check_snapshot(&crop(&img, rects.camera.unwrap().0, ppp), "view_camera");
+    check_snapshot(&crop(&img, rects.bev.unwrap(), ppp), "view_bev");
+    check_snapshot(&crop(&img, rects.velocity.unwrap(), ppp), "view_velocity");
+    check_snapshot(&crop(&img, rects.table.unwrap(), ppp), "view_table");
+    publish("view_bev");
+    publish("view_velocity");
+}
+
+#[test]
+fn clicking_a_box_selects_its_track_everywhere() {
+    let sessions = tempfile::tempdir().unwrap();
+    let mut opts = options(&demo(), sessions.path());
+    opts.frame = Some(12);
+    let mut h = harness(opts);
+    settle(&mut h);
+    assert_eq!(h.state().loaded().unwrap().model.selected, None);
+    let (track, pos) = clickable_box(&h).expect("a clickable box at frame 12");
+    click(&mut h, pos);
+    let l = h.state().loaded().unwrap();
+    assert_eq!(
+        l.model.selected,
+        Some(track),
+        "the clicked box's track is selected"
+    );
+    // The velocity view and the table read the same selection: the profile exists and
+    // the table's row for it is marked selected.
+    assert!(l.model.profiles.contains_key(&track));
+    let before = render(&mut h);
+    // A click on empty sky clears it.
+    let (rect, _) = h.state().loaded().unwrap().rects.camera.unwrap();
+    click(&mut h, rect.min + egui::vec2(5.0, 5.0));
+    assert_eq!(h.state().loaded().unwrap().model.selected, None);
+    let after = render(&mut h);
+    assert_ne!(
+        before.as_raw(),
+        after.as_raw(),
+        "the selection shows in the picture"
+    );
+}
+
+#[test]
+fn stepping_frames_and_toggling_layers() {
+    let sessions = tempfile::tempdir().unwrap();
+    let mut h = harness(options(&demo(), sessions.path()));
+    settle(&mut h);
+    for _ in 0..3 {
+        key(&mut h, Modifiers::NONE, Key::ArrowRight);
+    }
+    assert_eq!(h.state().loaded().unwrap().model.frame, 3);
+    key(&mut h, Modifiers::NONE, Key::ArrowLeft);
+    assert_eq!(h.state().loaded().unwrap().model.frame, 2);
+    key(&mut h, Modifiers::NONE, Key::End);
+    assert_eq!(h.state().loaded().unwrap().model.frame, 39);
+    key(&mut h, Modifiers::NONE, Key::Home);
+    settle(&mut h);
+    let with_refined = render(&mut h);
+    key(&mut h, Modifiers::NONE, Key::Num2);
+    assert!(!h.state().loaded().unwrap().model.layers.refined);
+    let without = render(&mut h);
+    assert_ne!(
+        with_refined.as_raw(),
+        without.as_raw(),
+        "the refined layer is drawn"
+    );
+    key(&mut h, Modifiers::NONE, Key::Num2);
+    key(&mut h, Modifiers::NONE, Key::Num3);
+    assert!(!h.state().loaded().unwrap().model.layers.ground_truth);
+    // The shortcut sheet.
+    h.event(egui::Event::Text("?".into()));
+    h.run_steps(2);
+    assert!(h.query_by_label("Shortcuts").is_some());
+}
+
+#[test]
+fn running_the_refinement_changes_the_refined_layer() {
+    use time_to_label::pipeline::batch::{PosesChoice, refine_dataset};
+    use time_to_label::pipeline::config::{Mode, RefineConfig};
+    let root = demo();
+    let out = tempfile::tempdir().unwrap();
+    let ds = time_to_label::kitti::Dataset::open(&root).unwrap();
+    let cfg = RefineConfig {
+        mode: Mode::None,
+        ..Default::default()
+    };
+    refine_dataset(
+        &ds,
+        &["0000".to_string()],
+        &root.join("training/detections"),
+        &PosesChoice::Auto,
+        &cfg,
+        out.path(),
+        false,
+    )
+    .unwrap();
+    let sessions = tempfile::tempdir().unwrap();
+    let mut opts = options(&root, sessions.path());
+    opts.refined = Some(out.path().to_path_buf());
+    let mut h = harness(opts);
+    settle(&mut h);
+    let boxes = |h: &egui_kittest::Harness<'static, time_to_label::app::TtlApp>| {
+        h.state().loaded().unwrap().model.by_frame.clone()
+    };
+    let before = boxes(&h);
+    // Unrefined: every refined box is its detection.
+    assert!(
+        before
+            .values()
+            .flatten()
+            .all(|b| b.initial == Some(b.refined) || b.propagated)
+    );
+    h.get_by_label("File").click();
+    h.run_steps(2);
+    h.get_by_label("Re-run refinement").click();
+    h.run_steps(2);
+    assert!(h.state().loaded().unwrap().model.stage.is_some() || !h.state().settled());
+    settle(&mut h);
+    let after = boxes(&h);
+    let moved = after
+        .values()
+        .flatten()
+        .filter(|b| b.initial.is_some_and(|i| i != b.refined))
+        .count();
+    assert!(moved > 100, "only {moved} boxes changed");
+}

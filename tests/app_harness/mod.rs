@@ -1,0 +1,144 @@
+//! Headless app harness shared by the app and review tests: build the app on a sequence,
+//! wait until it has settled, click, snapshot with the one set of thresholds.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+#![allow(dead_code)]
+
+use egui::{Event, Modifiers, PointerButton, Pos2};
+use egui_kittest::{Harness, SnapshotOptions};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use time_to_label::app::{LaunchOptions, TtlApp};
+
+/// Window size of every app test.
+pub const SIZE: [f32; 2] = [1400.0, 900.0];
+
+/// The snapshot thresholds, for every snapshot test (as Rerun keeps them in one place):
+/// a pixel fails beyond the default colour distance; at most 0.05 % of pixels may fail.
+pub fn snapshot_options(width: u32, height: u32) -> SnapshotOptions {
+    let max_failed = (f64::from(width * height) * 0.0005) as usize;
+    SnapshotOptions::new().max_failed_pixels(max_failed)
+}
+
+/// Launch options on a dataset with a private sessions folder.
+pub fn options(root: &Path, sessions: &Path) -> LaunchOptions {
+    LaunchOptions {
+        root: Some(root.to_path_buf()),
+        sessions_dir: Some(sessions.to_path_buf()),
+        ..Default::default()
+    }
+}
+
+/// Builds the app headless (wgpu: lavapipe or llvmpipe).
+pub fn harness(opts: LaunchOptions) -> Harness<'static, TtlApp> {
+    // Quiet the runtime-dir warning of the software renderers.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        let d = std::env::temp_dir().join("ttl-xdg");
+        let _ = std::fs::create_dir_all(&d);
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let _ = std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o700));
+        }
+    }
+    Harness::builder()
+        .with_size(egui::Vec2::new(SIZE[0], SIZE[1]))
+        .wgpu()
+        .build_eframe(move |cc| TtlApp::new(cc, opts))
+}
+
+/// Steps until the app has settled (opened, refined, frame decoded), then a few more.
+pub fn settle(h: &mut Harness<'static, TtlApp>) {
+    let t0 = Instant::now();
+    loop {
+        h.step();
+        if h.state().settled() {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(300),
+            "the app did not settle: {:?}",
+            h.state().failure()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(h.state().failure().is_none(), "{:?}", h.state().failure());
+    h.run_steps(3);
+}
+
+/// Steps until autosave has written the session.
+pub fn wait_saved(h: &mut Harness<'static, TtlApp>) {
+    let t0 = Instant::now();
+    while h.state().loaded().unwrap().model.dirty_since.is_some() {
+        h.step();
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "autosave did not happen"
+        );
+    }
+}
+
+/// A primary click at `pos`.
+pub fn click(h: &mut Harness<'static, TtlApp>, pos: Pos2) {
+    h.event(Event::PointerMoved(pos));
+    h.step();
+    h.event(Event::PointerButton {
+        pos,
+        button: PointerButton::Primary,
+        pressed: true,
+        modifiers: Modifiers::NONE,
+    });
+    h.step();
+    h.event(Event::PointerButton {
+        pos,
+        button: PointerButton::Primary,
+        pressed: false,
+        modifiers: Modifiers::NONE,
+    });
+    h.run_steps(2);
+}
+
+/// Presses a key (with modifiers) and lets the app react.
+pub fn key(h: &mut Harness<'static, TtlApp>, modifiers: Modifiers, k: egui::Key) {
+    h.key_press_modifiers(modifiers, k);
+    h.run_steps(2);
+}
+
+/// The whole app's image, and a crop of it.
+pub fn render(h: &mut Harness<'static, TtlApp>) -> image::RgbaImage {
+    h.render().unwrap()
+}
+
+/// Crops a screen rectangle (points) out of a render.
+pub fn crop(img: &image::RgbaImage, r: egui::Rect, ppp: f32) -> image::RgbaImage {
+    let x = (r.min.x * ppp).max(0.0) as u32;
+    let y = (r.min.y * ppp).max(0.0) as u32;
+    let w = ((r.width() * ppp) as u32).min(img.width() - x);
+    let hh = ((r.height() * ppp) as u32).min(img.height() - y);
+    image::imageops::crop_imm(img, x, y, w, hh).to_image()
+}
+
+/// Compares an image with `tests/snapshots/NAME.png` under the shared thresholds
+/// (`UPDATE_SNAPSHOTS=1` rewrites it).
+pub fn check_snapshot(img: &image::RgbaImage, name: &str) {
+    let opts = snapshot_options(img.width(), img.height()).output_path(snapshots_dir());
+    if let Err(e) = egui_kittest::try_image_snapshot_options(img, name, &opts) {
+        panic!("snapshot {name}: {e}");
+    }
+}
+
+/// `tests/snapshots/`.
+pub fn snapshots_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/snapshots")
+}
+
+/// Copies a snapshot to `screenshots/` for the README (only when rewriting snapshots).
+pub fn publish(name: &str) {
+    if std::env::var_os("UPDATE_SNAPSHOTS").is_some() {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let _ = std::fs::copy(
+            snapshots_dir().join(format!("{name}.png")),
+            root.join("screenshots").join(format!("{name}.png")),
+        );
+    }
+}

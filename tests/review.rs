@@ -1,0 +1,446 @@
+//! The review workflow: overrides re-refined live, keyboard decisions, undo/redo, sessions
+//! that survive quitting, damage and SIGKILL, and the export.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod app_harness;
+mod common;
+
+use app_harness::*;
+use egui::{Key, Modifiers};
+use std::path::{Path, PathBuf};
+use time_to_label::kitti::TrackId;
+use time_to_label::pipeline::config::RefineConfig;
+use time_to_label::pipeline::motion::MotionState;
+use time_to_label::pipeline::refine::refine_sequence;
+use time_to_label::review::export::{accepted_labels, export_session, read_export};
+use time_to_label::review::session::{Opened, open_session};
+use time_to_label::review::source::ReviewSource;
+use time_to_label::review::{Action, Session, Verdict};
+
+/// The demo the review tests open: seed 4, 40 frames (no other test uses it).
+fn demo() -> PathBuf {
+    common::demo_sequence(4, 40)
+}
+
+type H = egui_kittest::Harness<'static, time_to_label::app::TtlApp>;
+
+fn session_of(h: &H) -> Session {
+    h.state().loaded().unwrap().model.session.clone().unwrap()
+}
+
+/// Waits until no track is being re-refined.
+fn wait_refined(h: &mut H) {
+    let t0 = std::time::Instant::now();
+    while !h.state().loaded().unwrap().model.refining_tracks.is_empty() {
+        h.step();
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        assert!(t0.elapsed().as_secs() < 60, "re-refinement did not finish");
+    }
+    h.run_steps(2);
+}
+
+/// Ground-plane world positions of a track's refined boxes.
+fn world_positions(h: &H, t: TrackId) -> Vec<[f64; 2]> {
+    h.state().loaded().unwrap().model.profiles[&t]
+        .smoothed
+        .clone()
+}
+
+fn spread(p: &[[f64; 2]]) -> f64 {
+    let n = p.len() as f64;
+    let (mx, mz) = (
+        p.iter().map(|q| q[0]).sum::<f64>() / n,
+        p.iter().map(|q| q[1]).sum::<f64>() / n,
+    );
+    p.iter()
+        .map(|q| ((q[0] - mx).powi(2) + (q[1] - mz).powi(2)).sqrt())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn overriding_a_moving_track_to_static_re_refines_it() {
+    let sessions = tempfile::tempdir().unwrap();
+    let mut h = harness(options(&demo(), sessions.path()));
+    settle(&mut h);
+    let s = session_of(&h);
+    let t = s
+        .tracks
+        .iter()
+        .filter(|t| t.report.state == MotionState::Moving && t.report.observations.len() >= 10)
+        .max_by(|a, b| {
+            a.report
+                .evidence
+                .distance
+                .total_cmp(&b.report.evidence.distance)
+        })
+        .map(|t| t.id())
+        .expect("a moving track");
+    let before = spread(&world_positions(&h, t));
+    assert!(before > 3.0, "it moves");
+    h.state_mut()
+        .apply(time_to_label::app::model::ViewEvent::Select(Some(t)));
+    h.run_steps(2);
+    key(&mut h, Modifiers::NONE, Key::S);
+    assert!(
+        h.state()
+            .loaded()
+            .unwrap()
+            .model
+            .refining_tracks
+            .contains(&t)
+    );
+    wait_refined(&mut h);
+    let l = h.state().loaded().unwrap();
+    let tr = l.model.session.as_ref().unwrap().track(t).unwrap().clone();
+    assert_eq!(tr.report.state, MotionState::Static, "re-refined as static");
+    assert_eq!(
+        tr.report.evidence.state,
+        MotionState::Moving,
+        "the classifier's word is kept"
+    );
+    // The temporal term now pulls every box towards one world position; where the lidar
+    // term is absent (too few points) the box sits exactly there. Where there is lidar, the
+    // Chamfer term still pulls each box towards its own scan.
+    let old = s.track(t).unwrap();
+    let changed = tr
+        .report
+        .observations
+        .iter()
+        .zip(&old.report.observations)
+        .filter(|(a, b)| a.refined != b.refined)
+        .count();
+    assert!(changed > 0, "the boxes were re-refined");
+    let positions = world_positions(&h, t);
+    let temporal_only: Vec<[f64; 2]> = tr
+        .report
+        .observations
+        .iter()
+        .zip(&positions)
+        .filter(|(o, _)| o.loss_after.chamfer.is_none())
+        .map(|(_, p)| *p)
+        .collect();
+    if temporal_only.len() >= 2 {
+        assert!(spread(&temporal_only) < 1e-6, "{temporal_only:?}");
+    }
+    eprintln!(
+        "{changed} boxes re-refined; spread {before:.2} m → {:.2} m ({} without lidar)",
+        spread(&positions),
+        temporal_only.len()
+    );
+    let secs = l.refine_seconds.unwrap();
+    eprintln!("re-refinement of one track: {secs:.3} s (debug build)");
+}
+
+#[test]
+fn keyboard_accept_reject_auto_advance_undo_redo() {
+    let sessions = tempfile::tempdir().unwrap();
+    let mut h = harness(options(&demo(), sessions.path()));
+    settle(&mut h);
+    key(&mut h, Modifiers::NONE, Key::K);
+    let first = h
+        .state()
+        .loaded()
+        .unwrap()
+        .model
+        .selected
+        .expect("K selects a track");
+    assert_eq!(first, h.state().loaded().unwrap().model.queue[0].track);
+    key(&mut h, Modifiers::NONE, Key::A);
+    let m = &h.state().loaded().unwrap().model;
+    assert_eq!(m.verdict(first), Verdict::Accepted);
+    let second = m.selected.unwrap();
+    assert_ne!(
+        second, first,
+        "auto-advance to the next track that needs a look"
+    );
+    key(&mut h, Modifiers::NONE, Key::R);
+    let third = h.state().loaded().unwrap().model.selected.unwrap();
+    assert_eq!(
+        h.state().loaded().unwrap().model.verdict(second),
+        Verdict::Rejected
+    );
+    key(&mut h, Modifiers::NONE, Key::M);
+    wait_refined(&mut h);
+    key(&mut h, Modifiers::NONE, Key::X);
+    let frame = h.state().loaded().unwrap().model.frame;
+    let m = &h.state().loaded().unwrap().model;
+    assert_eq!(m.decision(third).state, Some(MotionState::Moving));
+    assert!(m.box_rejected(third, frame));
+    assert_eq!(m.progress().0, 2);
+    // Undo everything, one by one.
+    for _ in 0..4 {
+        key(&mut h, Modifiers::COMMAND, Key::Z);
+    }
+    wait_refined(&mut h);
+    let s = session_of(&h);
+    assert_eq!(s.decisions.touched().count(), 0, "all undone");
+    // Redo two.
+    key(&mut h, Modifiers::COMMAND | Modifiers::SHIFT, Key::Z);
+    key(&mut h, Modifiers::COMMAND | Modifiers::SHIFT, Key::Z);
+    let m = &h.state().loaded().unwrap().model;
+    assert_eq!(m.verdict(first), Verdict::Accepted);
+    assert_eq!(m.verdict(second), Verdict::Rejected);
+    assert_eq!(m.decision(third).state, None);
+}
+
+#[test]
+fn quitting_and_reopening_restores_every_decision() {
+    let sessions = tempfile::tempdir().unwrap();
+    let decisions;
+    {
+        let mut h = harness(options(&demo(), sessions.path()));
+        settle(&mut h);
+        key(&mut h, Modifiers::NONE, Key::K);
+        key(&mut h, Modifiers::NONE, Key::A);
+        key(&mut h, Modifiers::NONE, Key::U);
+        wait_refined(&mut h);
+        key(&mut h, Modifiers::NONE, Key::R);
+        wait_saved(&mut h);
+        decisions = session_of(&h).decisions;
+        assert!(decisions.touched().count() >= 2);
+    }
+    let mut h = harness(options(&demo(), sessions.path()));
+    settle(&mut h);
+    let s = session_of(&h);
+    assert_eq!(
+        s.decisions, decisions,
+        "every decision, with undo history, is back"
+    );
+    assert!(h.state().loaded().unwrap().model.errors.is_empty());
+}
+
+/// A saved session of the review demo, made with the library (no app); the refinement is
+/// computed once per test process.
+fn saved_session(dir: &Path) -> (Session, PathBuf) {
+    static REFINED: std::sync::OnceLock<Session> = std::sync::OnceLock::new();
+    let base = REFINED.get_or_init(|| {
+        let src = ReviewSource::open(&demo(), None, None).unwrap();
+        let cfg = RefineConfig::default();
+        let input = src.refine_input(&cfg).unwrap();
+        let r = refine_sequence(&input, &cfg).unwrap();
+        Session::new(src.key(), cfg, src.frames, &r)
+    });
+    let mut s = base.clone();
+    let ids: Vec<TrackId> = s.tracks.iter().map(|t| t.id()).collect();
+    for (k, t) in ids.iter().enumerate() {
+        let a = if k % 3 == 2 {
+            Action::Reject { track: *t }
+        } else {
+            Action::Accept { track: *t }
+        };
+        s.decisions.apply(a, 1_000 + k as u64);
+    }
+    s.decisions.apply(
+        Action::RejectBox {
+            track: ids[0],
+            frame: s.tracks[0].report.observations[0].frame,
+        },
+        5_000,
+    );
+    let path = dir.join(s.key.file_name());
+    s.save(&path).unwrap();
+    (s, path)
+}
+
+#[test]
+fn a_damaged_or_newer_session_is_reported_and_kept() {
+    let sessions = tempfile::tempdir().unwrap();
+    let (_, path) = saved_session(sessions.path());
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let mut h = harness(options(&demo(), sessions.path()));
+    settle(&mut h);
+    let errors = h.state().loaded().unwrap().model.errors.clone();
+    assert!(
+        errors
+            .iter()
+            .any(|e| e.contains("could not be read") && e.contains("kept at")),
+        "{errors:?}"
+    );
+    drop(h);
+    let kept: Vec<PathBuf> = std::fs::read_dir(sessions.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.to_string_lossy().contains(".damaged-"))
+        .collect();
+    assert_eq!(kept.len(), 1);
+    assert_eq!(
+        std::fs::read(&kept[0]).unwrap(),
+        &bytes[..bytes.len() / 2],
+        "kept as it was"
+    );
+    // A session from a newer version.
+    let dir2 = tempfile::tempdir().unwrap();
+    let (s, p2) = saved_session(dir2.path());
+    let mut v: serde_json::Value = serde_json::to_value(&s).unwrap();
+    v["version"] = 99.into();
+    std::fs::write(&p2, v.to_string()).unwrap();
+    match open_session(&p2).unwrap() {
+        Opened::SetAside { kept, error } => {
+            assert!(error.contains("newer"), "{error}");
+            assert!(kept.is_file());
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn export_writes_exactly_the_accepted_boxes() {
+    let sessions = tempfile::tempdir().unwrap();
+    let (s, path) = saved_session(sessions.path());
+    let out = tempfile::tempdir().unwrap();
+    let dest = out.path().join("export");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args([
+            "export",
+            path.to_str().unwrap(),
+            "--out",
+            dest.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (man, labels) = read_export(&dest).unwrap();
+    let expected = accepted_labels(&s, &path).unwrap();
+    assert!(!expected.is_empty());
+    let lines = |v: &[time_to_label::kitti::Label]| {
+        v.iter()
+            .map(|l| l.to_line(time_to_label::kitti::LabelFormat::Tracking))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        lines(&labels),
+        lines(&expected),
+        "exactly the accepted boxes"
+    );
+    assert_eq!(man.boxes, expected.len());
+    let accepted = s.tracks.len() - s.tracks.len() / 3;
+    assert_eq!(man.tracks_per_verdict[0], accepted);
+    // One rejected box is left out.
+    let all: usize = s
+        .tracks
+        .iter()
+        .filter(|t| s.decisions.get(t.id()).verdict == Verdict::Accepted)
+        .map(|t| t.labels.len())
+        .sum();
+    assert_eq!(expected.len(), all - 1);
+    let n2 = std::fs::read_dir(dest.join("label_2")).unwrap().count();
+    assert_eq!(n2 as u32, s.frames);
+    // label_2 holds the same boxes, frame by frame.
+    let mut from2 = 0;
+    for f in 0..s.frames {
+        let p = dest.join("label_2").join(format!("{f:06}.txt"));
+        from2 += time_to_label::kitti::labels::read_label_2(&p)
+            .unwrap()
+            .len();
+    }
+    assert_eq!(from2, expected.len());
+    // Again: refused without --force, done with it.
+    assert!(export_session(&s, &path, &dest, false, 1).is_err());
+    export_session(&s, &path, &dest, true, 2).unwrap();
+    assert_eq!(read_export(&dest).unwrap().0.iteration, 2);
+    let leftovers: Vec<_> = std::fs::read_dir(out.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        leftovers.len(),
+        1,
+        "no temporary folders left: {leftovers:?}"
+    );
+}
+
+#[test]
+fn export_into_ground_truth_is_refused() {
+    let sessions = tempfile::tempdir().unwrap();
+    let (s, path) = saved_session(sessions.path());
+    for bad in [
+        demo(),
+        demo().join("training"),
+        demo().join("training/label_02"),
+        demo().join("elsewhere"),
+    ] {
+        let e = export_session(&s, &path, &bad, true, 1)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("refusing"), "{e}");
+    }
+    // A folder of someone's labels outside the dataset.
+    let other = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(other.path().join("gt/label_02")).unwrap();
+    std::fs::write(
+        other.path().join("gt/label_02/0000.txt"),
+        "0 0 Car 0 0 0 0 0 1 1 1 1 1 1 1 1 0\n",
+    )
+    .unwrap();
+    let e = export_session(&s, &path, &other.path().join("gt"), true, 1)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("ground truth"), "{e}");
+    assert!(
+        other.path().join("gt/label_02/0000.txt").is_file(),
+        "untouched"
+    );
+}
+
+#[test]
+fn killing_ttl_during_autosave_keeps_the_last_good_session() {
+    use std::time::Duration;
+    let sessions = tempfile::tempdir().unwrap();
+    let (s, path) = saved_session(sessions.path());
+    let t = s.tracks[1].id().0;
+    let u = s.tracks[2].id().0;
+    let mut last_len = s.decisions.history().len();
+    let mut rng: u64 = 0x9e37_79b9_7f4a_7c15;
+    for i in 0..25 {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+            .args([
+                "decide",
+                path.to_str().unwrap(),
+                &format!("reject:{t}"),
+                &format!("static:{u}"),
+                &format!("accept:{t}"),
+                &format!("moving:{u}"),
+                "--repeat",
+                "1000000",
+            ])
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        std::thread::sleep(Duration::from_millis(30 + rng % 300));
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let back = Session::load(&path).unwrap_or_else(|e| panic!("kill {i}: {e}"));
+        let n = back.decisions.history().len();
+        assert!(
+            n >= last_len,
+            "kill {i}: history shrank from {last_len} to {n}"
+        );
+        // Every saved change is consistent: the current decision is the last change's after.
+        let last = back.decisions.history().last().unwrap();
+        assert_eq!(back.decisions.get(last.action.track()), last.after);
+        last_len = n;
+    }
+    let leftovers = std::fs::read_dir(sessions.path())
+        .unwrap()
+        .filter(|e| {
+            let n = e.as_ref().unwrap().file_name();
+            n.to_string_lossy().ends_with(".json")
+        })
+        .count();
+    assert_eq!(leftovers, 1);
+    assert!(last_len > s.decisions.history().len(), "the loops did save");
+    // `ttl sessions` lists it.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(["sessions", "--dir", sessions.path().to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("tracks decided") && text.contains("0000"),
+        "{text}"
+    );
+}
