@@ -4,8 +4,27 @@ use crate::error::{Error, Result};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// The largest text input read (labels, calibration, oxts, poses, detections, sessions,
+/// configs): far above any real file (a KITTI `label_02` is under 1 MiB), far below what
+/// would exhaust memory.
+pub const MAX_TEXT_BYTES: u64 = 256 << 20;
+
 /// Reads a whole text file (for the small text formats only; never points or images).
+/// Files over [`MAX_TEXT_BYTES`] are refused before anything is read.
 pub fn read_text(path: &Path) -> Result<String> {
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    if len > MAX_TEXT_BYTES {
+        return Err(Error::dataset(
+            path,
+            format!(
+                "the file is {} MiB; text inputs over {} MiB are refused (is it the right file?)",
+                len >> 20,
+                MAX_TEXT_BYTES >> 20
+            ),
+        ));
+    }
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     String::from_utf8(bytes).map_err(|e| {
         let upto = &e.as_bytes()[..e.utf8_error().valid_up_to()];

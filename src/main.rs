@@ -163,6 +163,19 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         repeat: usize,
     },
+    /// Merge the output folders of the shards of one `ttl refine --shard I/N` run into one
+    /// folder, checking that every shard is there once, every sequence finished, none doubled.
+    Merge {
+        /// The shard output folders.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// The merged folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace an existing merge.
+        #[arg(long)]
+        force: bool,
+    },
     /// Measure the app's data path on a sequence: start-up (open + session), per-frame
     /// load and draw-data preparation, peak memory.
     BenchApp {
@@ -312,6 +325,12 @@ struct RefineArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
+    /// Take a deterministic 1/N of the sequences: I/N, I from 0 (a job array's index).
+    #[arg(long)]
+    shard: Option<String>,
+    /// Refine sequences that are already finished in OUT too (default: skip them).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -454,6 +473,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
             actions,
             repeat,
         } => run_decide(&session, &actions, repeat),
+        Command::Merge { shards, out, force } => {
+            let m = time_to_label::pipeline::batch::merge_shards(&shards, &out, force)?;
+            println!(
+                "{} shards, {} sequences merged → {}",
+                m.shards,
+                m.sequences.len(),
+                out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::BenchApp { view, frames, json } => run_bench_app(&view, frames, json.as_deref()),
         Command::Info { root, json } => {
             let ds = Dataset::open(&root)?;
@@ -661,9 +690,39 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         );
         return Ok(ExitCode::SUCCESS);
     }
-    let seqs = select_sequences(&ds, &a.seq)?;
+    use time_to_label::pipeline::batch::{
+        RUN_SCHEMA, RunRecord, is_finished, parse_shard, shard, write_run_record,
+    };
+    let all = select_sequences(&ds, &a.seq)?;
+    let (si, sn) = match &a.shard {
+        Some(s) => parse_shard(s)?,
+        None => (0, 1),
+    };
+    let assigned = shard(&all, si, sn);
+    let (skipped, seqs): (Vec<String>, Vec<String>) = assigned
+        .iter()
+        .cloned()
+        .partition(|s| !a.force && is_finished(&a.out, s));
+    if !skipped.is_empty() {
+        println!(
+            "{} sequences already finished in {} (skipped; --force redoes them): {}",
+            skipped.len(),
+            a.out.display(),
+            skipped.join(", ")
+        );
+    }
     let t0 = std::time::Instant::now();
     let done = refine_dataset(&ds, &seqs, &a.detections, &poses, &cfg, &a.out, true)?;
+    write_run_record(
+        &a.out,
+        &RunRecord {
+            schema: RUN_SCHEMA.into(),
+            shard: (si, sn),
+            sequences: assigned,
+            dataset: std::fs::canonicalize(&a.root).unwrap_or_else(|_| a.root.clone()),
+            config: cfg.clone(),
+        },
+    )?;
     for s in &done {
         println!(
             "{}: {} detections → {} boxes; tracks {} static, {} moving, {} undecided (poses: {})",

@@ -392,7 +392,7 @@ fn killing_ttl_during_autosave_keeps_the_last_good_session() {
     let u = s.tracks[2].id().0;
     let mut last_len = s.decisions.history().len();
     let mut rng: u64 = 0x9e37_79b9_7f4a_7c15;
-    for i in 0..25 {
+    for i in 0..100 {
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
             .args([
                 "decide",
@@ -410,7 +410,7 @@ fn killing_ttl_during_autosave_keeps_the_last_good_session() {
         rng ^= rng << 13;
         rng ^= rng >> 7;
         rng ^= rng << 17;
-        std::thread::sleep(Duration::from_millis(30 + rng % 300));
+        std::thread::sleep(Duration::from_millis(10 + rng % 120));
         child.kill().unwrap();
         child.wait().unwrap();
         let back = Session::load(&path).unwrap_or_else(|e| panic!("kill {i}: {e}"));

@@ -59,8 +59,9 @@ pub struct RefineWorker {
     busy: bool,
 }
 
-/// A test hook: refinement of a sequence named this fails with an injected error.
-pub const FAULT_SEQUENCE: &str = "ttl-inject-fault";
+/// The fault-injection hook of the worker-fault tests: 0 none, 1 the next jobs fail with an
+/// error, 2 they panic.
+pub static FAULT: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
 
 fn run_job(
     source: &ReviewSource,
@@ -89,16 +90,17 @@ fn run_job(
         return Some(WorkerEvent::Cancelled);
     }
     let (_, inp) = input.as_ref()?;
-    if inp.name == FAULT_SEQUENCE || std::env::var_os("TTL_INJECT_FAULT").is_some() {
-        return Some(WorkerEvent::Failed(format!(
-            "sequence {}: injected fault (TTL_INJECT_FAULT)",
-            inp.name
-        )));
-    }
+    let fault = FAULT.load(Ordering::Relaxed);
     let _ = events.try_send(WorkerEvent::Stage("refining"));
     // A panic inside the refinement is caught and reported; the app keeps working.
-    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        refine_sequence_progress(inp, &config, &overrides, progress)
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match fault {
+        1 => Err(crate::Error::Usage(format!(
+            "sequence {}: injected fault",
+            inp.name
+        ))),
+        #[allow(clippy::panic)]
+        2 => panic!("injected panic"),
+        _ => refine_sequence_progress(inp, &config, &overrides, progress),
     }));
     if cancel.load(Ordering::Relaxed) {
         return Some(WorkerEvent::Cancelled);

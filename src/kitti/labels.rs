@@ -228,6 +228,20 @@ impl Label {
             w: num(9)?,
             l: num(10)?,
         };
+        // KITTI marks "no 3D box" with three equal negative dimensions (−1 in label_2,
+        // −1000 in label_02's DontCare rows); any other negative dimension is an error.
+        let class = ObjectClass::parse(f.str(o));
+        let unset = dims.h < 0.0 && dims.h == dims.w && dims.w == dims.l;
+        for (k, v) in [(8, dims.h), (9, dims.w), (10, dims.l)] {
+            if v < 0.0 && !unset && class != ObjectClass::DontCare {
+                return Err(f.err(ParseKind::OutOfRange {
+                    column: o + k + 1,
+                    what: format!(
+                        "box dimension {v} is negative (only the \"no 3D box\" marker −1 −1 −1 may be)"
+                    ),
+                }));
+            }
+        }
         let location = Point3::new(num(11)?, num(12)?, num(13)?);
         let score = if f.tokens.len() > 15 + o {
             Some(num(15)?)
@@ -240,7 +254,7 @@ impl Label {
         Ok(Self {
             frame,
             track_id,
-            class: ObjectClass::parse(f.str(o)),
+            class,
             truncated,
             occluded: occluded as i32,
             alpha: wrap_unless_unset(num(3)?),

@@ -168,7 +168,21 @@ pub fn select_points(
                 return Ok(Vec::new());
             };
             let mask = match seq.mask_file(FrameIdx(f)) {
-                Some(p) => Some(Mask::read(&p)?),
+                Some(p) => {
+                    let m = Mask::read(&p)?;
+                    if let Some(size) = frame.image_size()?
+                        && (m.width, m.height) != (size.width, size.height)
+                    {
+                        return Err(Error::dataset(
+                            &p,
+                            format!(
+                                "the mask is {}×{} but the camera image is {}×{}",
+                                m.width, m.height, size.width, size.height
+                            ),
+                        ));
+                    }
+                    Some(m)
+                }
                 None => None,
             };
             let ground = if mask.is_none() {
@@ -204,7 +218,21 @@ pub fn select_points(
     Ok(out)
 }
 
-/// Refines the named sequences and writes the results under `out`.
+/// The fault-injection hook of the crash tests: `TTL_INJECT_FAULT=error` or `=panic` makes
+/// every sequence's refinement fail that way.
+fn inject_fault(name: &str) -> Result<()> {
+    match std::env::var("TTL_INJECT_FAULT").as_deref() {
+        Ok("error") => Err(Error::Usage(format!(
+            "sequence {name}: injected fault (TTL_INJECT_FAULT=error)"
+        ))),
+        #[allow(clippy::panic)]
+        Ok("panic") => panic!("injected panic (TTL_INJECT_FAULT=panic)"),
+        _ => Ok(()),
+    }
+}
+
+/// Refines the named sequences and writes the results under `out`; a sequence's report is
+/// written after its labels, so a sequence with a report is complete.
 pub fn refine_dataset(
     ds: &Dataset,
     sequences: &[String],
@@ -237,7 +265,21 @@ pub fn refine_dataset(
                 cfg.mode != super::config::Mode::None && cfg.use_lidar,
             )?;
             input.shape_space = shape_space.clone();
-            let r = refine_sequence(&input, cfg)?;
+            // A panic inside one sequence is reported as that sequence's error.
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                inject_fault(name)?;
+                refine_sequence(&input, cfg)
+            }))
+            .map_err(|p| {
+                let what = p
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_default();
+                Error::Usage(format!(
+                    "sequence {name}: the refinement panicked ({what}); a bug: please report it"
+                ))
+            })??;
             write_atomic(
                 &out.join("label_02").join(format!("{name}.txt")),
                 format_labels(&r.labels, LabelFormat::Tracking).as_bytes(),
@@ -362,4 +404,218 @@ pub fn refine_object_layout(
         }
     }
     Ok(total)
+}
+
+/// Parses a shard spec `I/N` (0 ≤ I < N).
+pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let bad = || {
+        Error::Usage(format!(
+            "--shard {s}: expected I/N with 0 ≤ I < N, e.g. 0/4 (I is 0-based, as JOB_COMPLETION_INDEX)"
+        ))
+    };
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (
+        i.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if n == 0 || i >= n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+/// Shard `i` of `n`: the sequences whose position in name order is `i` modulo `n` — a
+/// deterministic split that every machine of a job array computes alike.
+pub fn shard(sequences: &[String], i: usize, n: usize) -> Vec<String> {
+    let mut sorted = sequences.to_vec();
+    sorted.sort();
+    sorted.dedup();
+    sorted
+        .into_iter()
+        .enumerate()
+        .filter(|(k, _)| k % n == i)
+        .map(|(_, s)| s)
+        .collect()
+}
+
+/// Whether a sequence's output under `out` is complete: its report (written last) reads
+/// back and its `label_02` file exists. An interrupted sequence has no report and is redone.
+pub fn is_finished(out: &Path, name: &str) -> bool {
+    let report = out.join("report").join(format!("{name}.json"));
+    let labels = out.join("label_02").join(format!("{name}.txt"));
+    labels.is_file()
+        && crate::fsutil::read_text(&report)
+            .ok()
+            .and_then(|t| serde_json::from_str::<super::refine::RefineReport>(&t).ok())
+            .is_some_and(|r| r.sequence == name)
+}
+
+/// The run record of one `ttl refine` output folder (`OUT/run.json`), for `ttl merge`.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct RunRecord {
+    /// `time-to-label/refine-run`.
+    pub schema: String,
+    /// The shard, `(i, n)` (`(0, 1)` for an unsharded run).
+    pub shard: (usize, usize),
+    /// The sequences this run was assigned.
+    pub sequences: Vec<String>,
+    /// The dataset root.
+    pub dataset: PathBuf,
+    /// The configuration.
+    pub config: RefineConfig,
+}
+
+/// The run record schema name.
+pub const RUN_SCHEMA: &str = "time-to-label/refine-run";
+
+/// Writes `OUT/run.json`.
+pub fn write_run_record(out: &Path, rec: &RunRecord) -> Result<()> {
+    let text = serde_json::to_string_pretty(rec)
+        .map_err(|e| Error::Usage(format!("cannot serialise the run record: {e}")))?;
+    write_atomic(&out.join("run.json"), text.as_bytes())
+}
+
+/// What `ttl merge` did.
+#[derive(Debug, Clone, Serialize)]
+pub struct MergeSummary {
+    /// Shards merged.
+    pub shards: usize,
+    /// Sequences, each with the shard folder it came from.
+    pub sequences: Vec<(String, PathBuf)>,
+}
+
+/// Merges the output folders of all shards of one run into `out` (atomically: a temporary
+/// folder renamed at the end), checking that every shard 0..N is there once, that every
+/// sequence each was assigned is finished, and that no sequence comes from two shards.
+pub fn merge_shards(shards: &[PathBuf], out: &Path, force: bool) -> Result<MergeSummary> {
+    let mut records = Vec::new();
+    for d in shards {
+        let p = d.join("run.json");
+        let rec: RunRecord =
+            serde_json::from_str(&crate::fsutil::read_text(&p)?).map_err(|e| Error::Json {
+                path: p.clone(),
+                source: e,
+            })?;
+        if rec.schema != RUN_SCHEMA {
+            return Err(Error::dataset(&p, "not a ttl refine run record"));
+        }
+        records.push((d.clone(), rec));
+    }
+    let Some((_, first)) = records.first() else {
+        return Err(Error::Usage("ttl merge: no shard folders given".into()));
+    };
+    let n = first.shard.1;
+    let mut seen = vec![None::<PathBuf>; n];
+    for (d, r) in &records {
+        if r.shard.1 != n || r.config != first.config || r.dataset != first.dataset {
+            return Err(Error::dataset(
+                d,
+                format!(
+                    "shard {}/{} is from a different run (shard count, dataset or configuration differ from {})",
+                    r.shard.0,
+                    r.shard.1,
+                    records[0].0.display()
+                ),
+            ));
+        }
+        if let Some(prev) = &seen[r.shard.0] {
+            return Err(Error::dataset(
+                d,
+                format!(
+                    "shard {}/{n} is given twice (also {})",
+                    r.shard.0,
+                    prev.display()
+                ),
+            ));
+        }
+        seen[r.shard.0] = Some(d.clone());
+    }
+    let missing: Vec<String> = seen
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.is_none())
+        .map(|(i, _)| format!("{i}/{n}"))
+        .collect();
+    if !missing.is_empty() {
+        return Err(Error::Usage(format!(
+            "ttl merge: shards missing: {}",
+            missing.join(", ")
+        )));
+    }
+    let mut from: std::collections::BTreeMap<String, PathBuf> = std::collections::BTreeMap::new();
+    for (d, r) in &records {
+        for s in &r.sequences {
+            if !is_finished(d, s) {
+                return Err(Error::dataset(
+                    d,
+                    format!(
+                        "sequence {s} of shard {}/{n} is not finished: rerun that shard",
+                        r.shard.0
+                    ),
+                ));
+            }
+            if let Some(prev) = from.insert(s.clone(), d.clone()) {
+                return Err(Error::dataset(
+                    d,
+                    format!("sequence {s} is in two shards (also {})", prev.display()),
+                ));
+            }
+        }
+    }
+    if out.exists() {
+        let ours = out.join("merge.json").is_file();
+        let empty = std::fs::read_dir(out)
+            .map(|mut r| r.next().is_none())
+            .unwrap_or(false);
+        if !(empty || ours && force) {
+            return Err(Error::dataset(
+                out,
+                if ours {
+                    "a merge is already there; pass --force to replace it"
+                } else {
+                    "the folder exists and is not a merge output; refusing to replace it"
+                },
+            ));
+        }
+    }
+    let parent = out
+        .parent()
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = parent.join(format!(".{name}.merge-tmp-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    let copy = |src: PathBuf, dst: PathBuf| -> Result<()> {
+        let bytes = std::fs::read(&src).map_err(|e| Error::io(&src, e))?;
+        write_atomic(&dst, &bytes)
+    };
+    for (s, d) in &from {
+        copy(
+            d.join("label_02").join(format!("{s}.txt")),
+            tmp.join("label_02").join(format!("{s}.txt")),
+        )?;
+        copy(
+            d.join("report").join(format!("{s}.json")),
+            tmp.join("report").join(format!("{s}.json")),
+        )?;
+    }
+    let summary = MergeSummary {
+        shards: n,
+        sequences: from.into_iter().collect(),
+    };
+    let rec = serde_json::json!({
+        "schema": "time-to-label/refine-merge",
+        "dataset": first.dataset,
+        "config": first.config,
+        "shards": n,
+        "sequences": summary.sequences.iter().map(|(s, d)| (s.clone(), d.display().to_string())).collect::<std::collections::BTreeMap<_, _>>(),
+    });
+    write_atomic(&tmp.join("merge.json"), rec.to_string().as_bytes())?;
+    if out.exists() {
+        std::fs::remove_dir_all(out).map_err(|e| Error::io(out, e))?;
+    }
+    std::fs::rename(&tmp, out).map_err(|e| Error::io(out, e))?;
+    Ok(summary)
 }

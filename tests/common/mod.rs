@@ -48,3 +48,32 @@ pub fn demo_sequence(seed: u64, frames: usize) -> PathBuf {
     made.push((seed, frames, dir.clone()));
     dir
 }
+
+/// A dataset of `n` short demo sequences `0000`, `0001`, … (seed k + 100, `frames` each),
+/// written once per test process.
+pub fn multi_sequence_dataset(n: usize, frames: usize) -> PathBuf {
+    use std::sync::Mutex;
+    static MADE: Mutex<Vec<(usize, usize, PathBuf)>> = Mutex::new(Vec::new());
+    let mut made = MADE.lock().unwrap();
+    if let Some((_, _, p)) = made.iter().find(|(a, b, _)| *a == n && *b == frames) {
+        return p.clone();
+    }
+    let dir = tempfile::tempdir()
+        .unwrap()
+        .keep()
+        .join(format!("multi-{n}-{frames}"));
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    for k in 0..n {
+        let cfg = time_to_label::scene::DemoConfig {
+            seed: 100 + k as u64,
+            frames,
+            parked: 8,
+            moving: 3,
+            sequence: format!("{k:04}"),
+            ..Default::default()
+        };
+        time_to_label::scene::write_demo(&dir, &cfg, &space).unwrap();
+    }
+    made.push((n, frames, dir.clone()));
+    dir
+}

@@ -1,0 +1,146 @@
+//! Worker faults: an error or a panic inside the refinement is reported, the session is
+//! untouched and the app keeps working; the same from the command line. Exports survive
+//! SIGKILL (complete or absent).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod app_harness;
+mod common;
+
+use app_harness::*;
+use std::sync::atomic::Ordering;
+use time_to_label::app::worker::FAULT;
+
+#[test]
+fn a_panicking_refinement_is_reported_and_the_app_keeps_working() {
+    let root = common::demo_sequence(5, 20);
+    let sessions = tempfile::tempdir().unwrap();
+    FAULT.store(2, Ordering::Relaxed);
+    let mut h = harness(options(&root, sessions.path()));
+    let t0 = std::time::Instant::now();
+    while h.state().loaded().is_none_or(|l| l.worker_error.is_none()) {
+        h.step();
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        assert!(t0.elapsed().as_secs() < 120, "no failure reported");
+    }
+    h.run_steps(2);
+    let l = h.state().loaded().unwrap();
+    assert!(
+        l.model.errors.iter().any(|e| e.contains("panicked")),
+        "{:?}",
+        l.model.errors
+    );
+    assert!(l.model.session.is_none());
+    assert_eq!(
+        std::fs::read_dir(sessions.path())
+            .map(|r| r.count())
+            .unwrap_or(0),
+        0,
+        "no session written"
+    );
+    // Still working: frames step, and a second run without the fault succeeds.
+    key(&mut h, egui::Modifiers::NONE, egui::Key::ArrowRight);
+    assert_eq!(h.state().loaded().unwrap().model.frame, 1);
+    FAULT.store(1, Ordering::Relaxed);
+    h.state_mut().refine_all();
+    let t0 = std::time::Instant::now();
+    while h
+        .state()
+        .loaded()
+        .unwrap()
+        .worker_error
+        .as_deref()
+        .is_none_or(|e| !e.contains("injected fault"))
+    {
+        h.step();
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        assert!(t0.elapsed().as_secs() < 120);
+    }
+    FAULT.store(0, Ordering::Relaxed);
+    h.state_mut().refine_all();
+    settle(&mut h);
+    assert!(h.state().loaded().unwrap().model.session.is_some());
+}
+
+#[test]
+fn cli_reports_injected_faults_and_writes_nothing_partial() {
+    let root = common::demo_sequence(5, 20);
+    for (fault, says) in [("error", "injected fault"), ("panic", "panicked")] {
+        let out = tempfile::tempdir().unwrap();
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+            .env("TTL_INJECT_FAULT", fault)
+            .args([
+                "refine",
+                root.to_str().unwrap(),
+                "--detections",
+                root.join("training/detections").to_str().unwrap(),
+                "--mode",
+                "none",
+                "--out",
+                out.path().to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(says) && err.contains("0000"), "{err}");
+        assert!(!out.path().join("report/0000.json").exists());
+    }
+}
+
+#[test]
+fn a_killed_export_is_complete_or_absent() {
+    use time_to_label::pipeline::config::{Mode, RefineConfig};
+    use time_to_label::pipeline::refine::refine_sequence;
+    use time_to_label::review::export::read_export;
+    use time_to_label::review::source::ReviewSource;
+    use time_to_label::review::{Action, Session};
+    let root = common::demo_sequence(5, 20);
+    let src = ReviewSource::open(&root, None, None).unwrap();
+    let cfg = RefineConfig {
+        mode: Mode::None,
+        ..Default::default()
+    };
+    let r = refine_sequence(&src.refine_input(&cfg).unwrap(), &cfg).unwrap();
+    let mut s = Session::new(src.key(), cfg, src.frames, &r);
+    let ids: Vec<_> = s.tracks.iter().map(|t| t.id()).collect();
+    for t in ids {
+        s.decisions.apply(Action::Accept { track: t }, 1);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.json");
+    s.save(&path).unwrap();
+    let mut rng: u64 = 0x1234_5678_9abc_def1;
+    let (mut complete, mut absent) = (0, 0);
+    for i in 0..100 {
+        let out = dir.path().join(format!("export{i}"));
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+            .args([
+                "export",
+                path.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        std::thread::sleep(std::time::Duration::from_micros(rng % 40_000));
+        let _ = child.kill();
+        child.wait().unwrap();
+        if out.exists() {
+            let (man, labels) =
+                read_export(&out).unwrap_or_else(|e| panic!("kill {i}: partial export: {e}"));
+            assert_eq!(labels.len(), man.boxes, "kill {i}");
+            assert_eq!(
+                std::fs::read_dir(out.join("label_2")).unwrap().count() as u32,
+                man.frames
+            );
+            complete += 1;
+        } else {
+            absent += 1;
+        }
+    }
+    eprintln!("100 kills during export: {complete} complete, {absent} absent, 0 partial");
+}

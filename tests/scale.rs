@@ -1,0 +1,230 @@
+//! Scale-out: sharded, resumable `ttl refine` and `ttl merge`; refine outputs survive SIGKILL
+//! (per sequence complete or absent).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+fn ttl(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn refine(root: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let det = root.join("training/detections");
+    let mut a = vec![
+        "refine",
+        root.to_str().unwrap(),
+        "--detections",
+        det.to_str().unwrap(),
+        "--mode",
+        "none",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    a.extend_from_slice(extra);
+    ttl(&a)
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn shard_merge_round_trip_equals_one_run() {
+    let root = common::multi_sequence_dataset(5, 12);
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    let o = refine(&root, &whole, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut shard_dirs = Vec::new();
+    let mut counts = Vec::new();
+    for i in 0..3 {
+        let d = tmp.path().join(format!("shard{i}"));
+        let o = refine(&root, &d, &["--shard", &format!("{i}/3")]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        counts.push(std::fs::read_dir(d.join("label_02")).unwrap().count());
+        shard_dirs.push(d);
+    }
+    assert_eq!(counts, vec![2, 2, 1], "sequences 0,3 / 1,4 / 2");
+    let merged = tmp.path().join("merged");
+    let mut a: Vec<&str> = vec!["merge"];
+    a.extend(shard_dirs.iter().map(|d| d.to_str().unwrap()));
+    a.extend(["--out", merged.to_str().unwrap()]);
+    let o = ttl(&a);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        files(&merged.join("label_02")),
+        files(&whole.join("label_02"))
+    );
+    assert_eq!(files(&merged.join("report")).len(), 5);
+    // A missing shard, a doubled shard, an existing merge: refused.
+    let o = ttl(&[
+        "merge",
+        shard_dirs[0].to_str().unwrap(),
+        shard_dirs[1].to_str().unwrap(),
+        "--out",
+        tmp.path().join("m2").to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("shards missing: 2/3"));
+    let o = ttl(&[
+        "merge",
+        shard_dirs[0].to_str().unwrap(),
+        shard_dirs[0].to_str().unwrap(),
+        shard_dirs[1].to_str().unwrap(),
+        shard_dirs[2].to_str().unwrap(),
+        "--out",
+        tmp.path().join("m3").to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("given twice"));
+    let o = ttl(&a);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
+    // An unfinished sequence in a shard is caught.
+    std::fs::remove_file(shard_dirs[2].join("report/0002.json")).unwrap();
+    let mut a2 = a.clone();
+    a2.push("--force");
+    let o = ttl(&a2);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("0002 of shard 2/3 is not finished"));
+}
+
+#[test]
+fn refine_is_resumable() {
+    let root = common::multi_sequence_dataset(5, 12);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    assert!(refine(&root, &out, &[]).status.success());
+    let o = refine(&root, &out, &[]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("5 sequences already finished"), "{text}");
+    assert!(text.contains("0 sequences refined"), "{text}");
+    std::fs::remove_file(out.join("report/0003.json")).unwrap();
+    let o = refine(&root, &out, &[]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("4 sequences already finished") && text.contains("1 sequences refined"),
+        "{text}"
+    );
+    let o = refine(&root, &out, &["--force"]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("5 sequences refined"));
+}
+
+#[test]
+fn a_killed_refine_leaves_each_sequence_complete_or_absent() {
+    use time_to_label::kitti::labels::read_label_02;
+    use time_to_label::pipeline::refine::RefineReport;
+    let root = common::multi_sequence_dataset(5, 12);
+    let det = root.join("training/detections");
+    let mut rng: u64 = 0x2545_f491_4f6c_dd1d;
+    for i in 0..12 {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("out");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_ttl"))
+            .args([
+                "refine",
+                root.to_str().unwrap(),
+                "--detections",
+                det.to_str().unwrap(),
+                "--mode",
+                "none",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        std::thread::sleep(std::time::Duration::from_millis(20 + rng % 400));
+        let _ = child.kill();
+        child.wait().unwrap();
+        let Ok(rd) = std::fs::read_dir(out.join("report")) else {
+            continue;
+        };
+        for e in rd {
+            let p = e.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            if name.starts_with('.') {
+                continue; // a temporary file of an interrupted write
+            }
+            let r: RefineReport = serde_json::from_str(&std::fs::read_to_string(&p).unwrap())
+                .unwrap_or_else(|e| panic!("kill {i}: {name}: {e}"));
+            let labels = read_label_02(
+                &out.join("label_02").join(format!("{}.txt", r.sequence)),
+                None,
+            )
+            .unwrap_or_else(|e| {
+                panic!("kill {i}: the report of {} has no labels: {e}", r.sequence)
+            });
+            let tracked: usize = r.tracks.iter().map(|t| t.observations.len()).sum();
+            assert_eq!(
+                labels.len(),
+                tracked + r.untracked_detections,
+                "kill {i}: {}",
+                r.sequence
+            );
+        }
+    }
+}
+
+#[test]
+fn the_slurm_array_script_shards_and_merges() {
+    let root = common::multi_sequence_dataset(5, 12);
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = Path::new(env!("CARGO_BIN_EXE_ttl"))
+        .parent()
+        .unwrap()
+        .to_path_buf();
+    let path = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/slurm-refine.sh");
+    for i in 0..2 {
+        let o = Command::new("bash")
+            .arg(&script)
+            .args([
+                root.to_str().unwrap(),
+                root.join("training/detections").to_str().unwrap(),
+                tmp.path().to_str().unwrap(),
+            ])
+            .env("PATH", &path)
+            .env("N", "2")
+            .env("SLURM_ARRAY_TASK_ID", i.to_string())
+            .env("TTL_REFINE_ARGS", "--mode none")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let o = ttl(&[
+        "merge",
+        tmp.path().join("shard-0-of-2").to_str().unwrap(),
+        tmp.path().join("shard-1-of-2").to_str().unwrap(),
+        "--out",
+        tmp.path().join("merged").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read_dir(tmp.path().join("merged/label_02"))
+            .unwrap()
+            .count(),
+        5
+    );
+}
