@@ -992,6 +992,29 @@ fn run_bench_app(
         points = points.max(p.points.len());
         ms.push(p.prepare_ms);
     }
+    // Live re-refinement: one track with a forced state, as after an override in the app.
+    let cfg = time_to_label::pipeline::RefineConfig::default();
+    let input = source.refine_input(&cfg)?;
+    let t_full = std::time::Instant::now();
+    let full = time_to_label::pipeline::refine::refine_sequence(&input, &cfg)?;
+    let full_s = t_full.elapsed().as_secs_f64();
+    let mut one = Vec::new();
+    for t in full.report.tracks.iter().take(8) {
+        use time_to_label::pipeline::motion::MotionState;
+        let flipped = match t.state {
+            MotionState::Static => MotionState::Moving,
+            _ => MotionState::Static,
+        };
+        let o = time_to_label::pipeline::refine::Overrides {
+            states: [(t.id, flipped)].into_iter().collect(),
+            only: Some([t.id].into_iter().collect()),
+        };
+        let t0 = std::time::Instant::now();
+        time_to_label::pipeline::refine::refine_sequence_with(&input, &cfg, &o)?;
+        one.push(t0.elapsed().as_secs_f64() * 1000.0);
+    }
+    one.sort_by(f64::total_cmp);
+    let rerefine_ms = one.get(one.len() / 2).copied().unwrap_or(0.0);
     ms.sort_by(f64::total_cmp);
     let q = |x: f64| {
         ms.get(((ms.len() as f64 - 1.0) * x).round() as usize)
@@ -1018,9 +1041,11 @@ fn run_bench_app(
         "frame_ms_max": q(1.0),
         "peak_rss_mb": peak,
         "first_frame_ms": first.prepare_ms,
+        "refine_all_s": full_s,
+        "rerefine_one_track_ms_median": rerefine_ms,
     });
     println!(
-        "{}: {} frames, up to {} points; start-up {:.3} s; step (load + prepare) median {:.1} ms, p95 {:.1} ms, max {:.1} ms; peak RSS {:.0} MB",
+        "{}: {} frames, up to {} points; start-up {:.3} s; step (load + prepare) median {:.1} ms, p95 {:.1} ms, max {:.1} ms; refinement {:.2} s, one track re-refined in {:.0} ms (median of {}); peak RSS {:.0} MB",
         source.sequence,
         n,
         points,
@@ -1028,6 +1053,9 @@ fn run_bench_app(
         q(0.5),
         q(0.95),
         q(1.0),
+        full_s,
+        rerefine_ms,
+        one.len(),
         peak
     );
     if let Some(p) = json {

@@ -123,9 +123,7 @@ fn a_killed_export_is_complete_or_absent() {
             .stdout(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
+        common::xorshift(&mut rng);
         std::thread::sleep(std::time::Duration::from_micros(rng % 40_000));
         let _ = child.kill();
         child.wait().unwrap();

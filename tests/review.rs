@@ -407,9 +407,7 @@ fn killing_ttl_during_autosave_keeps_the_last_good_session() {
             .stdout(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
+        common::xorshift(&mut rng);
         std::thread::sleep(Duration::from_millis(10 + rng % 120));
         child.kill().unwrap();
         child.wait().unwrap();

@@ -148,9 +148,7 @@ fn a_killed_refine_leaves_each_sequence_complete_or_absent() {
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
+        common::xorshift(&mut rng);
         std::thread::sleep(std::time::Duration::from_millis(20 + rng % 400));
         let _ = child.kill();
         child.wait().unwrap();

@@ -60,6 +60,8 @@ pub struct TableView {
     pub filter: String,
     /// State filter.
     pub state: Option<MotionState>,
+    /// The selection the table last scrolled to.
+    scrolled_to: Option<TrackId>,
 }
 
 impl Default for TableView {
@@ -69,6 +71,7 @@ impl Default for TableView {
             ascending: true,
             filter: String::new(),
             state: None,
+            scrolled_to: None,
         }
     }
 }
@@ -199,10 +202,13 @@ impl TableView {
                                 (r.queue_pos + 1).to_string()
                             };
                             ui.label(q);
-                            if ui
-                                .selectable_label(sel, format!("{}{}", r.track.0, r.mark))
-                                .clicked()
-                            {
+                            let resp = ui.selectable_label(sel, format!("{}{}", r.track.0, r.mark));
+                            if sel && self.scrolled_to != m.selected {
+                                // A selection made elsewhere scrolls its row into view.
+                                resp.scroll_to_me(Some(egui::Align::Center));
+                                self.scrolled_to = m.selected;
+                            }
+                            if resp.clicked() {
                                 event = Some(ViewEvent::SelectAndJump(r.track));
                             }
                             ui.label(r.observations.to_string());

@@ -56,6 +56,22 @@ impl VelocityView {
             ));
         });
         let now = f64::from(m.frame) * m.config.frame_dt;
+        // The plots span the track's time; the cursor is marked only when inside it.
+        let (t0, t1) = tr
+            .report
+            .observations
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), o| {
+                let t = f64::from(o.frame.0) * m.config.frame_dt;
+                (a.min(t), b.max(t))
+            });
+        let inside = now >= t0 && now <= t1;
+        if !inside {
+            ui.label(format!(
+                "frame {} is outside the track ({:.1}–{:.1} s)",
+                m.frame, t0, t1
+            ));
+        }
         let h = (ui.available_height() - 8.0).max(80.0) / 2.0;
         let link = egui::Id::unique("velocity-link");
         let mut event = None;
@@ -64,6 +80,8 @@ impl VelocityView {
             .legend(Legend::default())
             .link_axis(link, [true, false])
             .y_axis_label("m/s")
+            .include_x(t0 - 0.2)
+            .include_x(t1 + 0.2)
             .allow_scroll(false)
             .show(ui, |pu| {
                 let vx: PlotPoints = p.velocity.iter().map(|v| [v.0, v.1]).collect();
@@ -78,7 +96,9 @@ impl VelocityView {
                         .color(Color32::from_rgb(250, 220, 80)),
                 );
                 pu.hline(HLine::new("", 0.0).color(Color32::from_gray(90)));
-                pu.vline(VLine::new("frame", now).color(Color32::WHITE));
+                if inside {
+                    pu.vline(VLine::new("frame", now).color(Color32::WHITE));
+                }
             });
         if vel.response.clicked()
             && let Some(pt) = vel.response.interact_pointer_pos()
@@ -94,6 +114,10 @@ impl VelocityView {
             .link_axis(link, [true, false])
             .x_axis_label("time (s)")
             .y_axis_label("m")
+            .include_x(t0 - 0.2)
+            .include_x(t1 + 0.2)
+            .include_y(0.0)
+            .include_y(3.5)
             .allow_scroll(false)
             .show(ui, |pu| {
                 let pts: PlotPoints = p.traversed.iter().map(|v| [v.0, v.1]).collect();
@@ -102,7 +126,9 @@ impl VelocityView {
                     HLine::new("3 m threshold", DISTANCE_THRESHOLD_M)
                         .color(Color32::from_rgb(200, 200, 90)),
                 );
-                pu.vline(VLine::new("frame", now).color(Color32::WHITE));
+                if inside {
+                    pu.vline(VLine::new("frame", now).color(Color32::WHITE));
+                }
             });
         if dist.response.clicked()
             && let Some(pt) = dist.response.interact_pointer_pos()

@@ -376,120 +376,128 @@ fn refine_track(
         .map(|&k| input.detections[world_idx[k]].score.unwrap_or(0.0))
         .sum::<f64>()
         / t.dets.len().max(1) as f64;
-    let mut observations = Vec::new();
-    let mut labels = Vec::new();
-    for (k, d) in ds.iter().enumerate() {
-        let det = &input.detections[world_idx[t.dets[k]]];
-        let pose = poses[d.frame as usize];
-        let (mut loss_before, mut loss_after, mut refined) = match &targets {
-            Some(tg) => {
-                let g = tg[k];
-                let target_w = Point3::new(g.p.x, g.y, g.p.y);
-                let before = temporal_loss(&d.p, d.yaw, &target_w, g.yaw, cfg);
-                if refine && cfg.mode == Mode::Temporal {
-                    let inv = rigid_inverse(&pose);
-                    let loc = inv.transform_point(&target_w);
-                    let ry = wrap_angle(camera_yaw(&pose, g.yaw));
-                    let dims = if cfg.smooth_size {
-                        med_dims
+    // Observations are refined in parallel too: one re-refined track (after a reviewer's
+    // override) uses every core.
+    let per_obs: Vec<(Label, ObservationReport)> = ds
+        .par_iter()
+        .enumerate()
+        .map(|(k, d)| {
+            let det = &input.detections[world_idx[t.dets[k]]];
+            let pose = poses[d.frame as usize];
+            let (mut loss_before, mut loss_after, mut refined) = match &targets {
+                Some(tg) => {
+                    let g = tg[k];
+                    let target_w = Point3::new(g.p.x, g.y, g.p.y);
+                    let before = temporal_loss(&d.p, d.yaw, &target_w, g.yaw, cfg);
+                    if refine && cfg.mode == Mode::Temporal {
+                        let inv = rigid_inverse(&pose);
+                        let loc = inv.transform_point(&target_w);
+                        let ry = wrap_angle(camera_yaw(&pose, g.yaw));
+                        let dims = if cfg.smooth_size {
+                            med_dims
+                        } else {
+                            det.box3d.dims
+                        };
+                        (
+                            Losses {
+                                temporal: before,
+                                chamfer: None,
+                            },
+                            Losses {
+                                temporal: 0.0,
+                                chamfer: None,
+                            },
+                            Box3d {
+                                location: loc,
+                                dims,
+                                rotation_y: ry,
+                            },
+                        )
                     } else {
-                        det.box3d.dims
+                        (
+                            Losses {
+                                temporal: before,
+                                chamfer: None,
+                            },
+                            Losses {
+                                temporal: before,
+                                chamfer: None,
+                            },
+                            det.box3d,
+                        )
+                    }
+                }
+                None => (
+                    Losses {
+                        temporal: 0.0,
+                        chamfer: None,
+                    },
+                    Losses {
+                        temporal: 0.0,
+                        chamfer: None,
+                    },
+                    det.box3d,
+                ),
+            };
+            // The lidar term: L = L_CD (+ L_temporal towards the target found above).
+            let det_idx = world_idx[t.dets[k]];
+            let lidar = input.lidar.get(det_idx).and_then(|x| x.as_ref());
+            let mut fallback = false;
+            if let (true, Some((pts, _)), Some(calib), Some(model)) =
+                (refine, lidar, input.calib.as_ref(), model.as_ref())
+            {
+                if pts.len() >= cfg.chamfer_min_points {
+                    let reference =
+                        (cfg.mode == Mode::Temporal && targets.is_some()).then_some(refined);
+                    let (b, before_cd, after_cd) =
+                        chamfer_refine(model, pts, calib, &det.box3d, reference.as_ref(), cfg);
+                    loss_before.chamfer = Some(before_cd);
+                    loss_after.chamfer = Some(after_cd);
+                    if let Some(r) = reference {
+                        loss_after.temporal = box_temporal(&b, &r, cfg);
+                    }
+                    refined = Box3d {
+                        dims: refined.dims,
+                        ..b
                     };
-                    (
-                        Losses {
-                            temporal: before,
-                            chamfer: None,
-                        },
-                        Losses {
-                            temporal: 0.0,
-                            chamfer: None,
-                        },
-                        Box3d {
-                            location: loc,
-                            dims,
-                            rotation_y: ry,
-                        },
-                    )
                 } else {
-                    (
-                        Losses {
-                            temporal: before,
-                            chamfer: None,
-                        },
-                        Losses {
-                            temporal: before,
-                            chamfer: None,
-                        },
-                        det.box3d,
-                    )
+                    fallback = true;
                 }
             }
-            None => (
-                Losses {
-                    temporal: 0.0,
-                    chamfer: None,
-                },
-                Losses {
-                    temporal: 0.0,
-                    chamfer: None,
-                },
-                det.box3d,
-            ),
-        };
-        // The lidar term: L = L_CD (+ L_temporal towards the target found above).
-        let det_idx = world_idx[t.dets[k]];
-        let lidar = input.lidar.get(det_idx).and_then(|x| x.as_ref());
-        let mut fallback = false;
-        if let (true, Some((pts, _)), Some(calib), Some(model)) =
-            (refine, lidar, input.calib.as_ref(), model.as_ref())
-        {
-            if pts.len() >= cfg.chamfer_min_points {
-                let reference =
-                    (cfg.mode == Mode::Temporal && targets.is_some()).then_some(refined);
-                let (b, before_cd, after_cd) =
-                    chamfer_refine(model, pts, calib, &det.box3d, reference.as_ref(), cfg);
-                loss_before.chamfer = Some(before_cd);
-                loss_after.chamfer = Some(after_cd);
-                if let Some(r) = reference {
-                    loss_after.temporal = box_temporal(&b, &r, cfg);
+            let mut out = det.clone();
+            out.track_id = Some(TrackId(t.id));
+            out.box3d = refined;
+            if refined != det.box3d {
+                out.alpha =
+                    wrap_angle(refined.rotation_y - refined.location.x.atan2(refined.location.z));
+                if cfg.track_score {
+                    out.score = Some(mean_score);
                 }
-                refined = Box3d {
-                    dims: refined.dims,
-                    ..b
-                };
-            } else {
-                fallback = true;
             }
-        }
-        let mut out = det.clone();
-        out.track_id = Some(TrackId(t.id));
-        out.box3d = refined;
-        if refined != det.box3d {
-            out.alpha =
-                wrap_angle(refined.rotation_y - refined.location.x.atan2(refined.location.z));
-            if cfg.track_score {
-                out.score = Some(mean_score);
-            }
-        }
-        labels.push(out);
-        observations.push(ObservationReport {
-            frame: FrameIdx(d.frame),
-            detection: Some(world_idx[t.dets[k]]),
-            initial: Some(
-                originals
-                    .get(world_idx[t.dets[k]])
-                    .map_or(det.box3d, |o| o.box3d),
-            ),
-            refined,
-            score: det.score.unwrap_or(0.0),
-            propagated: false,
-            loss_before,
-            loss_after,
-            points: lidar.map_or(0, |l| l.0.len()),
-            point_path: lidar.map(|l| l.1),
-            lidar_fallback: fallback,
-        });
-    }
+            (
+                out,
+                ObservationReport {
+                    frame: FrameIdx(d.frame),
+                    detection: Some(world_idx[t.dets[k]]),
+                    initial: Some(
+                        originals
+                            .get(world_idx[t.dets[k]])
+                            .map_or(det.box3d, |o| o.box3d),
+                    ),
+                    refined,
+                    score: det.score.unwrap_or(0.0),
+                    propagated: false,
+                    loss_before,
+                    loss_after,
+                    points: lidar.map_or(0, |l| l.0.len()),
+                    point_path: lidar.map(|l| l.1),
+                    lidar_fallback: fallback,
+                },
+            )
+        })
+        .collect();
+    let (mut labels, mut observations): (Vec<Label>, Vec<ObservationReport>) =
+        per_obs.into_iter().unzip();
     // Propagate a static pose into nearby frames where the car was missed.
     if let (MotionState::Static, Some(tg), Some(p2), true) = (
         state,

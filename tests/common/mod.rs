@@ -77,3 +77,11 @@ pub fn multi_sequence_dataset(n: usize, frames: usize) -> PathBuf {
     made.push((n, frames, dir.clone()));
     dir
 }
+
+/// A xorshift64 step: cheap, seeded randomness for the kill tests' timings.
+pub fn xorshift(state: &mut u64) -> u64 {
+    *state ^= *state << 13;
+    *state ^= *state >> 7;
+    *state ^= *state << 17;
+    *state
+}
