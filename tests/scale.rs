@@ -130,7 +130,7 @@ fn a_killed_refine_leaves_each_sequence_complete_or_absent() {
     let root = common::multi_sequence_dataset(5, 12);
     let det = root.join("training/detections");
     let mut rng: u64 = 0x2545_f491_4f6c_dd1d;
-    for i in 0..12 {
+    for i in 0..100 {
         let tmp = tempfile::tempdir().unwrap();
         let out = tmp.path().join("out");
         let mut child = Command::new(env!("CARGO_BIN_EXE_ttl"))
@@ -149,7 +149,7 @@ fn a_killed_refine_leaves_each_sequence_complete_or_absent() {
             .spawn()
             .unwrap();
         common::xorshift(&mut rng);
-        std::thread::sleep(std::time::Duration::from_millis(20 + rng % 400));
+        std::thread::sleep(std::time::Duration::from_millis(5 + rng % 150));
         let _ = child.kill();
         child.wait().unwrap();
         let Ok(rd) = std::fs::read_dir(out.join("report")) else {

@@ -209,8 +209,29 @@ impl BevView {
         {
             for fb in boxes {
                 let fp = footprint(&fb.refined);
-                let col = state_colour(m.state_of(fb.track));
+                let d = m.decision(fb.track);
+                let mut col = state_colour(m.state_of(fb.track));
+                if d.verdict == crate::review::Verdict::Rejected
+                    || m.box_rejected(fb.track, m.frame)
+                {
+                    col = col.gamma_multiply(0.35);
+                }
                 let selected = m.selected == Some(fb.track);
+                if d.is_touched() {
+                    // Decided and overridden tracks carry their marks here too.
+                    painter.text(
+                        fp[0],
+                        Align2::LEFT_BOTTOM,
+                        format!(
+                            "{}{}{}",
+                            fb.track.0,
+                            if d.state.is_some() { "*" } else { "" },
+                            super::style::verdict_mark(d.verdict)
+                        ),
+                        FontId::proportional(10.0),
+                        col,
+                    );
+                }
                 painter.add(Shape::convex_polygon(
                     fp.clone(),
                     col.gamma_multiply(0.25),

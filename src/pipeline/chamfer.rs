@@ -33,6 +33,11 @@ pub enum Reduction {
     Sum,
 }
 
+/// Gauss–Newton stops when a step moves the translation less than this, metres…
+pub const GN_TOLERANCE_M: f64 = 1e-5;
+/// …and the yaw less than this, radians.
+pub const GN_TOLERANCE_RAD: f64 = 1e-6;
+
 /// A model point cloud in the object frame (x forward, y left, z up), with its KD-tree.
 pub struct ShapeCloud {
     /// Points.
@@ -217,8 +222,10 @@ impl<'a> ChamferProblem<'a> {
         }
     }
 
-    /// Damped Gauss–Newton (Levenberg–Marquardt) for `steps` iterations; correspondences
-    /// are found anew at every step. Returns the pose and the loss after each step.
+    /// Damped Gauss–Newton (Levenberg–Marquardt) for at most `steps` iterations, stopping
+    /// early once a step moves the pose by less than [`GN_TOLERANCE_M`] and
+    /// [`GN_TOLERANCE_RAD`] (or no damping lowers the loss); correspondences are found anew
+    /// at every step. Returns the pose and the loss after each step taken.
     pub fn refine_gn(&self, init: Pose, steps: usize) -> (Pose, Vec<f64>) {
         let mut pose = init;
         let mut lin = self.linearise(&pose);
@@ -241,10 +248,22 @@ impl<'a> ChamferProblem<'a> {
                 pose = cand;
                 lin = cl;
                 mu = (mu * 0.3).max(1e-7);
+                history.push(lin.chamfer + lin.temporal);
+                // Converged: the step no longer moves the pose (0.01 mm, 1e-6 rad), so the
+                // remaining steps would return the same pose.
+                if delta.fixed_rows::<3>(0).norm() < GN_TOLERANCE_M
+                    && delta[3].abs() < GN_TOLERANCE_RAD
+                {
+                    break;
+                }
             } else {
                 mu = (mu * 10.0).min(1e6);
+                history.push(lin.chamfer + lin.temporal);
+                // No step of any damping lowers the loss: a minimum.
+                if mu >= 1e6 {
+                    break;
+                }
             }
-            history.push(lin.chamfer + lin.temporal);
         }
         (pose, history)
     }
