@@ -149,7 +149,7 @@ pub fn select_points(
     dets: &[crate::kitti::Label],
     calib: Option<&crate::kitti::Calib>,
 ) -> Result<Vec<Option<super::points::Selection>>> {
-    use super::points::{Mask, fit_ground, select};
+    use super::points::{Mask, ProjectedScan, fit_ground, select_projected};
     let Some(calib) = calib else {
         return Ok(vec![None; dets.len()]);
     };
@@ -190,15 +190,15 @@ pub fn select_points(
             } else {
                 None
             };
+            let scan = ProjectedScan::new(&points, calib);
             Ok(idx
                 .iter()
                 .map(|&i| {
                     let d = &dets[i];
                     (
                         i,
-                        select(
-                            &points,
-                            calib,
+                        select_projected(
+                            &scan,
                             &d.bbox,
                             d.box3d.location.z,
                             mask.as_ref(),

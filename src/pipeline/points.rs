@@ -270,6 +270,83 @@ pub fn fit_ground(points: &[VeloPoint], seed: u64) -> Option<Plane> {
     best.map(|b| b.1)
 }
 
+/// A scan projected into the image once per frame: the points in front of the camera that
+/// project, bucketed by image column, so that each detection only looks at the points of
+/// its own columns.
+pub struct ProjectedScan {
+    /// Per point: velodyne position, camera depth, pixel.
+    points: Vec<(Point3<f64>, f64, (f64, f64))>,
+    /// Point indices per column bucket of [`COLUMN_BUCKET_PX`] pixels.
+    columns: Vec<Vec<u32>>,
+}
+
+/// Width of a column bucket, pixels.
+pub const COLUMN_BUCKET_PX: f64 = 16.0;
+
+impl ProjectedScan {
+    /// Projects a scan (points less than 0.5 m ahead of the sensor are left out).
+    pub fn new(points: &[VeloPoint], calib: &Calib) -> Self {
+        let mut out = Vec::with_capacity(points.len() / 3);
+        let mut columns: Vec<Vec<u32>> = Vec::new();
+        for p in points {
+            let pv = Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
+            if pv.x < 0.5 {
+                continue;
+            }
+            let pc = calib.velo_to_cam(&pv);
+            let Some(px) = calib.project_cam(&pc) else {
+                continue;
+            };
+            if !(px.x.is_finite() && px.y.is_finite()) || px.x < -1.0e5 || px.x > 1.0e5 {
+                continue;
+            }
+            let b = ((px.x / COLUMN_BUCKET_PX).floor() + 1.0).max(0.0) as usize;
+            if b >= columns.len() {
+                columns.resize(b + 1, Vec::new());
+            }
+            columns[b].push(out.len() as u32);
+            out.push((pv, pc.z, (px.x, px.y)));
+        }
+        Self {
+            points: out,
+            columns,
+        }
+    }
+
+    /// The points projecting into `bbox` within `gate` of `depth`.
+    fn candidates(
+        &self,
+        bbox: &Rect,
+        depth: f64,
+        gate: f64,
+    ) -> Vec<(Point3<f64>, f64, (f64, f64))> {
+        let bucket = |x: f64| ((x / COLUMN_BUCKET_PX).floor() + 1.0).max(0.0) as usize;
+        let (b0, b1) = (
+            bucket(bbox.x1),
+            bucket(bbox.x2).min(self.columns.len().saturating_sub(1)),
+        );
+        let mut cand = Vec::new();
+        if self.columns.is_empty() || b0 > b1 {
+            return cand;
+        }
+        for col in &self.columns[b0..=b1] {
+            for &i in col {
+                let c = self.points[i as usize];
+                let (x, y) = c.2;
+                if x >= bbox.x1
+                    && x <= bbox.x2
+                    && y >= bbox.y1
+                    && y <= bbox.y2
+                    && (c.1 - depth).abs() < gate
+                {
+                    cand.push(c);
+                }
+            }
+        }
+        cand
+    }
+}
+
 /// The points of one detection. `depth` is its initial camera depth (m).
 pub fn select(
     points: &[VeloPoint],
@@ -279,23 +356,26 @@ pub fn select(
     mask: Option<&Mask>,
     ground: Option<&Plane>,
 ) -> (Vec<[f64; 3]>, PointPath) {
+    select_projected(
+        &ProjectedScan::new(points, calib),
+        bbox,
+        depth,
+        mask,
+        ground,
+    )
+}
+
+/// [`select`] on a scan projected once for all the frame's detections.
+pub fn select_projected(
+    scan: &ProjectedScan,
+    bbox: &Rect,
+    depth: f64,
+    mask: Option<&Mask>,
+    ground: Option<&Plane>,
+) -> (Vec<[f64; 3]>, PointPath) {
     let gate = 2.0 + 0.1 * depth;
     // Candidate points: in front, projecting into the box, within the depth gate.
-    let mut cand: Vec<(Point3<f64>, f64, (f64, f64))> = Vec::new();
-    for p in points {
-        let pv = Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
-        if pv.x < 0.5 {
-            continue;
-        }
-        let pc = calib.velo_to_cam(&pv);
-        let Some(px) = calib.project_cam(&pc) else {
-            continue;
-        };
-        let inside = px.x >= bbox.x1 && px.x <= bbox.x2 && px.y >= bbox.y1 && px.y <= bbox.y2;
-        if inside && (pc.z - depth).abs() < gate {
-            cand.push((pv, pc.z, (px.x, px.y)));
-        }
-    }
+    let cand = scan.candidates(bbox, depth, gate);
     if let Some(m) = mask {
         // Of the instances covering at least 10 % of the box, the one whose points lie
         // nearest the detection's depth (an occluding or occluded neighbour covers the box
