@@ -104,8 +104,8 @@ impl BevView {
         {
             if f.points.is_empty() {
                 painter.text(
-                    rect.center(),
-                    Align2::CENTER_CENTER,
+                    rect.left_top() + Vec2::new(8.0, 8.0),
+                    Align2::LEFT_TOP,
                     "no lidar scan for this frame (velodyne missing)",
                     FontId::proportional(14.0),
                     Color32::GRAY,

@@ -109,8 +109,8 @@ impl CameraView {
             }
             (_, Some(f)) if f.image.is_none() => {
                 painter.text(
-                    rect.center(),
-                    Align2::CENTER_CENTER,
+                    rect.left_top() + Vec2::new(8.0, 8.0),
+                    Align2::LEFT_TOP,
                     "no camera image for this frame (image_02 missing)",
                     FontId::proportional(15.0),
                     Color32::GRAY,
