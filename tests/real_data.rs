@@ -320,3 +320,101 @@ fn info_finds_no_false_problems() {
     assert_eq!(r.objects()["Car"], 27300);
     assert_eq!(r.sequences[0].frames, 154);
 }
+
+/// Issue 6, point 5a: each ground-truth Car of object samples 000000–000002 perturbed by
+/// the noise model (many seeds), refined by the Chamfer term alone from frustum-selected
+/// points (no masks); the median BEV IoU with the ground truth before and after.
+#[test]
+fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
+    use time_to_label::kitti::TrackId;
+    use time_to_label::pipeline::chamfer::ChamferVariant;
+    use time_to_label::pipeline::config::{Mode, RefineConfig};
+    use time_to_label::pipeline::points::{fit_ground, select};
+    use time_to_label::pipeline::refine::chamfer_single;
+    use time_to_label::scene::NoiseModel;
+    let Some(k) = common::kitti() else { return };
+    let ds = Dataset::open(&k.join("object")).unwrap();
+    let seq = &ds.sequences[0];
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let seeds = 60u64;
+    for variant in [ChamferVariant::Symmetric, ChamferVariant::Visible] {
+        let cfg = RefineConfig {
+            mode: Mode::Chamfer,
+            chamfer_variant: variant,
+            ..Default::default()
+        };
+        let (mut before, mut after) = (Vec::new(), Vec::new());
+        let mut few = 0;
+        for f in seq.frames().unwrap() {
+            let frame = seq.frame(f);
+            let calib = frame.calib().unwrap();
+            let points = frame.points().unwrap().unwrap();
+            let ground = fit_ground(&points, u64::from(f.0));
+            let mut gt: Vec<_> = frame
+                .ground_truth()
+                .unwrap()
+                .into_iter()
+                .filter(|l| l.class == ObjectClass::Car)
+                .collect();
+            for (i, g) in gt.iter_mut().enumerate() {
+                g.frame = Some(FrameIdx(0));
+                g.track_id = Some(TrackId(i as u32));
+            }
+            println!("sample {f}: {} ground-truth Cars", gt.len());
+            for seed in 0..seeds {
+                let noisy = time_to_label::scene::noise::perturb(
+                    &gt,
+                    &NoiseModel::default(),
+                    seed * 7 + u64::from(f.0),
+                    None,
+                    Some(calib.p2()),
+                );
+                for n in noisy.iter().filter(|n| n.class == ObjectClass::Car) {
+                    // Its ground truth: the nearest Car within 5 m (else a false positive).
+                    let dist = |g: &time_to_label::kitti::Label| {
+                        (g.box3d.location.x - n.box3d.location.x)
+                            .hypot(g.box3d.location.z - n.box3d.location.z)
+                    };
+                    let Some(g) = gt
+                        .iter()
+                        .filter(|g| dist(g) < 5.0)
+                        .min_by(|a, b| dist(a).total_cmp(&dist(b)))
+                    else {
+                        continue;
+                    };
+                    let (pts, _) = select(
+                        &points,
+                        &calib,
+                        &n.bbox,
+                        n.box3d.location.z,
+                        None,
+                        ground.as_ref(),
+                    );
+                    if pts.len() < cfg.chamfer_min_points {
+                        few += 1;
+                        continue;
+                    }
+                    let r = chamfer_single(&space, n, &pts, &calib, &cfg, seed as u32).unwrap();
+                    before.push(n.box3d.bev_iou(&g.box3d));
+                    after.push(r.bev_iou(&g.box3d));
+                }
+            }
+        }
+        assert!(
+            !before.is_empty(),
+            "nothing refined ({few} with too few points)"
+        );
+        let (b, a) = (
+            common::quantile(&before, 0.5),
+            common::quantile(&after, 0.5),
+        );
+        println!(
+            "object 000000–000002, {variant:?}: {} refined observations ({few} with too few points): median BEV IoU with ground truth {b:.3} → {a:.3}",
+            before.len()
+        );
+        assert!(before.len() >= 20);
+        if variant == ChamferVariant::Visible {
+            assert!(a > b + 0.1, "{b:.3} → {a:.3}");
+        }
+    }
+}
