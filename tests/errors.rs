@@ -1,21 +1,14 @@
 //! One test per kind of malformed input: each asserts the specific error and its location.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 use std::path::Path;
 use time_to_label::error::{Error, ParseKind};
 use time_to_label::kitti::labels::{read_label_02, read_label_2};
 use time_to_label::kitti::{Calib, Dataset, FrameIdx};
 
-const CALIB: &str = "P0: 721.5 0 609.5 0 0 721.5 172.8 0 0 0 1 0\n\
-P1: 721.5 0 609.5 -387.5 0 721.5 172.8 0 0 0 1 0\n\
-P2: 721.5 0 609.5 44.8 0 721.5 172.8 0.21 0 0 1 0.0027\n\
-P3: 721.5 0 609.5 -339.5 0 721.5 172.8 2.19 0 0 1 0.0027\n\
-R_rect 0.9999 0.0098 -0.0074 -0.0098 0.9999 -0.0042 0.0074 0.0043 0.9999\n\
-Tr_velo_cam 0.0075 -0.9999 -0.0006 -0.0040 0.0148 0.0007 -0.9998 -0.0763 0.9998 0.0075 0.0148 -0.2717\n\
-Tr_imu_velo 0.9999 0.0007 -0.0020 -0.8086 -0.0007 0.9998 -0.0148 0.3195 0.0020 0.0148 0.9998 -0.7997\n";
-
-const LINE: &str =
-    "0 0 Car 0 0 -1.79 296.74 161.75 455.22 292.37 2.00 1.82 4.43 -4.55 1.85 13.41 -2.11";
+use common::{CALIB, LINE};
 
 fn write(dir: &Path, rel: &str, text: &str) -> std::path::PathBuf {
     let p = dir.join(rel);

@@ -261,6 +261,18 @@ impl BevView {
             if line.len() > 1 {
                 painter.add(Shape::line(line, Stroke::new(2.0, col)));
             }
+            // The fitted segments (or static position), dashed under the smoothed line.
+            let fitted: Vec<Pos2> = p.fitted.iter().map(cam).collect();
+            if fitted.len() > 1 {
+                painter.add(Shape::dashed_line(
+                    &fitted,
+                    Stroke::new(1.5, Color32::from_rgb(250, 220, 80)),
+                    6.0,
+                    4.0,
+                ));
+            } else if let Some(c) = fitted.first() {
+                painter.circle_stroke(*c, 5.0, Stroke::new(1.5, Color32::from_rgb(250, 220, 80)));
+            }
             for q in &p.observed {
                 painter.circle_filled(cam(q), 2.5, Color32::from_white_alpha(200));
             }

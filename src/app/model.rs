@@ -175,7 +175,7 @@ impl Model {
             }
             if let Some(p) = &self.source.poses {
                 self.profiles
-                    .insert(t.id(), track_profile(t, p, self.config.frame_dt));
+                    .insert(t.id(), track_profile(t, p, &self.config));
             }
         }
         self.gt_states = self.source.gt_states_of(s);

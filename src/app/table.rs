@@ -211,6 +211,14 @@ impl TableView {
                             if resp.clicked() {
                                 event = Some(ViewEvent::SelectAndJump(r.track));
                             }
+                            // The review actions on a right click, as the keys do.
+                            resp.on_hover_text("click: select · right click: decide")
+                                .context_menu(|ui| {
+                                    if let Some(a) = decision_menu(ui, r.track) {
+                                        event = Some(ViewEvent::Act(a));
+                                        ui.close();
+                                    }
+                                });
                             ui.label(r.observations.to_string());
                             ui.label(
                                 RichText::new(format!(
@@ -229,4 +237,37 @@ impl TableView {
             });
         event
     }
+}
+
+/// The review actions as menu entries; returns the one chosen.
+fn decision_menu(ui: &mut egui::Ui, t: TrackId) -> Option<crate::review::Action> {
+    use crate::review::Action;
+    let items = [
+        ("Accept (A)", Action::Accept { track: t }),
+        ("Reject (R)", Action::Reject { track: t }),
+        (
+            "Static (S)",
+            Action::SetState {
+                track: t,
+                state: MotionState::Static,
+            },
+        ),
+        (
+            "Moving (M)",
+            Action::SetState {
+                track: t,
+                state: MotionState::Moving,
+            },
+        ),
+        (
+            "Undecided (U)",
+            Action::SetState {
+                track: t,
+                state: MotionState::Undecided,
+            },
+        ),
+    ];
+    items
+        .into_iter()
+        .find_map(|(label, a)| ui.button(label).clicked().then_some(a))
 }

@@ -3,8 +3,11 @@
 
 use super::session::SessionTrack;
 use crate::ego::EgoPoses;
-use crate::pipeline::motion::{GroundObs, velocity_profile};
-use nalgebra::Point3;
+use crate::pipeline::config::RefineConfig;
+use crate::pipeline::motion::{GroundObs, MotionState, velocity_profile};
+use crate::pipeline::refine::world_yaw;
+use crate::pipeline::temporal::{moving_targets, static_target};
+use nalgebra::{Point2, Point3};
 use serde::Serialize;
 
 /// A track's profile.
@@ -21,13 +24,20 @@ pub struct TrackProfile {
     pub observed: Vec<[f64; 2]>,
     /// World ground-plane (x, z) of the refined boxes, per observation.
     pub smoothed: Vec<[f64; 2]>,
+    /// World ground-plane (x, z) of the temporal targets the motion model fitted (the
+    /// piecewise-linear segments of a moving track, the one position of a static one), per
+    /// observation; empty for undecided tracks.
+    pub fitted: Vec<[f64; 2]>,
 }
 
-/// Builds a track's profile from its report and the ego poses.
-pub fn track_profile(track: &SessionTrack, poses: &EgoPoses, frame_dt: f64) -> TrackProfile {
+/// Builds a track's profile from its report, the ego poses and the configuration the
+/// refinement used (for the fitted targets, recomputed as the refinement computes them).
+pub fn track_profile(track: &SessionTrack, poses: &EgoPoses, cfg: &RefineConfig) -> TrackProfile {
+    let frame_dt = cfg.frame_dt;
     let mut obs = Vec::new();
     let mut observed = Vec::new();
     let mut smoothed = Vec::new();
+    let (mut frames, mut heights, mut yaws) = (Vec::new(), Vec::new(), Vec::new());
     for o in &track.report.observations {
         let f = o.frame.0 as usize;
         let Some(t) = poses.t_cam0_cami.get(f) else {
@@ -39,10 +49,13 @@ pub fn track_profile(track: &SessionTrack, poses: &EgoPoses, frame_dt: f64) -> T
         if let Some(i) = o.initial.filter(|_| !o.propagated) {
             let p = t.transform_point(&i.location);
             observed.push([p.x, p.z]);
+            frames.push(o.frame.0);
+            heights.push(p.y);
+            yaws.push(world_yaw(t, i.rotation_y));
             obs.push(GroundObs {
                 t: f as f64 * frame_dt,
-                p: nalgebra::Point2::new(p.x, p.z),
-                cam: nalgebra::Point2::new(cam.x, cam.z),
+                p: Point2::new(p.x, p.z),
+                cam: Point2::new(cam.x, cam.z),
             });
         }
     }
@@ -63,7 +76,28 @@ pub fn track_profile(track: &SessionTrack, poses: &EgoPoses, frame_dt: f64) -> T
         .filter(|w| w[0].1 * w[1].1 < 0.0 || w[0].2 * w[1].2 < 0.0)
         .map(|w| 0.5 * (w[0].0 + w[1].0))
         .collect();
+    let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
+    let times: Vec<f64> = obs.iter().map(|o| o.t).collect();
+    let fitted = match track.report.state {
+        MotionState::Moving => moving_targets(
+            &frames,
+            &times,
+            &ground,
+            &heights,
+            &yaws,
+            cfg,
+            u64::from(track.report.id),
+        ),
+        MotionState::Static if !ground.is_empty() => {
+            vec![static_target(&ground, &heights, &yaws, cfg)]
+        }
+        _ => Vec::new(),
+    }
+    .iter()
+    .map(|g| [g.p.x, g.p.y])
+    .collect();
     TrackProfile {
+        fitted,
         velocity,
         traversed,
         zero_crossings,
