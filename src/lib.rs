@@ -1,6 +1,7 @@
 //! time-to-label: make and curate 3D pseudo-labels for cars in driving sequences, refined
 //! with lidar and temporal consistency (Time-to-Label, see `ARCHITECTURE.md`).
 
+#[cfg(feature = "app")]
 pub mod app;
 pub mod bench;
 pub mod ego;

@@ -211,6 +211,7 @@ struct ViewArgs {
     select: Option<u32>,
 }
 
+#[cfg(feature = "app")]
 impl ViewArgs {
     fn launch(&self) -> time_to_label::app::LaunchOptions {
         time_to_label::app::LaunchOptions {
@@ -394,14 +395,23 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode> {
     let Some(command) = cli.command else {
-        time_to_label::app::run(Default::default())?;
-        return Ok(ExitCode::SUCCESS);
+        #[cfg(feature = "app")]
+        {
+            time_to_label::app::run(Default::default())?;
+            return Ok(ExitCode::SUCCESS);
+        }
+        #[cfg(not(feature = "app"))]
+        return Err(no_app());
     };
     match command {
+        #[cfg(feature = "app")]
         Command::Review(v) => {
             time_to_label::app::run(v.launch())?;
             Ok(ExitCode::SUCCESS)
         }
+        #[cfg(not(feature = "app"))]
+        Command::Review(_) | Command::Render { .. } | Command::BenchApp { .. } => Err(no_app()),
+        #[cfg(feature = "app")]
         Command::Render {
             view,
             out,
@@ -483,6 +493,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        #[cfg(feature = "app")]
         Command::BenchApp { view, frames, json } => run_bench_app(&view, frames, json.as_deref()),
         Command::Info { root, json } => {
             let ds = Dataset::open(&root)?;
@@ -952,6 +963,8 @@ fn run_decide(path: &std::path::Path, actions: &[String], repeat: usize) -> Resu
                 s.modified_ms = t;
                 s.save(path)?;
                 applied += 1;
+                // Printed only once the save is complete (renamed into place and read back).
+                println!("saved {applied}: {name}");
             }
         }
     }
@@ -963,6 +976,17 @@ fn run_decide(path: &std::path::Path, actions: &[String], repeat: usize) -> Resu
     Ok(ExitCode::SUCCESS)
 }
 
+/// The refusal of the app commands in a build without the `app` feature.
+#[cfg(not(feature = "app"))]
+fn no_app() -> Error {
+    Error::Usage(
+        "this ttl was built without the `app` feature (the review app); rebuild with \
+         `cargo build --release` (default features)"
+            .into(),
+    )
+}
+
+#[cfg(feature = "app")]
 fn run_bench_app(
     view: &ViewArgs,
     frames: Option<u32>,

@@ -390,38 +390,103 @@ fn killing_ttl_during_autosave_keeps_the_last_good_session() {
     let (s, path) = saved_session(sessions.path());
     let t = s.tracks[1].id().0;
     let u = s.tracks[2].id().0;
-    let mut last_len = s.decisions.history().len();
+    let base = s.decisions.history().len();
+    let script = [
+        format!("reject:{t}"),
+        format!("static:{u}"),
+        format!("accept:{t}"),
+        format!("moving:{u}"),
+    ];
+    let actions = {
+        let (tt, uu) = (TrackId(t), TrackId(u));
+        [
+            Action::Reject { track: tt },
+            Action::SetState {
+                track: uu,
+                state: MotionState::Static,
+            },
+            Action::Accept { track: tt },
+            Action::SetState {
+                track: uu,
+                state: MotionState::Moving,
+            },
+        ]
+    };
+    let mut sim = s.decisions.clone();
+    let mut last_len = base;
     let mut rng: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut killed_mid_run = 0;
     for i in 0..100 {
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
-            .args([
-                "decide",
-                path.to_str().unwrap(),
-                &format!("reject:{t}"),
-                &format!("static:{u}"),
-                &format!("accept:{t}"),
-                &format!("moving:{u}"),
-                "--repeat",
-                "1000000",
-            ])
-            .stdout(std::process::Stdio::null())
+            .arg("decide")
+            .arg(&path)
+            .args(&script)
+            .args(["--repeat", "1000000"])
+            .stdout(std::process::Stdio::piped())
             .spawn()
             .unwrap();
+        // `ttl decide` prints `saved N: ACTION` after each save is complete.
+        let out = child.stdout.take().unwrap();
+        let reader = std::thread::spawn(move || {
+            use std::io::BufRead;
+            std::io::BufReader::new(out)
+                .lines()
+                .map_while(|l| l.ok())
+                .filter_map(|l| l.strip_prefix("saved ")?.split(':').next()?.parse().ok())
+                .last()
+                .unwrap_or(0usize)
+        });
         common::xorshift(&mut rng);
         std::thread::sleep(Duration::from_millis(10 + rng % 120));
         child.kill().unwrap();
         child.wait().unwrap();
+        let completed = reader.join().unwrap();
         let back = Session::load(&path).unwrap_or_else(|e| panic!("kill {i}: {e}"));
-        let n = back.decisions.history().len();
+        let history = back.decisions.history();
+        let n = history.len();
+        // Every decision up to the last completed save is there, and at most the one save
+        // in flight when the kill came beyond it.
         assert!(
-            n >= last_len,
-            "kill {i}: history shrank from {last_len} to {n}"
+            n >= last_len + completed && n <= last_len + completed + 1,
+            "kill {i}: {n} changes on disk, {last_len} before this run + {completed} saves completed"
         );
-        // Every saved change is consistent: the current decision is the last change's after.
-        let last = back.decisions.history().last().unwrap();
-        assert_eq!(back.decisions.get(last.action.track()), last.after);
+        killed_mid_run += usize::from(n == last_len + completed + 1);
+        // The changes on disk are exactly the scripted ones, in order, and each track's
+        // decision is its last change's outcome.
+        // Replaying the script (afresh each run, as `ttl decide` does) on the decisions
+        // before this run gives exactly the changes on disk.
+        let mut k = 0;
+        while sim.history().len() < n && k < 4 * n + 8 {
+            sim.apply(actions[k % actions.len()].clone(), 0);
+            k += 1;
+        }
+        let on_disk: Vec<&Action> = history.iter().map(|c| &c.action).collect();
+        let replayed: Vec<&Action> = sim.history().iter().map(|c| &c.action).collect();
+        assert_eq!(
+            on_disk, replayed,
+            "kill {i}: the changes on disk are not the scripted ones"
+        );
+        for track in [t, u] {
+            let id = TrackId(track);
+            let last = history
+                .iter()
+                .rev()
+                .find(|c| c.action.track() == id)
+                .unwrap();
+            assert_eq!(
+                back.decisions.get(id),
+                last.after,
+                "kill {i}: track {track}"
+            );
+        }
+        sim = back.decisions.clone();
         last_len = n;
     }
+    eprintln!(
+        "100 kills: {} changes saved in all; {killed_mid_run} kills landed between a save's \
+         rename and its report",
+        last_len - base
+    );
     let leftovers = std::fs::read_dir(sessions.path())
         .unwrap()
         .filter(|e| {
