@@ -57,6 +57,10 @@ pub enum Method {
 /// The result of one run.
 #[derive(Debug, Clone, Serialize)]
 pub struct ChamferBench {
+    /// The optimiser.
+    pub method: Method,
+    /// The Chamfer term.
+    pub variant: ChamferVariant,
     /// Observations refined.
     pub observations: usize,
     /// Threads used.
@@ -66,20 +70,77 @@ pub struct ChamferBench {
     /// Observations per second.
     pub obs_per_s: f64,
     /// Median translation error before, metres.
+    #[serde(rename = "initial_t_err_median_m")]
     pub initial_t_error: f64,
     /// Median yaw error before, degrees.
+    #[serde(rename = "initial_yaw_err_median_deg")]
     pub initial_yaw_error_deg: f64,
     /// Median translation error after, metres.
+    #[serde(rename = "t_err_median_m")]
     pub t_error: f64,
     /// Median yaw error after, degrees.
+    #[serde(rename = "yaw_err_median_deg")]
     pub yaw_error_deg: f64,
     /// Median final loss (the workload's sum convention).
     pub final_loss: f64,
+    /// Mean evaluations of the loss (with its gradient) per observation.
+    pub linearisations_per_obs: f64,
+    /// Mean KD-tree queries per observation.
+    pub queries_per_obs: f64,
+    /// Mean nearest neighbours reused without a query, per observation.
+    pub reused_per_obs: f64,
+    /// Mean iterations of Gauss–Newton's coarse stage per observation.
+    pub coarse_steps_per_obs: f64,
 }
 
+/// The median (the mean of the middle two of an even count, as Python's
+/// `statistics.median` that the references report).
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
-    if v.is_empty() { 0.0 } else { v[v.len() / 2] }
+    let n = v.len();
+    match n {
+        0 => 0.0,
+        _ if n % 2 == 1 => v[n / 2],
+        _ => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+    }
+}
+
+/// The shared perf workload: one shape, observations with initial, reference and true
+/// poses (`../shared/perf/workload.json`).
+pub struct ChamferWorkload {
+    w: Workload,
+    shape: ShapeCloud,
+}
+
+impl ChamferWorkload {
+    /// Reads and checks a workload file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let text = crate::fsutil::read_text(path)?;
+        let w: Workload = serde_json::from_str(&text).map_err(|e| Error::Json {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        let shape = ShapeCloud::new(
+            w.shape.points.clone(),
+            w.shape
+                .normals
+                .iter()
+                .map(|n| Vector3::new(n[0], n[1], n[2]))
+                .collect(),
+        )
+        .ok_or_else(|| Error::dataset(path, "the workload's shape has no points"))?;
+        Ok(Self { w, shape })
+    }
+
+    /// Observations in the workload.
+    pub fn len(&self) -> usize {
+        self.w.observations.len()
+    }
+
+    /// Whether it has no observations.
+    pub fn is_empty(&self) -> bool {
+        self.w.observations.is_empty()
+    }
 }
 
 /// Refines every observation of `../shared/perf/workload.json` (100 steps, λ_t 0.25,
@@ -91,20 +152,18 @@ pub fn chamfer_workload(
     variant: ChamferVariant,
     threads: usize,
 ) -> Result<ChamferBench> {
-    let text = crate::fsutil::read_text(path)?;
-    let w: Workload = serde_json::from_str(&text).map_err(|e| Error::Json {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    let shape = ShapeCloud::new(
-        w.shape.points.clone(),
-        w.shape
-            .normals
-            .iter()
-            .map(|n| Vector3::new(n[0], n[1], n[2]))
-            .collect(),
-    )
-    .ok_or_else(|| Error::dataset(path, "the workload's shape has no points"))?;
+    run_workload(&ChamferWorkload::read(path)?, method, variant, threads)
+}
+
+/// [`chamfer_workload`] on a workload already read (the timing covers the refinement
+/// only).
+pub fn run_workload(
+    workload: &ChamferWorkload,
+    method: Method,
+    variant: ChamferVariant,
+    threads: usize,
+) -> Result<ChamferBench> {
+    let (w, shape) = (&workload.w, &workload.shape);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.max(1))
         .thread_name(|i| format!("bench-{i}"))
@@ -115,12 +174,12 @@ pub fn chamfer_workload(
         yaw: p.yaw,
     };
     let t0 = std::time::Instant::now();
-    let results: Vec<Option<(Pose, f64)>> = pool.install(|| {
+    let results: Vec<Option<(Pose, f64, [usize; 4])>> = pool.install(|| {
         w.observations
             .par_iter()
             .map(|o| {
                 let prob = ChamferProblem::new(
-                    &shape,
+                    shape,
                     &o.lidar,
                     Point3::new(0.0, 0.0, 1.73),
                     variant,
@@ -131,13 +190,20 @@ pub fn chamfer_workload(
                     w.params.lambda_t,
                     w.params.lambda_r,
                 );
-                let (p, hist) = match method {
-                    Method::Gn => prob.refine_gn(pose(&o.init), w.params.steps),
+                let (p, hist, counts) = match method {
+                    Method::Gn => {
+                        let r = prob.refine_gn_run(pose(&o.init), w.params.steps);
+                        let c = [r.linearisations, r.queries, r.reused, r.coarse_steps];
+                        (r.pose, r.history, c)
+                    }
                     Method::Adam => {
-                        prob.refine_adam(pose(&o.init), w.params.steps, w.params.adam_lr)
+                        let (p, h) =
+                            prob.refine_adam(pose(&o.init), w.params.steps, w.params.adam_lr);
+                        let n = h.len();
+                        (p, h, [n, 0, 0, 0])
                     }
                 };
-                Some((p, hist.last().copied().unwrap_or(0.0)))
+                Some((p, hist.last().copied().unwrap_or(0.0), counts))
             })
             .collect()
     });
@@ -149,13 +215,18 @@ pub fn chamfer_workload(
             angle_diff(p.yaw, g.yaw).abs().to_degrees(),
         )
     };
+    let counts: Vec<[usize; 4]> = results.iter().flatten().map(|r| r.2).collect();
+    let per_obs =
+        |k: usize| counts.iter().map(|c| c[k] as f64).sum::<f64>() / counts.len().max(1) as f64;
     let done: Vec<(&WObs, Pose, f64)> = w
         .observations
         .iter()
         .zip(results)
-        .filter_map(|(o, r)| r.map(|(p, l)| (o, p, l)))
+        .filter_map(|(o, r)| r.map(|(p, l, _)| (o, p, l)))
         .collect();
     Ok(ChamferBench {
+        method,
+        variant,
         observations: done.len(),
         threads: threads.max(1),
         seconds,
@@ -173,5 +244,9 @@ pub fn chamfer_workload(
         t_error: median(done.iter().map(|(o, p, _)| err(p, &o.gt).0).collect()),
         yaw_error_deg: median(done.iter().map(|(o, p, _)| err(p, &o.gt).1).collect()),
         final_loss: median(done.iter().map(|(_, _, l)| *l).collect()),
+        linearisations_per_obs: per_obs(0),
+        queries_per_obs: per_obs(1),
+        reused_per_obs: per_obs(2),
+        coarse_steps_per_obs: per_obs(3),
     })
 }

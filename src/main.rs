@@ -93,20 +93,9 @@ enum Command {
     Refine(RefineArgs),
     /// Measure the Chamfer pose refinement on a fixed workload (the Python references'
     /// workload in ../shared/perf): speed and final pose error.
-    Bench {
-        /// The workload JSON.
-        #[arg(long, default_value = "../shared/perf/workload.json")]
-        workload: PathBuf,
-        /// Optimiser: gn (damped Gauss–Newton) or adam.
-        #[arg(long, default_value = "gn")]
-        method: String,
-        /// Chamfer term: symmetric, visible or lidar-to-model.
-        #[arg(long, default_value = "symmetric")]
-        variant: String,
-        /// Threads.
-        #[arg(long, default_value_t = 1)]
-        threads: usize,
-    },
+    /// Benchmarks of the refinement kernels.
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// The PCA car shape space: build it from the built-in car models, or describe one.
     #[command(subcommand)]
     ShapeSpace(ShapeCommand),
@@ -224,6 +213,29 @@ impl ViewArgs {
             sessions_dir: None,
         }
     }
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// The Chamfer pose refinement on a fixed workload (the Python references' workload in
+    /// ../shared/perf): speed and final pose error.
+    Chamfer {
+        /// The workload JSON.
+        #[arg(long, default_value = "../shared/perf/workload.json")]
+        workload: PathBuf,
+        /// Optimiser: gn (damped Gauss–Newton) or adam.
+        #[arg(long, default_value = "gn")]
+        method: String,
+        /// Chamfer term: symmetric, visible or lidar-to-model.
+        #[arg(long, default_value = "symmetric")]
+        variant: String,
+        /// Threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Also write the figures as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -557,12 +569,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Eval(args) => run_eval(args),
         Command::ShapeSpace(cmd) => run_shape(cmd),
         Command::Refine(args) => run_refine(args),
-        Command::Bench {
+        Command::Bench(BenchCommand::Chamfer {
             workload,
             method,
             variant,
             threads,
-        } => {
+            json,
+        }) => {
             use time_to_label::bench::{Method, chamfer_workload};
             use time_to_label::pipeline::chamfer::ChamferVariant;
             let method = match method.as_str() {
@@ -582,7 +595,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             };
             let r = chamfer_workload(&workload, method, variant, threads)?;
             println!(
-                "{} observations, {:?} {:?}, {} thread(s): {:.1} obs/s ({:.2} ms/obs); median error {:.2} m / {:.1}° → {:.2} m / {:.1}°; median final loss {:.2}",
+                "{} observations, {:?} {:?}, {} thread(s): {:.1} obs/s ({:.2} ms/obs); median error {:.3} m / {:.2}° → {:.3} m / {:.2}°; median final loss {:.2}",
                 r.observations,
                 method,
                 variant,
@@ -595,6 +608,20 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 r.yaw_error_deg,
                 r.final_loss
             );
+            println!(
+                "per observation: {:.1} loss evaluations ({:.1} coarse steps), {:.0} KD-tree queries, {:.0} nearest neighbours reused",
+                r.linearisations_per_obs,
+                r.coarse_steps_per_obs,
+                r.queries_per_obs,
+                r.reused_per_obs
+            );
+            if let Some(out) = json {
+                let text = serde_json::to_string_pretty(&r).map_err(|e| Error::Json {
+                    path: out.clone(),
+                    source: e,
+                })?;
+                time_to_label::fsutil::write_atomic(&out, text.as_bytes())?;
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Demo {
