@@ -35,12 +35,20 @@ enum Command {
         /// The sequence (e.g. 0000, or training/0000).
         #[arg(long)]
         seq: String,
-        /// Where the poses come from: the oxts packets, or the sequence's poses file.
+        /// Where the poses come from: the oxts packets, the sequence's poses file, or lidar
+        /// odometry (scan-to-scan point-to-plane ICP).
         #[arg(long, value_enum, default_value = "oxts")]
         source: SourceArg,
         /// The output JSON file.
         #[arg(long)]
         json: PathBuf,
+        /// Also compare with poses from this source: drift per 100 m (KITTI odometry style).
+        #[arg(long, value_enum)]
+        against: Option<SourceArg>,
+        /// With `--source lidar`: leave out the points inside these detections (a file, or a
+        /// folder of SSSS.txt), since cars may move.
+        #[arg(long)]
+        detections: Option<PathBuf>,
     },
     /// KITTI object evaluation (AP 2D, BEV, 3D, AOS; Easy/Moderate/Hard; R11 and R40) in the
     /// settings iou_0.7, iou_0.5 (official: 2D/AOS 0.7, BEV/3D 0.5) and iou_0.5_all, with
@@ -317,8 +325,9 @@ struct RefineArgs {
     /// CSV), or one file for one sequence.
     #[arg(long)]
     detections: PathBuf,
-    /// Ego poses: auto (oxts where present, else the dataset's poses folder), oxts, or a
-    /// folder of SSSS.txt poses files.
+    /// Ego poses: auto (oxts where present, else the dataset's poses folder), oxts, lidar
+    /// (odometry from the scans: scan-to-scan point-to-plane ICP), or a folder of SSSS.txt
+    /// poses files.
     #[arg(long, default_value = "auto")]
     poses: String,
     /// none: pass the estimates through (tracked); temporal: the temporal term plus the
@@ -392,6 +401,17 @@ enum SettingArg {
 enum SourceArg {
     Oxts,
     Poses,
+    Lidar,
+}
+
+impl SourceArg {
+    fn source(self) -> PoseSource {
+        match self {
+            SourceArg::Oxts => PoseSource::Oxts,
+            SourceArg::Poses => PoseSource::Poses,
+            SourceArg::Lidar => PoseSource::Lidar,
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -527,6 +547,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             seq,
             source,
             json,
+            against,
+            detections,
         } => {
             let ds = Dataset::open(&root)?;
             let s = ds.sequence(&seq).ok_or_else(|| {
@@ -536,11 +558,36 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     ds.sequence_names().join(", ")
                 ))
             })?;
-            let source = match source {
-                SourceArg::Oxts => PoseSource::Oxts,
-                SourceArg::Poses => PoseSource::Poses,
+            let source = source.source();
+            let t0 = std::time::Instant::now();
+            let poses = match (&detections, source) {
+                (Some(d), PoseSource::Lidar) => {
+                    let file = if d.is_dir() {
+                        d.join(format!("{}.txt", s.name))
+                    } else {
+                        d.clone()
+                    };
+                    let boxes: Vec<_> =
+                        match time_to_label::kitti::detections::read_detections(&file)?.1 {
+                            time_to_label::kitti::detections::Detections::Boxes3d(v) => v
+                                .into_iter()
+                                .filter_map(|l| Some((l.frame?, l.box3d)))
+                                .collect(),
+                            time_to_label::kitti::detections::Detections::Boxes2d(_) => {
+                                return Err(Error::dataset(
+                                    &file,
+                                    "2D detections have no boxes to leave out",
+                                ));
+                            }
+                        };
+                    s.lidar_odometry(&Default::default(), &boxes)?.poses
+                }
+                (Some(_), _) => {
+                    return Err(Error::Usage("--detections goes with --source lidar".into()));
+                }
+                (None, _) => s.ego_poses(source, None)?,
             };
-            let poses = s.ego_poses(source, None)?;
+            let took = t0.elapsed().as_secs_f64();
             let frames: Vec<serde_json::Value> = poses
                 .t_cam0_cami
                 .iter()
@@ -557,13 +604,31 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .map_err(|e| Error::Usage(format!("cannot serialise the poses: {e}")))?;
             fsutil::write_atomic(&json, text.as_bytes())?;
             println!(
-                "{} poses of {} ({:?}) written to {}, ego path {:.1} m",
+                "{} poses of {} ({:?}, {took:.2} s) written to {}, ego path {:.1} m",
                 poses.t_cam0_cami.len(),
                 s.qualified_name(),
                 source,
                 json.display(),
                 poses.path_length()
             );
+            if let Some(other) = against {
+                let reference = s.ego_poses(other.source(), None)?;
+                let d =
+                    time_to_label::ego::icp::drift(&poses, &reference, 100.0).ok_or_else(|| {
+                        Error::Usage("fewer than two frames: no drift to measure".into())
+                    })?;
+                println!(
+                    "against {:?} ({:.1} m path, {} segments of {:.0} m): drift {:.2} m per 100 m ({:.2} %), {:.3}° per 100 m; last frame {:.2} m off",
+                    other.source(),
+                    d.path_m,
+                    d.segments,
+                    d.segment_m,
+                    d.translation_pct,
+                    d.translation_pct,
+                    d.rotation_deg_per_100m,
+                    d.final_error_m
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval(args) => run_eval(args),
@@ -710,6 +775,7 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
     let poses = match a.poses.as_str() {
         "auto" => PosesChoice::Auto,
         "oxts" => PosesChoice::Oxts,
+        "lidar" => PosesChoice::Lidar,
         dir => PosesChoice::Dir(PathBuf::from(dir)),
     };
     let ds = Dataset::open(&a.root)?;

@@ -236,6 +236,28 @@ fn cases() -> Vec<Case> {
             Box::new(|d| err(Mask::read(&write(d, "000000.png", b"not a png")))),
         ),
         (
+            "mask: a 68-byte PNG whose header claims 4 259 848 × 20 pixels (found by cargo-fuzz)",
+            Box::new(|d| {
+                let png: [u8; 68] = [
+                    0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a, 0x00, 0x00, 0x00, 0x0d, 0x49,
+                    0x48, 0x44, 0x52, 0x00, 0x41, 0x00, 0x08, 0x00, 0x00, 0x00, 0x14, 0x10, 0x00,
+                    0x00, 0x00, 0x00, 0x6e, 0x26, 0x04, 0x6b, 0x00, 0x00, 0x00, 0x0b, 0x49, 0x44,
+                    0x41, 0x54, 0x78, 0x9c, 0x63, 0x60, 0x80, 0x00, 0x00, 0x00, 0x08, 0x00, 0x01,
+                    0xb7, 0x58, 0x73, 0x95, 0x00, 0x00, 0x00, 0x00, 0x49, 0x45, 0x4e, 0x44, 0xae,
+                    0x42, 0x60, 0x82,
+                ];
+                err(Mask::read(&write(d, "000000.png", &png)))
+            }),
+        ),
+        (
+            "mask: a colour PNG instead of greyscale instance ids",
+            Box::new(|d| {
+                let p = d.join("000000.png");
+                image::RgbImage::new(8, 4).save(&p).unwrap();
+                err(Mask::read(&p))
+            }),
+        ),
+        (
             "mask: COCO RLE JSON with a broken counts string",
             Box::new(|d| {
                 err(Mask::read(&write(

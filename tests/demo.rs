@@ -173,3 +173,48 @@ fn perturb_turns_real_kitti_ground_truth_into_detections() {
         .unwrap();
     assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&again).unwrap());
 }
+
+/// `--poses lidar` against the demo's oxts: scan-to-scan point-to-plane ICP over a
+/// 120-frame sequence (the ego car drives, slows, stops and drives on), drift per 100 m
+/// KITTI-odometry style, through `ttl poses --against`.
+#[test]
+fn lidar_odometry_follows_the_oxts_path() {
+    let dir = tempfile::tempdir().unwrap();
+    demo(dir.path(), 4, 120);
+    let ds = Dataset::open(dir.path()).unwrap();
+    let seq = &ds.sequences[0];
+    let oxts = seq.ego_poses(PoseSource::Oxts, None).unwrap();
+    let t0 = std::time::Instant::now();
+    let lidar = seq.ego_poses(PoseSource::Lidar, None).unwrap();
+    let took = t0.elapsed().as_secs_f64();
+    let d = time_to_label::ego::icp::drift(&lidar, &oxts, 100.0).unwrap();
+    println!(
+        "demo seed 4, 120 frames: lidar odometry in {took:.1} s; against oxts ({:.1} m path, {} segments of {:.0} m): {:.2} % translation, {:.3}°/100 m, last frame {:.2} m off",
+        d.path_m,
+        d.segments,
+        d.segment_m,
+        d.translation_pct,
+        d.rotation_deg_per_100m,
+        d.final_error_m
+    );
+    assert!(d.path_m > 30.0, "{d:?}");
+    assert!(
+        d.translation_pct < 8.0 && d.rotation_deg_per_100m < 3.0,
+        "{d:?}"
+    );
+    // The same through the command line.
+    let json = dir.path().join("poses.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(["poses", dir.path().to_str().unwrap(), "--seq", "0000"])
+        .args(["--source", "lidar", "--against", "oxts", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("per 100 m") && json.is_file(), "{text}");
+}

@@ -418,3 +418,119 @@ fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
         }
     }
 }
+
+/// Tracking testing sequence 0000: 21 consecutive scans, no oxts, no poses. The ego motion
+/// comes from the lidar (`--poses lidar`); the PointRCNN detections, tracked as they are,
+/// stand in for the truth: perturbed by the noise model and refined with lidar and time,
+/// how close do they come back (median BEV IoU with the unperturbed boxes)?
+#[test]
+fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
+    use time_to_label::kitti::detections::{Detections, read_detections};
+    use time_to_label::kitti::labels::write_label_02;
+    use time_to_label::pipeline::batch::{PosesChoice, load_sequence};
+    use time_to_label::pipeline::config::{Mode, RefineConfig};
+    use time_to_label::pipeline::refine::refine_sequence;
+    use time_to_label::scene::NoiseModel;
+    let Some(k) = common::kitti() else { return };
+    let ds = Dataset::open(&k.join("tracking")).unwrap();
+    let name = "testing/0000";
+    let seq = ds.sequence(name).unwrap();
+    let frames = seq.frames().unwrap().len() as u32;
+    assert_eq!(frames, 21);
+    let det_file = k.join("detections/pointrcnn_ab3dmot/testing/Car/0000.txt");
+    let Detections::Boxes3d(all) = read_detections(&det_file).unwrap().1 else {
+        panic!("3D detections expected");
+    };
+    let clean: Vec<_> = all
+        .into_iter()
+        .filter(|d| d.frame.is_some_and(|f| f.0 < frames))
+        .collect();
+    let tmp = tempfile::tempdir().unwrap();
+    let clean_file = tmp.path().join("clean.txt");
+    write_label_02(&clean_file, &clean).unwrap();
+    // The odometry: 21 frames, and how far it says the car went.
+    let t0 = std::time::Instant::now();
+    let odo = seq
+        .lidar_odometry(
+            &Default::default(),
+            &clean
+                .iter()
+                .filter_map(|d| Some((d.frame?, d.box3d)))
+                .collect::<Vec<_>>(),
+        )
+        .unwrap();
+    println!(
+        "testing 0000: lidar odometry over {} scans in {:.2} s: ego path {:.1} m, median {} inliers, median rms {:.3} m",
+        frames,
+        t0.elapsed().as_secs_f64(),
+        odo.poses.path_length(),
+        {
+            let mut v: Vec<usize> = odo.pairs.iter().map(|p| p.inliers).collect();
+            v.sort_unstable();
+            v[v.len() / 2]
+        },
+        common::quantile(&odo.pairs.iter().map(|p| p.rms_m).collect::<Vec<_>>(), 0.5)
+    );
+    assert!(
+        odo.pairs.iter().all(|p| p.inliers > 1000),
+        "{:?}",
+        odo.pairs
+    );
+    // Track the clean detections (mode none passes them through with track ids).
+    let input = load_sequence(&ds, name, &clean_file, &PosesChoice::Lidar, false).unwrap();
+    let reference: Vec<_> = refine_sequence(
+        &input,
+        &RefineConfig {
+            mode: Mode::None,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .labels
+    .into_iter()
+    .filter(|l| l.track_id.is_some() && l.box3d.location.z < 40.0)
+    .collect();
+    assert!(reference.len() > 100, "{} tracked boxes", reference.len());
+    let p2 = *seq.calib(FrameIdx(0)).unwrap().p2();
+    let nearest = |pool: &[time_to_label::kitti::Label], r: &time_to_label::kitti::Label| {
+        pool.iter()
+            .filter(|d| d.frame == r.frame)
+            .map(|d| {
+                let dist = (d.box3d.location.x - r.box3d.location.x)
+                    .hypot(d.box3d.location.z - r.box3d.location.z);
+                (dist, d.box3d.bev_iou(&r.box3d))
+            })
+            .filter(|(dist, _)| *dist < 3.0)
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, iou)| iou)
+    };
+    let (mut before, mut after) = (Vec::new(), Vec::new());
+    for seed in 0..4u64 {
+        let noisy = time_to_label::scene::noise::perturb(
+            &reference,
+            &NoiseModel::default(),
+            1000 + seed,
+            None,
+            Some(&p2),
+        );
+        let noisy_file = tmp.path().join(format!("noisy-{seed}.txt"));
+        write_label_02(&noisy_file, &noisy).unwrap();
+        let input = load_sequence(&ds, name, &noisy_file, &PosesChoice::Lidar, true).unwrap();
+        let refined = refine_sequence(&input, &RefineConfig::default()).unwrap();
+        for r in &reference {
+            if let (Some(b), Some(a)) = (nearest(&noisy, r), nearest(&refined.labels, r)) {
+                before.push(b);
+                after.push(a);
+            }
+        }
+    }
+    let (b, a) = (
+        common::quantile(&before, 0.5),
+        common::quantile(&after, 0.5),
+    );
+    println!(
+        "testing 0000, PointRCNN perturbed (4 seeds, {} boxes within 40 m), refined with lidar (frustum path) and time, poses from lidar odometry: median BEV IoU with the unperturbed boxes {b:.3} → {a:.3}",
+        before.len()
+    );
+    assert!(a > b, "{b:.3} → {a:.3}");
+}

@@ -675,6 +675,59 @@ impl Sequence {
         self.images.as_ref()?.get(frame)
     }
 
+    /// Lidar odometry over every frame's scan (an error naming the first frame without
+    /// one). Points inside `exclude` (camera-frame boxes per frame, grown by
+    /// [`crate::ego::icp::EXCLUDE_MARGIN_M`]) are left out: cars may move, and a car driving
+    /// along with the ego car pulls the estimate toward standing still.
+    pub fn lidar_odometry(
+        &self,
+        cfg: &crate::ego::icp::IcpConfig,
+        exclude: &[(FrameIdx, crate::geometry::Box3d)],
+    ) -> Result<crate::ego::icp::Odometry> {
+        let frames = self.frames()?;
+        let calib = self.calib(FrameIdx(0))?;
+        let m = crate::ego::icp::EXCLUDE_MARGIN_M;
+        let mut boxes: std::collections::HashMap<FrameIdx, Vec<crate::geometry::Box3d>> =
+            std::collections::HashMap::new();
+        for (f, b) in exclude {
+            let mut g = *b;
+            g.dims.l += 2.0 * m;
+            g.dims.w += 2.0 * m;
+            g.dims.h += 2.0 * m;
+            g.location.y += m;
+            boxes.entry(*f).or_default().push(g);
+        }
+        crate::ego::icp::lidar_odometry(
+            frames.len(),
+            |k| {
+                let f = frames[k];
+                let path = self.velodyne_file(f).ok_or_else(|| {
+                    Error::dataset(
+                        self.base_hint(),
+                        format!(
+                            "sequence {} frame {}: no velodyne scan, which lidar odometry needs for every frame",
+                            self.qualified_name(),
+                            f.0
+                        ),
+                    )
+                })?;
+                let drop = boxes.get(&f).map_or(&[][..], Vec::as_slice);
+                Ok(read_velodyne(&path)?
+                    .iter()
+                    .map(|p| [f64::from(p.x), f64::from(p.y), f64::from(p.z)])
+                    .filter(|p| {
+                        drop.is_empty() || {
+                            let c = calib.velo_to_cam(&nalgebra::Point3::from(*p));
+                            !drop.iter().any(|b| b.contains(&c))
+                        }
+                    })
+                    .collect())
+            },
+            &calib,
+            cfg,
+        )
+    }
+
     /// Ego poses from `source` (`Poses` uses the first poses file, or the one named).
     pub fn ego_poses(&self, source: PoseSource, poses_name: Option<&str>) -> Result<EgoPoses> {
         match source {
@@ -687,6 +740,9 @@ impl Sequence {
                 })?;
                 poses_from_oxts(&oxts, &*self.calib(FrameIdx(0))?)
             }
+            PoseSource::Lidar => Ok(self
+                .lidar_odometry(&crate::ego::icp::IcpConfig::default(), &[])?
+                .poses),
             PoseSource::Poses => {
                 let file = match poses_name {
                     Some(n) => self.poses_files.iter().find(|p| p.name == n),

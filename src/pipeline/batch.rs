@@ -23,6 +23,8 @@ pub enum PosesChoice {
     Oxts,
     /// A folder of per-sequence poses files `SSSS.txt`.
     Dir(PathBuf),
+    /// Lidar odometry from the sequence's own scans (no oxts, no poses needed).
+    Lidar,
 }
 
 /// What was done to one sequence.
@@ -112,6 +114,18 @@ pub fn load_sequence(
                 )
             })?;
             (read_poses_file(&p.path)?, p.path.display().to_string())
+        }
+        PosesChoice::Lidar => {
+            // The detected cars' points are left out (they may move).
+            let boxes: Vec<(FrameIdx, crate::geometry::Box3d)> = dets
+                .iter()
+                .filter_map(|d| Some((d.frame?, d.box3d)))
+                .collect();
+            (
+                seq.lidar_odometry(&crate::ego::icp::IcpConfig::default(), &boxes)?
+                    .poses,
+                "lidar odometry (detected cars left out)".to_string(),
+            )
         }
         PosesChoice::Dir(d) => {
             let p = d.join(format!("{name}.txt"));

@@ -12,6 +12,9 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
+/// The largest instance mask read, pixels (8 M: 3840×2160 fits; KITTI's are 0.47 M).
+pub const MAX_MASK_PIXELS: u64 = 1 << 23;
+
 /// An observation's lidar points (velodyne frame) and how they were chosen.
 pub type Selection = (Vec<[f64; 3]>, PointPath);
 
@@ -42,10 +45,30 @@ impl Mask {
         if path.extension().is_some_and(|e| e == "json") {
             return Self::read_coco(path);
         }
-        let img = image::open(path).map_err(|e| crate::Error::Image {
+        use image::ImageDecoder;
+        let bad = |what: String| crate::Error::Image {
             path: path.to_path_buf(),
-            what: e.to_string(),
-        })?;
+            what,
+        };
+        let file = std::fs::File::open(path).map_err(|e| crate::Error::io(path, e))?;
+        let decoder = image::codecs::png::PngDecoder::new(std::io::BufReader::new(file))
+            .map_err(|e| bad(e.to_string()))?;
+        // The header is checked before anything is allocated: a 48-byte file may claim
+        // four million columns.
+        let (w, h) = decoder.dimensions();
+        if u64::from(w) * u64::from(h) > MAX_MASK_PIXELS {
+            return Err(bad(format!(
+                "the mask is {w}×{h} pixels, over the limit of {MAX_MASK_PIXELS} (a mask has \
+                 the image's size)"
+            )));
+        }
+        let colour = decoder.color_type();
+        if !matches!(colour, image::ColorType::L8 | image::ColorType::L16) {
+            return Err(bad(format!(
+                "an instance mask is an 8- or 16-bit greyscale PNG of instance ids, not {colour:?}"
+            )));
+        }
+        let img = image::DynamicImage::from_decoder(decoder).map_err(|e| bad(e.to_string()))?;
         let l = img.into_luma16();
         Ok(Self {
             width: l.width(),
@@ -80,8 +103,13 @@ impl Mask {
                 sz.first().and_then(serde_json::Value::as_u64),
                 sz.get(1).and_then(serde_json::Value::as_u64),
             ) {
-                (Some(h), Some(w)) if h > 0 && w > 0 && h * w <= 50_000_000 => {
+                (Some(h), Some(w)) if h > 0 && w > 0 && h.saturating_mul(w) <= MAX_MASK_PIXELS => {
                     (h as usize, w as usize)
+                }
+                (Some(h), Some(w)) if h > 0 && w > 0 => {
+                    return Err(bad(format!(
+                        "mask {k}: size {h}×{w} is over the limit of {MAX_MASK_PIXELS} pixels"
+                    )));
                 }
                 _ => return Err(bad(format!("mask {k}: size must be two positive integers"))),
             };
@@ -476,6 +504,38 @@ pub fn largest_cluster(pts: &[Point3<f64>], radius: f64) -> Vec<Point3<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_tiny_png_claiming_a_huge_mask_is_refused_before_allocating() {
+        // Found by cargo-fuzz (mask_png, an out-of-memory at malloc(170 MB)): a 48-byte file
+        // whose header says 4 259 848 × 20 pixels (here with valid checksums, which fuzzing
+        // builds of the png crate do not check).
+        let png: [u8; 68] = [
+            0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a, 0x00, 0x00, 0x00, 0x0d, 0x49, 0x48,
+            0x44, 0x52, 0x00, 0x41, 0x00, 0x08, 0x00, 0x00, 0x00, 0x14, 0x10, 0x00, 0x00, 0x00,
+            0x00, 0x6e, 0x26, 0x04, 0x6b, 0x00, 0x00, 0x00, 0x0b, 0x49, 0x44, 0x41, 0x54, 0x78,
+            0x9c, 0x63, 0x60, 0x80, 0x00, 0x00, 0x00, 0x08, 0x00, 0x01, 0xb7, 0x58, 0x73, 0x95,
+            0x00, 0x00, 0x00, 0x00, 0x49, 0x45, 0x4e, 0x44, 0xae, 0x42, 0x60, 0x82,
+        ];
+        let t = tempfile::tempdir().unwrap();
+        let p = t.path().join("m.png");
+        std::fs::write(&p, png).unwrap();
+        let e = Mask::read(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("4259848×20") && e.contains("over the limit"),
+            "{e}"
+        );
+        // A colour PNG is not an id mask.
+        let rgb = image::RgbImage::new(4, 3);
+        rgb.save(&p).unwrap();
+        let e = Mask::read(&p).unwrap_err().to_string();
+        assert!(e.contains("greyscale"), "{e}");
+        // COCO sizes have the same limit.
+        let j = t.path().join("m.json");
+        std::fs::write(&j, r#"[{"size": [10000, 10000], "counts": [1]}]"#).unwrap();
+        let e = Mask::read(&j).unwrap_err().to_string();
+        assert!(e.contains("over the limit"), "{e}");
+    }
 
     #[test]
     fn coco_rle_masks_decode() {

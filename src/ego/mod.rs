@@ -1,5 +1,7 @@
 //! Ego-motion: the transform `T_{i,0}` from the camera of frame i to the camera of frame 0,
-//! from oxts (the devkit's convention) or from a poses file.
+//! from oxts (the devkit's convention), from a poses file, or from the lidar ([`icp`]).
+
+pub mod icp;
 
 use crate::error::{Error, ParseKind, Result};
 use crate::fsutil::read_text;
@@ -22,6 +24,8 @@ pub enum PoseSource {
     Oxts,
     /// A poses file (12 numbers per line, camera of frame k → camera of frame 0).
     Poses,
+    /// Lidar odometry (scan-to-scan point-to-plane ICP, [`icp`]).
+    Lidar,
 }
 
 /// Camera-to-first-camera poses of a sequence, one per frame.
