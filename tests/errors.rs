@@ -257,3 +257,25 @@ fn not_a_dataset() {
     let e = Dataset::open(t.path()).unwrap_err();
     assert!(e.to_string().contains("not a KITTI dataset"), "{e}");
 }
+
+/// `ttl info … | head`: the reader goes away before the output is written; the command ends
+/// quietly (141, as SIGPIPE would) instead of printing a panic.
+#[test]
+fn a_closed_stdout_ends_quietly() {
+    let sample = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sample");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(["info", sample.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(
+        matches!(out.status.code(), Some(0 | 1 | 141)),
+        "{:?}: {err}",
+        out.status
+    );
+}
