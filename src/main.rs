@@ -586,19 +586,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     } else {
                         d.clone()
                     };
-                    let boxes: Vec<_> =
-                        match time_to_label::kitti::detections::read_detections(&file)?.1 {
-                            time_to_label::kitti::detections::Detections::Boxes3d(v) => v
-                                .into_iter()
-                                .filter_map(|l| Some((l.frame?, l.box3d)))
-                                .collect(),
-                            time_to_label::kitti::detections::Detections::Boxes2d(_) => {
-                                return Err(Error::dataset(
-                                    &file,
-                                    "2D detections have no boxes to leave out",
-                                ));
-                            }
-                        };
+                    let boxes = match time_to_label::kitti::detections::read_detections(&file)?.1 {
+                        time_to_label::kitti::detections::Detections::Boxes3d(v) => v,
+                        time_to_label::kitti::detections::Detections::Boxes2d(_) => {
+                            return Err(Error::dataset(
+                                &file,
+                                "2D detections have no boxes to leave out",
+                            ));
+                        }
+                    };
                     s.lidar_odometry(&Default::default(), &boxes)?.poses
                 }
                 (Some(_), _) => {

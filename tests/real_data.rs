@@ -450,15 +450,7 @@ fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
     write_label_02(&clean_file, &clean).unwrap();
     // The odometry: 21 frames, and how far it says the car went.
     let t0 = std::time::Instant::now();
-    let odo = seq
-        .lidar_odometry(
-            &Default::default(),
-            &clean
-                .iter()
-                .filter_map(|d| Some((d.frame?, d.box3d)))
-                .collect::<Vec<_>>(),
-        )
-        .unwrap();
+    let odo = seq.lidar_odometry(&Default::default(), &clean).unwrap();
     println!(
         "testing 0000: lidar odometry over {} scans in {:.2} s: ego path {:.1} m, median {} inliers, median rms {:.3} m",
         frames,

@@ -676,26 +676,26 @@ impl Sequence {
     }
 
     /// Lidar odometry over every frame's scan (an error naming the first frame without
-    /// one). Points inside `exclude` (camera-frame boxes per frame, grown by
+    /// one). Points inside the boxes of `exclude` (detections, camera frame, grown by
     /// [`crate::ego::icp::EXCLUDE_MARGIN_M`]) are left out: cars may move, and a car driving
     /// along with the ego car pulls the estimate toward standing still.
     pub fn lidar_odometry(
         &self,
         cfg: &crate::ego::icp::IcpConfig,
-        exclude: &[(FrameIdx, crate::geometry::Box3d)],
+        exclude: &[Label],
     ) -> Result<crate::ego::icp::Odometry> {
         let frames = self.frames()?;
         let calib = self.calib(FrameIdx(0))?;
         let m = crate::ego::icp::EXCLUDE_MARGIN_M;
         let mut boxes: std::collections::HashMap<FrameIdx, Vec<crate::geometry::Box3d>> =
             std::collections::HashMap::new();
-        for (f, b) in exclude {
-            let mut g = *b;
+        for (f, b) in exclude.iter().filter_map(|l| Some((l.frame?, l.box3d))) {
+            let mut g = b;
             g.dims.l += 2.0 * m;
             g.dims.w += 2.0 * m;
             g.dims.h += 2.0 * m;
             g.location.y += m;
-            boxes.entry(*f).or_default().push(g);
+            boxes.entry(f).or_default().push(g);
         }
         crate::ego::icp::lidar_odometry(
             frames.len(),

@@ -117,12 +117,8 @@ pub fn load_sequence(
         }
         PosesChoice::Lidar => {
             // The detected cars' points are left out (they may move).
-            let boxes: Vec<(FrameIdx, crate::geometry::Box3d)> = dets
-                .iter()
-                .filter_map(|d| Some((d.frame?, d.box3d)))
-                .collect();
             (
-                seq.lidar_odometry(&crate::ego::icp::IcpConfig::default(), &boxes)?
+                seq.lidar_odometry(&crate::ego::icp::IcpConfig::default(), &dets)?
                     .poses,
                 "lidar odometry (detected cars left out)".to_string(),
             )
