@@ -289,7 +289,7 @@ fn cases() -> Vec<Case> {
                     "0000",
                     &root.join("training/detections"),
                     &time_to_label::pipeline::batch::PosesChoice::Auto,
-                    true,
+                    time_to_label::pipeline::batch::LidarPoints::MasksWhereAvailable,
                 )
                 .map(|_| ()))
             }),

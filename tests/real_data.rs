@@ -326,6 +326,7 @@ fn info_finds_no_false_problems() {
 /// points (no masks); the median BEV IoU with the ground truth before and after.
 #[test]
 fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
+    use time_to_label::geometry::ImageSize;
     use time_to_label::kitti::TrackId;
     use time_to_label::pipeline::chamfer::ChamferVariant;
     use time_to_label::pipeline::config::{Mode, RefineConfig};
@@ -348,6 +349,7 @@ fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
         for f in seq.frames().unwrap() {
             let frame = seq.frame(f);
             let calib = frame.calib().unwrap();
+            let image = frame.image_size().unwrap().unwrap_or(ImageSize::KITTI);
             let points = frame.points().unwrap().unwrap();
             let ground = fit_ground(&points, u64::from(f.0));
             let mut gt: Vec<_> = frame
@@ -394,7 +396,8 @@ fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
                         few += 1;
                         continue;
                     }
-                    let r = chamfer_single(&space, n, &pts, &calib, &cfg, seed as u32).unwrap();
+                    let r =
+                        chamfer_single(&space, n, &pts, &calib, image, &cfg, seed as u32).unwrap();
                     before.push(n.box3d.bev_iou(&g.box3d));
                     after.push(r.bev_iou(&g.box3d));
                 }
@@ -427,7 +430,7 @@ fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
 fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
     use time_to_label::kitti::detections::{Detections, read_detections};
     use time_to_label::kitti::labels::write_label_02;
-    use time_to_label::pipeline::batch::{PosesChoice, load_sequence};
+    use time_to_label::pipeline::batch::{LidarPoints, PosesChoice, load_sequence};
     use time_to_label::pipeline::config::{Mode, RefineConfig};
     use time_to_label::pipeline::refine::refine_sequence;
     use time_to_label::scene::NoiseModel;
@@ -469,7 +472,14 @@ fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
         odo.pairs
     );
     // Track the clean detections (mode none passes them through with track ids).
-    let input = load_sequence(&ds, name, &clean_file, &PosesChoice::Lidar, false).unwrap();
+    let input = load_sequence(
+        &ds,
+        name,
+        &clean_file,
+        &PosesChoice::Lidar,
+        LidarPoints::Off,
+    )
+    .unwrap();
     let reference: Vec<_> = refine_sequence(
         &input,
         &RefineConfig {
@@ -507,7 +517,14 @@ fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
         );
         let noisy_file = tmp.path().join(format!("noisy-{seed}.txt"));
         write_label_02(&noisy_file, &noisy).unwrap();
-        let input = load_sequence(&ds, name, &noisy_file, &PosesChoice::Lidar, true).unwrap();
+        let input = load_sequence(
+            &ds,
+            name,
+            &noisy_file,
+            &PosesChoice::Lidar,
+            LidarPoints::MasksWhereAvailable,
+        )
+        .unwrap();
         let refined = refine_sequence(&input, &RefineConfig::default()).unwrap();
         for r in &reference {
             if let (Some(b), Some(a)) = (nearest(&noisy, r), nearest(&refined.labels, r)) {

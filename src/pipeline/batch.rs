@@ -69,14 +69,38 @@ pub fn select_sequences(ds: &Dataset, spec: &str) -> Result<Vec<String>> {
         .collect()
 }
 
-/// Builds one sequence's refinement input (with each detection's lidar points when
-/// `with_lidar`).
+/// Whether and how a refinement input gets each detection's lidar points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LidarPoints {
+    /// No lidar points.
+    Off,
+    /// By the instance masks where the dataset has them, else by the frustum path.
+    MasksWhereAvailable,
+    /// Always by the frustum path (2D box, depth gate, ground removal, clustering).
+    FrustumOnly,
+}
+
+impl LidarPoints {
+    /// What a refinement config asks for.
+    pub fn for_config(cfg: &RefineConfig) -> Self {
+        if cfg.mode == super::config::Mode::None || !cfg.use_lidar {
+            Self::Off
+        } else if cfg.use_masks {
+            Self::MasksWhereAvailable
+        } else {
+            Self::FrustumOnly
+        }
+    }
+}
+
+/// Builds one sequence's refinement input (with each detection's lidar points as `lidar`
+/// says).
 pub fn load_sequence(
     ds: &Dataset,
     name: &str,
     detections: &Path,
     poses: &PosesChoice,
-    with_lidar: bool,
+    lidar: LidarPoints,
 ) -> Result<SequenceInput> {
     let seq = ds
         .sequence(name)
@@ -134,8 +158,13 @@ pub fn load_sequence(
         .iter()
         .find_map(|&f| seq.frame(f).image_size().ok().flatten())
         .unwrap_or(ImageSize::KITTI);
-    let lidar = if with_lidar {
-        select_points(seq, &dets, calib.as_deref())?
+    let lidar = if lidar != LidarPoints::Off {
+        select_points(
+            seq,
+            &dets,
+            calib.as_deref(),
+            lidar == LidarPoints::MasksWhereAvailable,
+        )?
     } else {
         Vec::new()
     };
@@ -153,11 +182,12 @@ pub fn load_sequence(
 }
 
 /// Each Car detection's lidar points (velodyne frame), frame by frame in parallel: one scan
-/// (and mask) read per frame, none kept. Empty without velodyne scans.
+/// (and, with `use_masks`, mask) read per frame, none kept. Empty without velodyne scans.
 pub fn select_points(
     seq: &crate::kitti::Sequence,
     dets: &[crate::kitti::Label],
     calib: Option<&crate::kitti::Calib>,
+    use_masks: bool,
 ) -> Result<Vec<Option<super::points::Selection>>> {
     use super::points::{Mask, ProjectedScan, fit_ground, select_projected};
     let Some(calib) = calib else {
@@ -177,7 +207,7 @@ pub fn select_points(
             let Some(points) = frame.points()? else {
                 return Ok(Vec::new());
             };
-            let mask = match seq.mask_file(FrameIdx(f)) {
+            let mask = match seq.mask_file(FrameIdx(f)).filter(|_| use_masks) {
                 Some(p) => {
                     let m = Mask::read(&p)?;
                     if let Some(size) = frame.image_size()?
@@ -267,13 +297,8 @@ pub fn refine_dataset(
     let results: Vec<Result<SequenceSummary>> = sequences
         .par_iter()
         .map(|name| {
-            let mut input = load_sequence(
-                ds,
-                name,
-                detections,
-                poses,
-                cfg.mode != super::config::Mode::None && cfg.use_lidar,
-            )?;
+            let mut input =
+                load_sequence(ds, name, detections, poses, LidarPoints::for_config(cfg))?;
             input.shape_space = shape_space.clone();
             // A panic inside one sequence is reported as that sequence's error.
             let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -361,10 +386,11 @@ pub fn refine_object_layout(
             if cfg.mode != super::config::Mode::None
                 && let (Ok(calib), Some(points)) = (frame.calib(), frame.points()?)
             {
-                let mask = match seq.mask_file(f) {
+                let mask = match seq.mask_file(f).filter(|_| cfg.use_masks) {
                     Some(p) => Some(Mask::read(&p)?),
                     None => None,
                 };
+                let image = frame.image_size()?.unwrap_or(ImageSize::KITTI);
                 let ground = if mask.is_none() {
                     fit_ground(&points, u64::from(f.0))
                 } else {
@@ -387,7 +413,7 @@ pub fn refine_object_layout(
                         continue;
                     }
                     if let Some(b) =
-                        super::refine::chamfer_single(&space, d, &pts, &calib, cfg, i as u32)
+                        super::refine::chamfer_single(&space, d, &pts, &calib, image, cfg, i as u32)
                     {
                         d.box3d = b;
                         d.alpha = crate::geometry::wrap_angle(

@@ -34,7 +34,9 @@ use serde::{Deserialize, Serialize};
 pub enum ChamferVariant {
     /// The paper's symmetric term: lidar→model plus model→lidar.
     Symmetric,
-    /// Lidar→model plus model→lidar over the model points facing the sensor only.
+    /// Lidar→model plus model→lidar over the model points the sensor can see: facing it
+    /// and, when the problem has a camera view, projecting into the image (the points
+    /// were chosen in the image, so a car cut by the image border has none beyond it).
     Visible,
     /// Lidar→model only.
     LidarToModel,
@@ -96,6 +98,8 @@ pub struct ChamferProblem<'a> {
     pub sensor: Point3<f64>,
     /// Temporal reference pose and weights (λ = 0 switches the term off).
     pub reference: Option<(Pose, f64, f64)>,
+    /// The camera the points were chosen in: lidar frame → pixels, and the image size.
+    pub view: Option<(nalgebra::Matrix3x4<f64>, f64, f64)>,
     /// Which term.
     pub variant: ChamferVariant,
     /// Mean or sum.
@@ -342,9 +346,31 @@ impl<'a> ChamferProblem<'a> {
             lidar_tree,
             sensor,
             reference: None,
+            view: None,
             variant,
             reduction,
         })
+    }
+
+    /// Adds the camera the points were chosen in (`lidar_to_pixels`: lidar frame →
+    /// homogeneous pixels), for the visible variant.
+    pub fn with_view(
+        mut self,
+        lidar_to_pixels: nalgebra::Matrix3x4<f64>,
+        width: u32,
+        height: u32,
+    ) -> Self {
+        self.view = Some((lidar_to_pixels, f64::from(width), f64::from(height)));
+        self
+    }
+
+    /// Whether lidar-frame point `y` projects into the image (true without a view).
+    fn in_view(&self, y: &Vector3<f64>) -> bool {
+        let Some((m, w, h)) = &self.view else {
+            return true;
+        };
+        let q = m * y.push(1.0);
+        q.z > 0.1 && (0.0..*w).contains(&(q.x / q.z)) && (0.0..*h).contains(&(q.y / q.z))
     }
 
     /// Adds the temporal term `λ_t‖t − t_ref‖² + λ_r (yaw − yaw_ref)²`.
@@ -393,6 +419,7 @@ impl<'a> ChamferProblem<'a> {
                 self.variant == ChamferVariant::Symmetric || {
                     let s = Vector3::from(self.shape.points[k as usize]);
                     (sensor_obj - s).dot(&self.shape.normals[k as usize]) > 0.0
+                        && self.in_view(&(r * s + t))
                 }
             };
             let n_m = ws.model_idx.iter().filter(|&&k| faces(k)).count();
@@ -764,5 +791,60 @@ mod tests {
             "{p:?}"
         );
         assert!(hist.windows(2).all(|w| w[1] <= w[0] + 1e-12));
+    }
+
+    #[test]
+    fn the_visible_term_leaves_out_model_points_beyond_the_image_border() {
+        // A car cut by the image border: the lidar points stop at x = 10.4 m, where a
+        // "camera" whose pixel u is the lidar x (image 0 ≤ u < 10.4) ends. Without the view
+        // the model→lidar half drags the model's cut-off end onto the seen part.
+        let shape = box_cloud();
+        let truth = Pose {
+            t: Vector3::new(10.0, 3.0, 0.0),
+            yaw: 0.3,
+        };
+        let sensor = Point3::new(0.0, 0.0, 1.73);
+        let s_obj = rot(-truth.yaw) * (sensor.coords - truth.t);
+        let lidar: Vec<[f64; 3]> = shape
+            .points
+            .iter()
+            .zip(&shape.normals)
+            .filter(|(s, n)| (s_obj - Vector3::from(**s)).dot(n) > 0.0)
+            .map(|(s, _)| rot(truth.yaw) * Vector3::from(*s) + truth.t)
+            .filter(|p| p.x < 10.4)
+            .map(|p| [p.x, p.y, p.z])
+            .collect();
+        // Pixels 1 cm wide along x: u = 100 x, v = 1, an image 1040 × 10.
+        #[rustfmt::skip]
+        let m = nalgebra::Matrix3x4::new(
+            100.0, 0.0, 0.0, 0.0,
+            0.0, 0.0, 0.0, 1.0,
+            0.0, 0.0, 0.0, 1.0,
+        );
+        let prob = |view: bool| {
+            let p = ChamferProblem::new(
+                &shape,
+                &lidar,
+                sensor,
+                ChamferVariant::Visible,
+                Reduction::Mean,
+            )
+            .unwrap();
+            if view { p.with_view(m, 1040, 10) } else { p }
+        };
+        assert!(prob(true).in_view(&Vector3::new(10.3, 5.0, 1.0)));
+        assert!(!prob(true).in_view(&Vector3::new(10.5, 5.0, 1.0)));
+        assert!(prob(false).in_view(&Vector3::new(10.5, 5.0, 1.0)));
+        let init = Pose {
+            t: truth.t + Vector3::new(0.25, 0.15, 0.0),
+            yaw: truth.yaw + 0.05,
+        };
+        let err = |p: &ChamferProblem| (p.refine_gn(init, 100).0.t - truth.t).norm();
+        let (e_view, e_plain) = (err(&prob(true)), err(&prob(false)));
+        assert!(e_view < 0.05, "with the view: {e_view} m");
+        assert!(
+            e_view < 0.5 * e_plain,
+            "{e_view} m vs {e_plain} m without the view"
+        );
     }
 }

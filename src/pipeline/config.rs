@@ -59,6 +59,10 @@ pub struct TrackerConfig {
     /// Detections below this score are not tracked (`null` in JSON: no minimum).
     #[serde(with = "score_floor")]
     pub min_score: f64,
+    /// Position σ of a detection the lidar pre-pass fitted (m, isotropic in the ground
+    /// plane): such positions do not carry the monocular depth error, and a tight gate
+    /// keeps a track from hopping along a row of parked cars.
+    pub lidar_sigma: f64,
 }
 
 /// A score floor in JSON: a number, or `null` for none (−∞, which JSON cannot write).
@@ -89,6 +93,7 @@ impl Default for TrackerConfig {
             gate_chi2: 11.8,
             accel_sigma: 3.0,
             min_score: f64::NEG_INFINITY,
+            lidar_sigma: 0.3,
         }
     }
 }
@@ -172,6 +177,9 @@ pub struct RefineConfig {
     pub smooth_size: bool,
     /// Use the lidar where the dataset has scans (the Chamfer term).
     pub use_lidar: bool,
+    /// Choose each car's lidar points by its instance mask where the dataset has masks;
+    /// `false`: always by the 2D box's frustum, depth gate, ground removal and clustering.
+    pub use_masks: bool,
     /// Temporal mode with lidar: fit each detection by the Chamfer term first, then track,
     /// classify and build the temporal targets on those poses. Off by default (the
     /// paper's single optimisation); with the `visible` variant it lifts AP a lot on the
@@ -214,6 +222,7 @@ impl Default for RefineConfig {
             smooth_size: true,
             track_score: false,
             use_lidar: true,
+            use_masks: true,
             lidar_prepass: false,
             chamfer_min_points: 10,
             chamfer_variant: super::chamfer::ChamferVariant::Symmetric,
@@ -244,6 +253,7 @@ impl RefineConfig {
             ("frame_dt", self.frame_dt),
             ("ransac_threshold", self.ransac_threshold),
             ("static_distance", self.static_distance),
+            ("tracker.lidar_sigma", self.tracker.lidar_sigma),
         ];
         for (k, v) in pos {
             if !(v.is_finite() && v > 0.0) {

@@ -16,6 +16,9 @@ pub struct GroundObs {
     pub p: Point2<f64>,
     /// The camera's world ground-plane position at that time.
     pub cam: Point2<f64>,
+    /// The σ of a position fitted to lidar (isotropic, metres); `None`: monocular, with
+    /// the ray-aligned covariance of the tracker settings.
+    pub lidar_sigma: Option<f64>,
 }
 
 /// Why a track got its state (kept for the report and the app).
@@ -99,13 +102,16 @@ fn information(obs: &[GroundObs], cfg: &RefineConfig) -> Vec<Matrix2<f64>> {
     let tc = &cfg.tracker;
     obs.iter()
         .map(|o| {
-            ray_covariance(
-                o.p,
-                o.cam,
-                tc.sigma_ray_frac,
-                tc.sigma_ray_min,
-                tc.sigma_lateral,
-            )
+            match o.lidar_sigma {
+                Some(s) => Matrix2::identity() * s * s,
+                None => ray_covariance(
+                    o.p,
+                    o.cam,
+                    tc.sigma_ray_frac,
+                    tc.sigma_ray_min,
+                    tc.sigma_lateral,
+                ),
+            }
             .try_inverse()
             .unwrap_or_else(Matrix2::identity)
         })
@@ -346,7 +352,12 @@ mod tests {
                 let l: f64 = g.sample(&mut rng);
                 let r = d / depth;
                 let q = truth + r * (e * frac * depth) + Vector2::new(-r.y, r.x) * (l * 4.0 * frac);
-                GroundObs { t, p: q, cam }
+                GroundObs {
+                    t,
+                    p: q,
+                    cam,
+                    lidar_sigma: None,
+                }
             })
             .collect()
     }
@@ -370,6 +381,7 @@ mod tests {
                 t: i as f64 * 0.1,
                 p: Point2::new(4.0, 20.0 + if i % 2 == 0 { 0.8 } else { -0.8 }),
                 cam: Point2::new(0.0, 0.0),
+                lidar_sigma: None,
             })
             .collect();
         jumpy[19].p.y += 5.0;
@@ -384,6 +396,7 @@ mod tests {
                 t: i as f64 * 0.5,
                 p: Point2::new(0.0, i as f64),
                 cam: Point2::origin(),
+                lidar_sigma: None,
             })
             .collect();
         let v = velocity_profile(&gappy);
@@ -452,5 +465,36 @@ mod tests {
         assert_eq!(e.state, MotionState::Static, "{e:?}");
         // Short tracks stay undecided.
         assert_eq!(classify(&clean[..5], &c).state, MotionState::Undecided);
+    }
+
+    #[test]
+    fn lidar_sigma_weighs_fitted_positions_by_their_own_noise() {
+        let c = cfg(MotionRule::Robust);
+        let fitted = |obs: Vec<GroundObs>, s: f64| -> Vec<GroundObs> {
+            obs.into_iter()
+                .map(|o| GroundObs {
+                    lidar_sigma: Some(s),
+                    ..o
+                })
+                .collect()
+        };
+        // A slow car (2 m/s for 4 s, 45 m ahead of a parked ego car), positions 10 cm off:
+        // lidar-accurate, its speed is sure; read with the monocular σ (2.5 m) it is not.
+        let slow = track(40, |t| Point2::new(2.0, 45.0 + 2.0 * t), 0.0, 0.0, 9);
+        let slow: Vec<GroundObs> = slow
+            .into_iter()
+            .enumerate()
+            .map(|(i, o)| GroundObs {
+                p: o.p + Vector2::new(0.0, 0.1 * (i as f64 * 2.3).sin()),
+                ..o
+            })
+            .collect();
+        let mono = classify(&slow, &c);
+        let lidar = classify(&fitted(slow, 0.1), &c);
+        assert!(
+            lidar.speed_sigma < 0.2 * mono.speed_sigma,
+            "{lidar:?} vs {mono:?}"
+        );
+        assert_eq!(lidar.state, MotionState::Moving, "{lidar:?}");
     }
 }

@@ -203,11 +203,11 @@ pub fn refine_sequence_progress(
 ) -> Result<RefinedSequence> {
     cfg.validate().map_err(Error::Usage)?;
     let prepared;
-    let input = if cfg.mode == Mode::Temporal && cfg.lidar_prepass {
+    let (input, fitted) = if cfg.mode == Mode::Temporal && cfg.lidar_prepass {
         prepared = lidar_prepass(original, cfg);
-        &prepared
+        (&prepared.0, prepared.1.as_slice())
     } else {
-        original
+        (original, &[][..])
     };
     let poses = &input.poses.t_cam0_cami;
     let mut world = Vec::new();
@@ -233,6 +233,11 @@ pub fn refine_sequence_progress(
             yaw: world_yaw(t, d.box3d.rotation_y),
             lwh: [d.box3d.dims.l, d.box3d.dims.w, d.box3d.dims.h],
             cam: Point2::new(cam.x, cam.z),
+            lidar_sigma: fitted
+                .get(i)
+                .copied()
+                .unwrap_or(false)
+                .then_some(cfg.tracker.lidar_sigma),
         });
         world_idx.push(i);
     }
@@ -330,6 +335,7 @@ fn refine_track(
             t: f64::from(d.frame) * cfg.frame_dt,
             p: Point2::new(d.p.x, d.p.z),
             cam: d.cam,
+            lidar_sigma: d.lidar_sigma,
         })
         .collect();
     let evidence = classify(&obs, cfg);
@@ -449,8 +455,15 @@ fn refine_track(
                 if pts.len() >= cfg.chamfer_min_points {
                     let reference =
                         (cfg.mode == Mode::Temporal && targets.is_some()).then_some(refined);
-                    let (b, before_cd, after_cd) =
-                        chamfer_refine(model, pts, calib, &det.box3d, reference.as_ref(), cfg);
+                    let (b, before_cd, after_cd) = chamfer_refine(
+                        model,
+                        pts,
+                        calib,
+                        input.image_size,
+                        &det.box3d,
+                        reference.as_ref(),
+                        cfg,
+                    );
                     loss_before.chamfer = Some(before_cd);
                     loss_after.chamfer = Some(after_cd);
                     if let Some(r) = reference {
@@ -643,6 +656,7 @@ fn chamfer_refine(
     model: &super::chamfer::ShapeCloud,
     pts: &[[f64; 3]],
     calib: &crate::kitti::Calib,
+    image: ImageSize,
     init: &Box3d,
     reference: Option<&Box3d>,
     cfg: &RefineConfig,
@@ -654,6 +668,9 @@ fn chamfer_refine(
     else {
         return (*init, 0.0, 0.0);
     };
+    // Lidar frame → pixels: P2 · T_cam_velo.
+    let m = calib.p2() * calib.t_cam_velo;
+    prob = prob.with_view(m, image.width, image.height);
     if let Some(r) = reference {
         prob = prob.with_reference(box_to_velo(r, calib), cfg.lambda_t, cfg.lambda_r);
     }
@@ -668,10 +685,11 @@ fn chamfer_refine(
 /// Chamfer term (its own shape code, or the mean shape scaled to its box), so that the
 /// tracker, the motion rule and the temporal targets see lidar-accurate positions (the
 /// paper's rule gets its chance again); the combined loss then starts from these poses.
-fn lidar_prepass(input: &SequenceInput, cfg: &RefineConfig) -> SequenceInput {
+/// Returns the input with the fitted boxes and, per detection, whether it was fitted.
+fn lidar_prepass(input: &SequenceInput, cfg: &RefineConfig) -> (SequenceInput, Vec<bool>) {
     let mut out = input.clone();
     let (Some(calib), Some(space)) = (input.calib.as_ref(), input.shape_space.as_ref()) else {
-        return out;
+        return (out, Vec::new());
     };
     let refined: Vec<Option<Box3d>> = input
         .detections
@@ -683,16 +701,17 @@ fn lidar_prepass(input: &SequenceInput, cfg: &RefineConfig) -> SequenceInput {
                 return None;
             }
             let model = track_model(space, &[d], &d.box3d.dims, i as u32)?;
-            Some(chamfer_refine(&model, pts, calib, &d.box3d, None, cfg).0)
+            Some(chamfer_refine(&model, pts, calib, input.image_size, &d.box3d, None, cfg).0)
         })
         .collect();
+    let fitted = refined.iter().map(Option::is_some).collect();
     for (d, r) in out.detections.iter_mut().zip(refined) {
         if let Some(b) = r {
             d.box3d = b;
             d.alpha = wrap_angle(b.rotation_y - b.location.x.atan2(b.location.z));
         }
     }
-    out
+    (out, fitted)
 }
 
 /// One detection fitted alone by the Chamfer term (its shape code, or the mean shape
@@ -702,9 +721,10 @@ pub fn chamfer_single(
     det: &Label,
     pts: &[[f64; 3]],
     calib: &crate::kitti::Calib,
+    image: ImageSize,
     cfg: &RefineConfig,
     seed: u32,
 ) -> Option<Box3d> {
     let model = track_model(space, &[det], &det.box3d.dims, seed)?;
-    Some(chamfer_refine(&model, pts, calib, &det.box3d, None, cfg).0)
+    Some(chamfer_refine(&model, pts, calib, image, &det.box3d, None, cfg).0)
 }

@@ -29,6 +29,9 @@ pub struct WorldDet {
     pub lwh: [f64; 3],
     /// The camera's world ground position (x, z) at that frame.
     pub cam: Point2<f64>,
+    /// The ground-plane σ of a position fitted to lidar (isotropic, metres); `None` for a
+    /// monocular position, whose covariance is ray-aligned and grows with depth.
+    pub lidar_sigma: Option<f64>,
 }
 
 /// A finished track: its id and the indices of its detections (time order).
@@ -54,13 +57,16 @@ fn measurement(d: &WorldDet, yaw: f64) -> SVector<f64, 7> {
 }
 
 fn meas_cov(d: &WorldDet, cfg: &TrackerConfig) -> M7 {
-    let g = ray_covariance(
-        Point2::new(d.p.x, d.p.z),
-        d.cam,
-        cfg.sigma_ray_frac,
-        cfg.sigma_ray_min,
-        cfg.sigma_lateral,
-    );
+    let g = match d.lidar_sigma {
+        Some(s) => nalgebra::Matrix2::identity() * s * s,
+        None => ray_covariance(
+            Point2::new(d.p.x, d.p.z),
+            d.cam,
+            cfg.sigma_ray_frac,
+            cfg.sigma_ray_min,
+            cfg.sigma_lateral,
+        ),
+    };
     let mut r = M7::zeros();
     r[(0, 0)] = g[(0, 0)];
     r[(0, 2)] = g[(0, 1)];
@@ -260,6 +266,7 @@ mod tests {
             yaw,
             lwh: [4.2, 1.8, 1.5],
             cam: Point2::new(0.0, 0.0),
+            lidar_sigma: None,
         }
     }
 
@@ -306,6 +313,40 @@ mod tests {
             let inc = xs.windows(2).all(|w| w[1] > w[0]);
             let dec = xs.windows(2).all(|w| w[1] < w[0]);
             assert!(inc || dec, "{xs:?}");
+        }
+    }
+
+    #[test]
+    fn lidar_fitted_positions_keep_a_track_off_the_next_parked_car() {
+        // Two parked cars one behind the other on the viewing ray, 45 and 50.5 m ahead,
+        // each detected in some frames only. Monocular positions (5 % depth σ: 2.5 m) let a
+        // track wander from one to the other (here one track takes both); lidar-fitted ones
+        // (σ 0.3 m) do not.
+        let mut dets = Vec::new();
+        for f in 0..60u32 {
+            let wobble = 0.15 * (f64::from(f) * 1.7).sin();
+            if f % 3 != 0 {
+                dets.push(det(f, 2.0, 45.0 + wobble, 0.0));
+            }
+            if f % 4 == 0 || (20..30).contains(&f) {
+                dets.push(det(f, 2.1, 50.5 - wobble, 0.0));
+            }
+        }
+        let lidar: Vec<WorldDet> = dets
+            .iter()
+            .map(|d| WorldDet {
+                lidar_sigma: Some(0.3),
+                ..*d
+            })
+            .collect();
+        let tracks = track(&lidar, &TrackerConfig::default(), 0.1);
+        assert!(!tracks.is_empty());
+        for t in &tracks {
+            let zs: Vec<f64> = t.dets.iter().map(|&i| lidar[i].p.z).collect();
+            let (lo, hi) = zs
+                .iter()
+                .fold((f64::MAX, f64::MIN), |a, &z| (a.0.min(z), a.1.max(z)));
+            assert!(hi - lo < 1.0, "track {} spans {lo}…{hi} m", t.id);
         }
     }
 

@@ -56,6 +56,7 @@ pub fn track_profile(track: &SessionTrack, poses: &EgoPoses, cfg: &RefineConfig)
                 t: f as f64 * frame_dt,
                 p: Point2::new(p.x, p.z),
                 cam: Point2::new(cam.x, cam.z),
+                lidar_sigma: None,
             });
         }
     }

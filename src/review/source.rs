@@ -10,8 +10,8 @@ use crate::kitti::detections::{Detections, read_detections};
 use crate::kitti::labels::{FrameIdx, Label, ObjectClass, TrackId, read_label_02};
 use crate::kitti::velodyne::VeloPoint;
 use crate::kitti::{Calib, Dataset};
-use crate::pipeline::batch::{PosesChoice, load_sequence};
-use crate::pipeline::config::{Mode, RefineConfig};
+use crate::pipeline::batch::{LidarPoints, PosesChoice, load_sequence};
+use crate::pipeline::config::RefineConfig;
 use crate::pipeline::motion::MotionState;
 use crate::pipeline::points::Mask;
 use crate::pipeline::refine::{RefineReport, RefinedSequence, SequenceInput};
@@ -220,7 +220,7 @@ impl ReviewSource {
             &self.sequence,
             &self.detections_path,
             &PosesChoice::Auto,
-            cfg.mode != Mode::None && cfg.use_lidar,
+            LidarPoints::for_config(cfg),
         )?;
         input.shape_space = Some(Arc::new(crate::shape::ShapeSpace::builtin()?));
         Ok(input)
