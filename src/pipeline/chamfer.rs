@@ -5,9 +5,9 @@
 //! (Levenberg–Marquardt) optimiser, coarse to fine, and, for comparison, Adam.
 //!
 //! Speed without approximation: the coarse stage uses every [`COARSE_STRIDE`]-th point;
-//! the fine stage reuses each point's nearest-neighbour candidates while it stays within
-//! [`REUSE_RADIUS_M`] of where it last queried the tree (exact by the triangle inequality),
-//! so the late iterations, which move the pose by millimetres, barely touch the trees.
+//! each point keeps its [`NEIGHBOURS_KEPT`] nearest neighbours from its last KD-tree query
+//! and scans them instead of the tree while that provably finds the nearest (triangle
+//! inequality), so iterations that move the pose by centimetres barely touch the trees.
 //!
 //! Frame: z up (the sensor/world frame of the lidar points); `R_yaw` turns about z.
 
@@ -186,20 +186,25 @@ impl Accumulator {
     }
 }
 
-/// A query point that moved by at most this since its last KD-tree query finds its
-/// nearest neighbour among the candidates that query collected, metres.
-pub const REUSE_RADIUS_M: f64 = 0.03;
-/// Candidate lists longer than this are not kept (the point queries the tree each time).
-const MAX_CANDIDATES: usize = 32;
+/// Each point keeps this many nearest neighbours from its last KD-tree query.
+pub const NEIGHBOURS_KEPT: usize = 8;
 
-/// Nearest neighbours without a KD-tree query where that is provably exact: at a query
-/// from `q0` with nearest distance `d1`, every point within `d1 + 2ρ` is kept; while the
-/// query point stays within ρ of `q0`, its nearest neighbour is within `d1 + ρ` of it,
-/// hence among those candidates (triangle inequality), and a scan of them finds it.
+/// Nearest neighbours without a KD-tree query where that is provably exact. A query from
+/// `q0` keeps the [`NEIGHBOURS_KEPT`] nearest points, sorted; every point nearer to `q0`
+/// than the farthest of them, at `R`, is among them. At a later `q`, δ = ‖q − q0‖, a scan
+/// of the kept points finds the best distance `b`; the nearest neighbour of `q` lies within
+/// `b` of `q`, hence within `b + δ` of `q0`, so when `b + δ < R` it is among them and the
+/// scan found it (triangle inequality). Otherwise the point queries the tree again. The
+/// radius adapts by itself: wide on sparse points, narrow where they are dense.
 struct NnCache {
     scratch: kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>,
-    anchor: Vec<[f64; 3]>,
-    candidates: Vec<Vec<(f64, u32)>>,
+    /// Per point: where it last queried (NaN: never) and the radius `R` of its list.
+    anchor: Vec<[f64; 4]>,
+    /// Per point, [`NEIGHBOURS_KEPT`] slots: the neighbour's coordinates and its distance
+    /// to the anchor (sorted by it), and its index.
+    kept: Vec<[f64; 4]>,
+    kept_idx: Vec<u32>,
+    kept_len: Vec<u8>,
     queries: usize,
     reused: usize,
 }
@@ -208,8 +213,10 @@ impl NnCache {
     fn new(n: usize) -> Self {
         Self {
             scratch: kiddo::QueryScratch::default(),
-            anchor: vec![[f64::NAN; 3]; n],
-            candidates: vec![Vec::new(); n],
+            anchor: vec![[f64::NAN; 4]; n],
+            kept: vec![[0.0; 4]; n * NEIGHBOURS_KEPT],
+            kept_idx: vec![0; n * NEIGHBOURS_KEPT],
+            kept_len: vec![0; n],
             queries: 0,
             reused: 0,
         }
@@ -226,55 +233,60 @@ impl NnCache {
         reuse: bool,
     ) -> u32 {
         let i = i as usize;
-        let d2 =
-            |a: &[f64; 3]| (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
-        let cands = &self.candidates[i];
-        let a = self.anchor[i];
-        let moved2 = d2(&a);
-        if !cands.is_empty() && moved2 <= REUSE_RADIUS_M * REUSE_RADIUS_M {
-            self.reused += 1;
-            // Candidates come sorted by their distance r to the anchor; one at r is at
-            // least r − δ from q, so the scan stops once r − δ passes the best so far.
-            let moved = moved2.sqrt();
-            let mut best = (f64::INFINITY, cands[0].1);
-            for &(r, c) in cands {
-                if (r - moved) * (r - moved) > best.0 && r > moved {
+        let d2 = |a: &[f64]| (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
+        let slots = i * NEIGHBOURS_KEPT..i * NEIGHBOURS_KEPT + usize::from(self.kept_len[i]);
+        let [.., big_r] = self.anchor[i];
+        let moved = d2(&self.anchor[i]).sqrt();
+        if reuse && moved < big_r {
+            // Sorted by their distance r to the anchor: one at r is at least r − δ from q,
+            // so the scan stops once r − δ passes the best so far.
+            let mut best = (f64::INFINITY, 0);
+            for k in slots {
+                let c = &self.kept[k];
+                if c[3] > moved && (c[3] - moved) * (c[3] - moved) > best.0 {
                     break;
                 }
-                let d = d2(&points[c as usize]);
+                let d = d2(c);
                 if d < best.0 {
-                    best = (d, c);
+                    best = (d, k);
                 }
             }
-            return best.1;
+            if best.0.sqrt() + moved < big_r {
+                self.reused += 1;
+                return self.kept_idx[best.1];
+            }
         }
         self.queries += 1;
+        if !reuse {
+            return tree
+                .query(&q)
+                .nearest_one::<SquaredEuclidean<f64>>()
+                .with_scratch(&mut self.scratch)
+                .execute()
+                .item;
+        }
         let nn = tree
             .query(&q)
-            .nearest_one::<SquaredEuclidean<f64>>()
+            .nearest_n::<SquaredEuclidean<f64>>(
+                const { std::num::NonZeroUsize::new(NEIGHBOURS_KEPT).unwrap() },
+            )
             .with_scratch(&mut self.scratch)
             .execute();
-        if reuse {
-            let r = nn.distance.sqrt() + 2.0 * REUSE_RADIUS_M;
-            let within = tree
-                .query(&q)
-                .within::<SquaredEuclidean<f64>>(r * r)
-                .unsorted()
-                .with_scratch(&mut self.scratch)
-                .execute();
-            let c = &mut self.candidates[i];
-            c.clear();
-            if within.len() <= MAX_CANDIDATES {
-                c.extend(within.iter().map(|w| (w.distance.sqrt(), w.item)));
-                c.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-                // The nearest itself, should rounding have left it out.
-                if !c.iter().any(|x| x.1 == nn.item) {
-                    c.insert(0, (nn.distance.sqrt(), nn.item));
-                }
-                self.anchor[i] = q;
-            }
+        let base = i * NEIGHBOURS_KEPT;
+        for (k, w) in nn.iter().enumerate() {
+            let p = points[w.item as usize];
+            self.kept[base + k] = [p[0], p[1], p[2], w.distance.sqrt()];
+            self.kept_idx[base + k] = w.item;
         }
-        nn.item
+        self.kept_len[i] = nn.len() as u8;
+        // A tree with fewer points than that holds them all: the list is valid anywhere.
+        let r = if nn.len() < NEIGHBOURS_KEPT {
+            f64::INFINITY
+        } else {
+            self.kept[base + nn.len() - 1][3]
+        };
+        self.anchor[i] = [q[0], q[1], q[2], r];
+        self.kept_idx[base]
     }
 }
 
@@ -309,6 +321,14 @@ impl Workspace {
             reuse: true,
             linearisations: 0,
         }
+    }
+
+    /// Every point from here on, keeping the candidate lists found so far.
+    fn use_every_point(&mut self, p: &ChamferProblem) {
+        self.lidar_idx = (0..p.lidar.len() as u32).collect();
+        self.model_idx = (0..p.shape.points.len() as u32).collect();
+        self.lidar_weight = 1.0;
+        self.model_weight = 1.0;
     }
 
     /// Whether this workspace uses fewer points than the whole problem.
@@ -474,9 +494,8 @@ impl<'a> ChamferProblem<'a> {
     /// [`Self::refine_gn`] with its counts. Coarse to fine: while the pose still moves by
     /// centimetres, every [`COARSE_STRIDE`]-th point of each side stands for its neighbours
     /// (weighted by the stride); the last iterations use every point, so the result is a
-    /// minimum of the full Eq. (cd). Nearest neighbours are reused while the query point
-    /// has moved by less than half the gap between its nearest and second-nearest
-    /// neighbour (then no other point can have become nearer: exact, not approximate).
+    /// minimum of the full Eq. (cd). Both stages share the kept neighbours ([`NnCache`]:
+    /// exact, not approximate); the coarse stage's points are among the fine stage's.
     pub fn refine_gn_run(&self, init: Pose, steps: usize) -> GnRun {
         let coarse_budget = steps / 2;
         // Each side keeps at least COARSE_MIN_POINTS points, and sparse scans (under twice
@@ -494,8 +513,6 @@ impl<'a> ChamferProblem<'a> {
             stride(self.lidar.len()),
             stride(self.shape.points.len()),
         );
-        // The coarse stage moves too far per step for candidate lists to pay.
-        coarse.reuse = false;
         let (mut pose, mut history) = if coarse_budget > 0 && coarse.is_coarser(self) {
             self.lm(
                 init,
@@ -510,7 +527,8 @@ impl<'a> ChamferProblem<'a> {
         // The coarse losses are of a different sum: report the full loss from here on.
         let coarse_steps = history.len();
         history.clear();
-        let mut full = Workspace::new(self, 1, 1);
+        let mut full = coarse;
+        full.use_every_point(self);
         let (p, h) = self.lm(
             pose,
             steps.saturating_sub(coarse_steps).max(1),
@@ -524,9 +542,9 @@ impl<'a> ChamferProblem<'a> {
             pose,
             history,
             coarse_steps,
-            linearisations: coarse.linearisations + full.linearisations,
-            queries: coarse.queries() + full.queries(),
-            reused: coarse.reused() + full.reused(),
+            linearisations: full.linearisations,
+            queries: full.queries(),
+            reused: full.reused(),
         }
     }
 
