@@ -306,29 +306,30 @@ impl Workspace {
     /// Every `lidar_stride`-th lidar and `model_stride`-th model point, each standing for
     /// its stride's worth of points in a summed loss.
     fn new(p: &ChamferProblem, lidar_stride: usize, model_stride: usize) -> Self {
-        let pick = |n: usize, stride: usize| -> Vec<u32> {
-            (0..n).step_by(stride.max(1)).map(|i| i as u32).collect()
-        };
-        let lidar_idx = pick(p.lidar.len(), lidar_stride);
-        let model_idx = pick(p.shape.points.len(), model_stride);
-        Self {
-            lidar_weight: p.lidar.len() as f64 / lidar_idx.len().max(1) as f64,
-            model_weight: p.shape.points.len() as f64 / model_idx.len().max(1) as f64,
-            lidar_idx,
-            model_idx,
+        let mut ws = Self {
+            lidar_idx: Vec::new(),
+            model_idx: Vec::new(),
+            lidar_weight: 1.0,
+            model_weight: 1.0,
             lidar_nn: NnCache::new(p.lidar.len()),
             model_nn: NnCache::new(p.shape.points.len()),
             reuse: true,
             linearisations: 0,
-        }
+        };
+        ws.set_strides(p, lidar_stride, model_stride);
+        ws
     }
 
-    /// Every point from here on, keeping the candidate lists found so far.
-    fn use_every_point(&mut self, p: &ChamferProblem) {
-        self.lidar_idx = (0..p.lidar.len() as u32).collect();
-        self.model_idx = (0..p.shape.points.len() as u32).collect();
-        self.lidar_weight = 1.0;
-        self.model_weight = 1.0;
+    /// From here on every `lidar_stride`-th lidar and `model_stride`-th model point, each
+    /// standing for its stride's worth of points in a summed loss; the kept neighbours stay.
+    fn set_strides(&mut self, p: &ChamferProblem, lidar_stride: usize, model_stride: usize) {
+        let pick = |n: usize, stride: usize| -> Vec<u32> {
+            (0..n).step_by(stride.max(1)).map(|i| i as u32).collect()
+        };
+        self.lidar_idx = pick(p.lidar.len(), lidar_stride);
+        self.model_idx = pick(p.shape.points.len(), model_stride);
+        self.lidar_weight = p.lidar.len() as f64 / self.lidar_idx.len().max(1) as f64;
+        self.model_weight = p.shape.points.len() as f64 / self.model_idx.len().max(1) as f64;
     }
 
     /// Whether this workspace uses fewer points than the whole problem.
@@ -528,7 +529,7 @@ impl<'a> ChamferProblem<'a> {
         let coarse_steps = history.len();
         history.clear();
         let mut full = coarse;
-        full.use_every_point(self);
+        full.set_strides(self, 1, 1);
         let (p, h) = self.lm(
             pose,
             steps.saturating_sub(coarse_steps).max(1),
