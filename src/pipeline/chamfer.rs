@@ -201,6 +201,11 @@ pub const FAST_MOVE_M: f64 = 0.04;
 /// scan found it (triangle inequality). Otherwise the point queries the tree again. The
 /// radius adapts by itself: wide on sparse points, narrow where they are dense. A point
 /// that moved more than [`FAST_MOVE_M`] since its previous lookup asks only for the nearest.
+///
+/// Each lookup also knows how much nearer its winner is than any other point could be: a
+/// margin `m` = (lower bound on the runner-up's distance) − (winner's distance). Until the
+/// point has moved `m / 2` from there the winner stays the nearest (each distance changes
+/// by at most the move), so near convergence most lookups are one distance test.
 struct NnCache {
     scratch: kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>,
     /// Per point: where it last queried (NaN: never) and the radius `R` of its list.
@@ -212,6 +217,13 @@ struct NnCache {
     kept_len: Vec<u8>,
     /// Per point: where it looked up last (NaN: never).
     last: Vec<[f64; 3]>,
+    /// Per point: where its winner was proven nearest by a margin, and half that margin
+    /// (NaN: none)…
+    held: Vec<[f64; 4]>,
+    /// …and that winner.
+    held_idx: Vec<u32>,
+    /// Lookups answered by a held winner (among `reused`).
+    holds: usize,
     queries: usize,
     reused: usize,
 }
@@ -225,6 +237,9 @@ impl NnCache {
             kept_idx: vec![0; n * NEIGHBOURS_KEPT],
             kept_len: vec![0; n],
             last: vec![[f64::NAN; 3]; n],
+            held: vec![[f64::NAN; 4]; n],
+            held_idx: vec![0; n],
+            holds: 0,
             queries: 0,
             reused: 0,
         }
@@ -242,27 +257,42 @@ impl NnCache {
     ) -> u32 {
         let i = i as usize;
         let d2 = |a: &[f64]| (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
+        if reuse && d2(&self.held[i]) < self.held[i][3] * self.held[i][3] {
+            self.last[i] = q;
+            self.reused += 1;
+            self.holds += 1;
+            return self.held_idx[i];
+        }
         let slots = i * NEIGHBOURS_KEPT..i * NEIGHBOURS_KEPT + usize::from(self.kept_len[i]);
         let [.., big_r] = self.anchor[i];
         let moved = d2(&self.anchor[i]).sqrt();
         if reuse && moved < big_r {
             // Sorted by their distance r to the anchor: one at r is at least r − δ from q,
             // so the scan stops once r − δ passes the best so far.
-            let mut best = (f64::INFINITY, 0);
+            let (mut best, mut second) = ((f64::INFINITY, 0), f64::INFINITY);
+            // Points not in the list are at least R − δ from q.
+            let mut unseen = big_r - moved;
             for k in slots {
                 let c = &self.kept[k];
                 if c[3] > moved && (c[3] - moved) * (c[3] - moved) > best.0 {
+                    unseen = unseen.min(c[3] - moved);
                     break;
                 }
                 let d = d2(c);
                 if d < best.0 {
+                    second = best.0;
                     best = (d, k);
+                } else if d < second {
+                    second = d;
                 }
             }
-            if best.0.sqrt() + moved < big_r {
+            let b = best.0.sqrt();
+            if b + moved < big_r {
                 self.last[i] = q;
                 self.reused += 1;
-                return self.kept_idx[best.1];
+                let idx = self.kept_idx[best.1];
+                self.hold(i, q, idx, b, second.sqrt().min(unseen));
+                return idx;
             }
         }
         self.queries += 1;
@@ -298,7 +328,26 @@ impl NnCache {
             self.kept[base + nn.len() - 1][3]
         };
         self.anchor[i] = [q[0], q[1], q[2], r];
+        let runner_up = if nn.len() > 1 {
+            self.kept[base + 1][3]
+        } else {
+            f64::INFINITY
+        };
+        self.hold(i, q, self.kept_idx[base], self.kept[base][3], runner_up);
         self.kept_idx[base]
+    }
+
+    /// Point `i` at `q` has winner `idx` at distance `b`, every other point at least
+    /// `other` away: the winner holds while the point moves less than half the margin.
+    #[inline]
+    fn hold(&mut self, i: usize, q: [f64; 3], idx: u32, b: f64, other: f64) {
+        let half = (other - b) / 2.0;
+        self.held[i] = if half > 0.0 {
+            [q[0], q[1], q[2], half]
+        } else {
+            [f64::NAN; 4]
+        };
+        self.held_idx[i] = idx;
     }
 }
 
@@ -803,8 +852,9 @@ mod tests {
 
     #[test]
     fn reused_neighbours_are_the_nearest() {
-        // A pose walking in steps of 0–2.5 cm and 0–1 mrad: the linearisation that reuses
-        // candidate lists equals the one from fresh queries at every pose.
+        // A pose walking in steps of up to 6 cm, 2.5 cm, 2.5 mm and 0.25 mm (fast moves,
+        // kept lists, held winners) and 0–1 mrad: the linearisation that reuses candidate
+        // lists equals the one from fresh queries at every pose.
         let shape = box_cloud();
         let truth = Pose {
             t: Vector3::new(9.0, 2.0, 0.0),
@@ -834,10 +884,11 @@ mod tests {
             t: truth.t + Vector3::new(0.3, -0.2, 0.05),
             yaw: truth.yaw + 0.05,
         };
-        for k in 0..60 {
+        for k in 0..120 {
             let f = k as f64;
-            pose.t += Vector3::new((f * 0.7).sin(), (f * 1.3).cos(), 0.2 * (f * 0.4).sin()) * 0.025;
-            pose.yaw -= 0.001 * (f * 0.9).cos();
+            let scale = [0.06, 0.025, 0.0025, 0.00025][k % 4];
+            pose.t += Vector3::new((f * 0.7).sin(), (f * 1.3).cos(), 0.2 * (f * 0.4).sin()) * scale;
+            pose.yaw -= scale / 25.0 * (f * 0.9).cos();
             let reused = prob.linearise_in(&pose, &mut ws);
             let fresh = prob.linearise(&pose);
             assert!(
@@ -856,6 +907,8 @@ mod tests {
             ws.reused(),
             ws.queries()
         );
+        let holds = ws.lidar_nn.holds + ws.model_nn.holds;
+        assert!(holds > 0 && holds < ws.reused(), "{holds} held");
     }
 
     #[test]
