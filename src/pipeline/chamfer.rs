@@ -64,18 +64,44 @@ pub struct ShapeCloud {
     /// Outward normals (for the visibility-aware variant).
     pub normals: Vec<Vector3<f64>>,
     tree: Tree,
+    /// The points' indices in Morton order (neighbours next to each other).
+    order: Vec<u32>,
 }
 
 impl ShapeCloud {
     /// Builds the tree once (`None` for an empty cloud).
     pub fn new(points: Vec<[f64; 3]>, normals: Vec<Vector3<f64>>) -> Option<Self> {
         let tree = Tree::new_from_slice(&points).ok()?;
+        let order = morton_order(&points);
         Some(Self {
             points,
             normals,
             tree,
+            order,
         })
     }
+}
+
+/// Indices of `points` sorted by the Morton code of their 5 cm cell.
+fn morton_order(points: &[[f64; 3]]) -> Vec<u32> {
+    let lo = points.iter().fold([f64::INFINITY; 3], |m, p| {
+        [m[0].min(p[0]), m[1].min(p[1]), m[2].min(p[2])]
+    });
+    // Spread the low 10 bits of v to every third bit.
+    let spread = |v: u64| {
+        let mut x = v & 0x3ff;
+        x = (x | (x << 16)) & 0x0300_00ff;
+        x = (x | (x << 8)) & 0x0300_f00f;
+        x = (x | (x << 4)) & 0x030c_30c3;
+        (x | (x << 2)) & 0x0924_9249
+    };
+    let code = |p: &[f64; 3]| {
+        let c = |k: usize| ((p[k] - lo[k]) / 0.05).clamp(0.0, 1023.0) as u64;
+        spread(c(0)) | (spread(c(1)) << 1) | (spread(c(2)) << 2)
+    };
+    let mut idx: Vec<u32> = (0..points.len() as u32).collect();
+    idx.sort_by_key(|&i| code(&points[i as usize]));
+    idx
 }
 
 /// A pose: translation and yaw about z.
@@ -205,7 +231,9 @@ pub const FAST_MOVE_M: f64 = 0.04;
 /// Each lookup also knows how much nearer its winner is than any other point could be: a
 /// margin `m` = (lower bound on the runner-up's distance) − (winner's distance). Until the
 /// point has moved `m / 2` from there the winner stays the nearest (each distance changes
-/// by at most the move), so near convergence most lookups are one distance test.
+/// by at most the move), so near convergence most lookups are one distance test. A new
+/// list's query is bounded by the farthest point of an older list (any 8 points of the set
+/// bound where its 8 nearest lie), which prunes the tree search.
 struct NnCache {
     scratch: kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>,
     /// Per point: where it last queried (NaN: never) and the radius `R` of its list.
@@ -224,6 +252,8 @@ struct NnCache {
     held_idx: Vec<u32>,
     /// Lookups answered by a held winner (among `reused`).
     holds: usize,
+    /// The point whose full list was made last.
+    last_list: Option<usize>,
     queries: usize,
     reused: usize,
 }
@@ -240,6 +270,7 @@ impl NnCache {
             held: vec![[f64::NAN; 4]; n],
             held_idx: vec![0; n],
             holds: 0,
+            last_list: None,
             queries: 0,
             reused: 0,
         }
@@ -307,11 +338,27 @@ impl NnCache {
                 .execute()
                 .item;
         }
+        // Any full list bounds the search — this point's earlier one, else the last one
+        // made: its points are all within the farthest of them from q, so the
+        // NEIGHBOURS_KEPT nearest are too.
+        let source = if usize::from(self.kept_len[i]) == NEIGHBOURS_KEPT {
+            Some(i)
+        } else {
+            self.last_list
+        };
+        let bound = source.map_or(f64::INFINITY, |j| {
+            let b = j * NEIGHBOURS_KEPT;
+            self.kept[b..b + NEIGHBOURS_KEPT]
+                .iter()
+                .map(|c| d2(c))
+                .fold(0.0, f64::max)
+        });
         let nn = tree
             .query(&q)
             .nearest_n::<SquaredEuclidean<f64>>(
                 const { std::num::NonZeroUsize::new(NEIGHBOURS_KEPT).unwrap() },
             )
+            .within(bound)
             .with_scratch(&mut self.scratch)
             .execute();
         let base = i * NEIGHBOURS_KEPT;
@@ -321,6 +368,9 @@ impl NnCache {
             self.kept_idx[base + k] = w.item;
         }
         self.kept_len[i] = nn.len() as u8;
+        if nn.len() == NEIGHBOURS_KEPT {
+            self.last_list = Some(i);
+        }
         // A tree with fewer points than that holds them all: the list is valid anywhere.
         let r = if nn.len() < NEIGHBOURS_KEPT {
             f64::INFINITY
@@ -387,8 +437,15 @@ impl Workspace {
         let pick = |n: usize, stride: usize| -> Vec<u32> {
             (0..n).step_by(stride.max(1)).map(|i| i as u32).collect()
         };
+        // Lidar points keep their order (a scan's keeps neighbours together); every model
+        // point is taken in Morton order, so that each new list's query is bounded by a
+        // near neighbour's list.
         self.lidar_idx = pick(p.lidar.len(), lidar_stride);
-        self.model_idx = pick(p.shape.points.len(), model_stride);
+        self.model_idx = if model_stride <= 1 {
+            p.shape.order.clone()
+        } else {
+            pick(p.shape.points.len(), model_stride)
+        };
         self.lidar_weight = p.lidar.len() as f64 / self.lidar_idx.len().max(1) as f64;
         self.model_weight = p.shape.points.len() as f64 / self.model_idx.len().max(1) as f64;
     }
@@ -782,6 +839,18 @@ mod tests {
             }
         }
         ShapeCloud::new(pts, nrm).unwrap()
+    }
+
+    #[test]
+    fn morton_order_is_a_permutation_that_follows_space() {
+        // Points 10 cm apart along x, listed shuffled: Morton order lists them along x.
+        let xs: Vec<f64> = (0..50).map(|i| ((i * 17) % 50) as f64 * 0.1).collect();
+        let pts: Vec<[f64; 3]> = xs.iter().map(|&x| [x, 1.0, 0.5]).collect();
+        let order = morton_order(&pts);
+        let mut seen = order.clone();
+        seen.sort_unstable();
+        assert_eq!(seen, (0..50).collect::<Vec<u32>>());
+        assert!(order.windows(2).all(|w| xs[w[0] as usize] < xs[w[1] as usize]));
     }
 
     #[test]
