@@ -850,7 +850,11 @@ mod tests {
         let mut seen = order.clone();
         seen.sort_unstable();
         assert_eq!(seen, (0..50).collect::<Vec<u32>>());
-        assert!(order.windows(2).all(|w| xs[w[0] as usize] < xs[w[1] as usize]));
+        assert!(
+            order
+                .windows(2)
+                .all(|w| xs[w[0] as usize] < xs[w[1] as usize])
+        );
     }
 
     #[test]
