@@ -54,6 +54,9 @@ impl VelocityView {
                 ev.speed,
                 ev.speed_sigma
             ));
+            if ev.strayed {
+                ui.label("· stood only part of the time");
+            }
         });
         let now = f64::from(m.frame) * m.config.frame_dt;
         // The plots span the track's time; the cursor is marked only when inside it.

@@ -52,7 +52,19 @@ pub struct MotionEvidence {
     pub displacement_sigma: f64,
     /// The apparent displacement a static car can show from the depth bias, metres.
     pub bias_displacement: f64,
+    /// Whether [`STRAY_RUN`] consecutive lidar-fitted positions lie surely beyond
+    /// [`STRAY_RADIUS_M`] of the track's robust mean (the car stood only part of the time,
+    /// so the robust rule does not call it static).
+    #[serde(default)]
+    pub strayed: bool,
 }
+
+/// A static car's lidar-fitted positions stay within this distance of the track's robust
+/// mean (the ground truth's static radius), metres…
+pub const STRAY_RADIUS_M: f64 = 1.5;
+/// …and a run of this many consecutive ones beyond it (by `confidence_sigmas` of their σ)
+/// means the car moved: one mis-fit does not.
+pub const STRAY_RUN: usize = 3;
 
 /// Per-axis signed velocities between consecutive observations, with true time gaps:
 /// (mid time, vx, vz).
@@ -228,6 +240,29 @@ pub fn net_displacement(obs: &[GroundObs], cfg: &RefineConfig) -> Option<(f64, f
     Some((len, sigma, ego))
 }
 
+/// Whether [`STRAY_RUN`] consecutive lidar-fitted positions lie more than `k` σ beyond
+/// [`STRAY_RADIUS_M`] of the robust mean of all. Monocular positions, whose σ along the
+/// ray is metres, neither count nor break a run.
+pub fn strays(obs: &[GroundObs], cfg: &RefineConfig) -> bool {
+    let Some((m, _)) = robust_mean(obs, cfg) else {
+        return false;
+    };
+    let k = cfg.robust.confidence_sigmas;
+    let mut run = 0;
+    for o in obs {
+        let Some(s) = o.lidar_sigma else { continue };
+        if (o.p - m).norm() - k * s > STRAY_RADIUS_M {
+            run += 1;
+            if run >= STRAY_RUN {
+                return true;
+            }
+        } else {
+            run = 0;
+        }
+    }
+    false
+}
+
 /// Classifies a track (observations in time order).
 pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
     let n = obs.len();
@@ -264,6 +299,7 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
     let (displacement, displacement_sigma, ego_disp) =
         net_displacement(obs, cfg).unwrap_or((0.0, f64::INFINITY, 0.0));
     let bias_displacement = cfg.robust.depth_bias * ego_disp;
+    let strayed = strays(obs, cfg);
     let state = if n < cfg.min_frames {
         MotionState::Undecided
     } else {
@@ -285,13 +321,13 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
                     speed - k * speed_sigma > moving_thr && speed * duration >= r.min_displacement;
                 let far = displacement - k * displacement_sigma
                     > r.min_displacement.max(bias_displacement + 1.0);
-                // Static: both surely small.
+                // Static: both surely small, and no stretch of the track surely elsewhere.
                 let slow = speed + k * speed_sigma < r.static_speed + bias_speed;
                 let near =
                     displacement + k * displacement_sigma < r.min_displacement + bias_displacement;
                 if fast || far {
                     MotionState::Moving
-                } else if slow && near {
+                } else if slow && near && !strayed {
                     MotionState::Static
                 } else {
                     MotionState::Undecided
@@ -314,6 +350,7 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
         displacement,
         displacement_sigma,
         bias_displacement,
+        strayed,
     }
 }
 
@@ -496,5 +533,31 @@ mod tests {
             "{lidar:?} vs {mono:?}"
         );
         assert_eq!(lidar.state, MotionState::Moving, "{lidar:?}");
+    }
+
+    #[test]
+    fn a_car_that_stood_only_part_of_the_time_is_not_static() {
+        let c = cfg(MotionRule::Robust);
+        let lidar = |obs: Vec<GroundObs>| -> Vec<GroundObs> {
+            obs.into_iter()
+                .map(|o| GroundObs {
+                    lidar_sigma: Some(0.3),
+                    ..o
+                })
+                .collect()
+        };
+        // Drives 3 m in its first second, then stands for five (lidar-fitted positions,
+        // 20 m ahead of a parked ego car): speed and net displacement look static.
+        let stop = |t: f64| Point2::new(2.0, 20.0 + 3.0 * t.min(1.0));
+        let stop_and_go = lidar(track(60, stop, 0.0, 0.0, 3));
+        let e = classify(&stop_and_go, &c);
+        assert!(e.strayed, "{e:?}");
+        assert_eq!(e.state, MotionState::Undecided, "{e:?}");
+        // Parked, with one position fitted 4 m off: still static.
+        let mut parked = lidar(track(60, |_| Point2::new(2.0, 20.0), 0.0, 0.0, 4));
+        parked[30].p.y += 4.0;
+        let e = classify(&parked, &c);
+        assert!(!e.strayed, "{e:?}");
+        assert_eq!(e.state, MotionState::Static, "{e:?}");
     }
 }
