@@ -145,6 +145,38 @@ pub struct Linearisation {
     pub jtj: Matrix4<f64>,
 }
 
+impl Linearisation {
+    /// The whole loss, Chamfer plus temporal.
+    pub fn total(&self) -> f64 {
+        self.chamfer + self.temporal
+    }
+}
+
+/// Where Levenberg–Marquardt stands: the pose, its linearisation, the damping and the loss
+/// after each step so far.
+struct LmState {
+    pose: Pose,
+    lin: Linearisation,
+    mu: f64,
+    history: Vec<f64>,
+}
+
+impl LmState {
+    /// Moves to `pose` (whose loss is not above the current one) and relaxes the damping.
+    fn accept(&mut self, pose: Pose, lin: Linearisation) {
+        self.pose = pose;
+        self.lin = lin;
+        self.mu = (self.mu * 0.3).max(1e-7);
+        self.history.push(lin.total());
+    }
+
+    /// Stays where it is, damping more.
+    fn refuse(&mut self) {
+        self.mu = (self.mu * 10.0).min(1e6);
+        self.history.push(self.lin.total());
+    }
+}
+
 /// The coarse stage of [`ChamferProblem::refine_gn_run`] uses every this-many-th point at
 /// most…
 pub const COARSE_STRIDE: usize = 8;
@@ -714,29 +746,32 @@ impl<'a> ChamferProblem<'a> {
         tol: (f64, f64),
         accelerate: bool,
     ) -> (Pose, Vec<f64>) {
-        let mut pose = init;
-        let mut lin = self.linearise_in(&pose, ws);
-        let mut mu = 1e-3;
-        let mut history = Vec::with_capacity(steps);
+        let mut st = LmState {
+            pose: init,
+            lin: self.linearise_in(&init, ws),
+            mu: 1e-3,
+            history: Vec::with_capacity(steps),
+        };
         // The last step's end point g and length f, in metres (yaw × ANDERSON_YAW_M).
         let mut previous: Option<(Vector4<f64>, Vector4<f64>)> = None;
         let mut evaluations = 0;
         while evaluations < steps {
-            let mut a = lin.jtj;
+            let mut a = st.lin.jtj;
             for i in 0..4 {
-                a[(i, i)] += mu * (1.0 + lin.jtj[(i, i)]);
+                a[(i, i)] += st.mu * (1.0 + st.lin.jtj[(i, i)]);
             }
             // (JᵀJ + μ diag) δ = −½ ∇L
-            let Some(delta) = a.try_inverse().map(|ai| -(ai * lin.gradient) / 2.0) else {
+            let Some(delta) = a.try_inverse().map(|ai| -(ai * st.lin.gradient) / 2.0) else {
                 break;
             };
             let plain = Pose {
-                t: pose.t + delta.fixed_rows::<3>(0),
-                yaw: pose.yaw + delta[3],
+                t: st.pose.t + delta.fixed_rows::<3>(0),
+                yaw: st.pose.yaw + delta[3],
             };
             let converged = delta.fixed_rows::<3>(0).norm() < tol.0 && delta[3].abs() < tol.1;
-            let current = lin.chamfer + lin.temporal;
-            let (g, f) = (scaled(&plain), scaled(&plain) - scaled(&pose));
+            let current = st.lin.total();
+            let g = scaled(&plain);
+            let f = g - scaled(&st.pose);
             let extrapolated = previous
                 .filter(|_| accelerate && !converged)
                 .and_then(|(g0, f0)| anderson(g, f, g0, f0));
@@ -745,11 +780,8 @@ impl<'a> ChamferProblem<'a> {
                 let cand = unscaled(&x);
                 let cl = self.linearise_in(&cand, ws);
                 evaluations += 1;
-                if cl.chamfer + cl.temporal <= current {
-                    pose = cand;
-                    lin = cl;
-                    mu = (mu * 0.3).max(1e-7);
-                    history.push(lin.chamfer + lin.temporal);
+                if cl.total() <= current {
+                    st.accept(cand, cl);
                     continue;
                 }
                 // Extrapolation overshot: restart it after the plain step.
@@ -760,11 +792,8 @@ impl<'a> ChamferProblem<'a> {
             }
             let cl = self.linearise_in(&plain, ws);
             evaluations += 1;
-            if cl.chamfer + cl.temporal <= current {
-                pose = plain;
-                lin = cl;
-                mu = (mu * 0.3).max(1e-7);
-                history.push(lin.chamfer + lin.temporal);
+            if cl.total() <= current {
+                st.accept(plain, cl);
                 // Converged: the step no longer moves the pose, so the remaining steps
                 // would return the same pose.
                 if converged {
@@ -772,15 +801,14 @@ impl<'a> ChamferProblem<'a> {
                 }
             } else {
                 previous = None;
-                mu = (mu * 10.0).min(1e6);
-                history.push(lin.chamfer + lin.temporal);
+                st.refuse();
                 // No step of any damping lowers the loss: a minimum.
-                if mu >= 1e6 {
+                if st.mu >= 1e6 {
                     break;
                 }
             }
         }
-        (pose, history)
+        (st.pose, st.history)
     }
 
     /// Adam on the exact gradient (the references' optimiser), `steps` iterations.
@@ -803,7 +831,7 @@ impl<'a> ChamferProblem<'a> {
             for i in 0..4 {
                 x[i] -= lr * mh[i] / (vh[i].sqrt() + eps);
             }
-            history.push(lin.chamfer + lin.temporal);
+            history.push(lin.total());
         }
         (
             Pose {
