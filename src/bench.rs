@@ -89,6 +89,8 @@ pub struct ChamferBench {
     pub queries_per_obs: f64,
     /// Mean nearest neighbours reused without a query, per observation.
     pub reused_per_obs: f64,
+    /// Of those, answered by a held winner, per observation.
+    pub held_per_obs: f64,
     /// Mean iterations of Gauss–Newton's coarse stage per observation.
     pub coarse_steps_per_obs: f64,
 }
@@ -174,7 +176,7 @@ pub fn run_workload(
         yaw: p.yaw,
     };
     let t0 = std::time::Instant::now();
-    let results: Vec<Option<(Pose, f64, [usize; 4])>> = pool.install(|| {
+    let results: Vec<Option<(Pose, f64, [usize; 5])>> = pool.install(|| {
         w.observations
             .par_iter()
             .map(|o| {
@@ -193,14 +195,20 @@ pub fn run_workload(
                 let (p, hist, counts) = match method {
                     Method::Gn => {
                         let r = prob.refine_gn_run(pose(&o.init), w.params.steps);
-                        let c = [r.linearisations, r.queries, r.reused, r.coarse_steps];
+                        let c = [
+                            r.linearisations,
+                            r.queries,
+                            r.reused,
+                            r.coarse_steps,
+                            r.held,
+                        ];
                         (r.pose, r.history, c)
                     }
                     Method::Adam => {
                         let (p, h) =
                             prob.refine_adam(pose(&o.init), w.params.steps, w.params.adam_lr);
                         let n = h.len();
-                        (p, h, [n, 0, 0, 0])
+                        (p, h, [n, 0, 0, 0, 0])
                     }
                 };
                 Some((p, hist.last().copied().unwrap_or(0.0), counts))
@@ -215,7 +223,7 @@ pub fn run_workload(
             angle_diff(p.yaw, g.yaw).abs().to_degrees(),
         )
     };
-    let counts: Vec<[usize; 4]> = results.iter().flatten().map(|r| r.2).collect();
+    let counts: Vec<[usize; 5]> = results.iter().flatten().map(|r| r.2).collect();
     let per_obs =
         |k: usize| counts.iter().map(|c| c[k] as f64).sum::<f64>() / counts.len().max(1) as f64;
     let done: Vec<(&WObs, Pose, f64)> = w
@@ -248,5 +256,6 @@ pub fn run_workload(
         queries_per_obs: per_obs(1),
         reused_per_obs: per_obs(2),
         coarse_steps_per_obs: per_obs(3),
+        held_per_obs: per_obs(4),
     })
 }

@@ -202,6 +202,8 @@ pub struct GnRun {
     pub queries: usize,
     /// Nearest neighbours reused without a query.
     pub reused: usize,
+    /// Of those, answered by a held winner (one distance test).
+    pub held: usize,
 }
 
 /// Σ over correspondences of w‖e‖², and of the gradient and Gauss–Newton matrix parts,
@@ -494,6 +496,10 @@ impl Workspace {
     fn reused(&self) -> usize {
         self.lidar_nn.reused + self.model_nn.reused
     }
+
+    fn holds(&self) -> usize {
+        self.lidar_nn.holds + self.model_nn.holds
+    }
 }
 
 /// Anderson acceleration weighs yaw by this lever arm, metres per radian (about half a car
@@ -730,6 +736,7 @@ impl<'a> ChamferProblem<'a> {
             linearisations: full.linearisations,
             queries: full.queries(),
             reused: full.reused(),
+            held: full.holds(),
         }
     }
 
@@ -1008,7 +1015,7 @@ mod tests {
             ws.reused(),
             ws.queries()
         );
-        let holds = ws.lidar_nn.holds + ws.model_nn.holds;
+        let holds = ws.holds();
         assert!(holds > 0 && holds < ws.reused(), "{holds} held");
     }
 
