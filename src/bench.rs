@@ -130,7 +130,12 @@ impl ChamferWorkload {
                 .map(|n| Vector3::new(n[0], n[1], n[2]))
                 .collect(),
         )
-        .ok_or_else(|| Error::dataset(path, "the workload's shape has no points"))?;
+        .ok_or_else(|| {
+            Error::dataset(
+                path,
+                "the workload's shape has no points, or not one normal per point",
+            )
+        })?;
         Ok(Self { w, shape })
     }
 

@@ -61,7 +61,8 @@ pub const GN_TOLERANCE_RAD: f64 = 1e-5;
 pub struct ShapeCloud {
     /// Points.
     pub points: Vec<[f64; 3]>,
-    /// Outward normals (for the visibility-aware variant).
+    /// Outward unit normals, one per point (the visibility-aware variant and the
+    /// Gauss–Newton matrix's curvature).
     pub normals: Vec<Vector3<f64>>,
     tree: Tree,
     /// The points' indices in Morton order (neighbours next to each other).
@@ -69,8 +70,12 @@ pub struct ShapeCloud {
 }
 
 impl ShapeCloud {
-    /// Builds the tree once (`None` for an empty cloud).
+    /// Builds the tree once (`None` for an empty cloud, or one whose normals are not one
+    /// per point).
     pub fn new(points: Vec<[f64; 3]>, normals: Vec<Vector3<f64>>) -> Option<Self> {
+        if normals.len() != points.len() {
+            return None;
+        }
         let tree = Tree::new_from_slice(&points).ok()?;
         let order = morton_order(&points);
         Some(Self {
@@ -141,7 +146,9 @@ pub struct Linearisation {
     pub temporal: f64,
     /// ∂L/∂(t, yaw).
     pub gradient: Vector4<f64>,
-    /// Σ w JᵀJ (Gauss–Newton approximation of half the Hessian).
+    /// Σ w Jᵀ (α I + (1 − α) n nᵀ) J, α = [`POINT_CURVATURE`]: the Gauss–Newton
+    /// approximation of half the Hessian, with the curvature of each correspondence taken
+    /// mostly along the model normal `n` (see [`POINT_CURVATURE`]).
     pub jtj: Matrix4<f64>,
 }
 
@@ -206,42 +213,89 @@ pub struct GnRun {
     pub held: usize,
 }
 
+/// How much of the point-to-point curvature the Gauss–Newton matrix keeps; the rest is
+/// point-to-plane, along the model normal n: Σ w Jᵀ (α I + (1 − α) n nᵀ) J. With the
+/// point-to-point matrix alone (α = 1) a step treats every correspondence as fixed,
+/// although along the surface the nearest neighbour slides with the point and the loss
+/// barely changes, so the steps along a face were too short (on the perf workload fine
+/// stages crept on in millimetre steps for dozens of iterations). The gradient stays exact
+/// and a step is taken only where it lowers the loss, so the result is still a minimum of
+/// Eq. (cd): on the perf workload the final poses' median errors and losses are unchanged
+/// while the evaluations fall from 48.9 to 36.0 per observation (α = 0.3 and 0.4 refuse
+/// more steps and moved the median yaw error by 0.05°). Sparse scans, under twice
+/// [`COARSE_MIN_POINTS`] points, keep α = 1: there the loss has many shallow minima and the
+/// longer steps found others (real object samples, visible term: median BEV IoU 0.475 with
+/// α = 1 for them, 0.462 with α = 0.5 everywhere, 0.463 with it on the lidar→model half only).
+pub const POINT_CURVATURE: f64 = 0.5;
+
 /// Σ over correspondences of w‖e‖², and of the gradient and Gauss–Newton matrix parts,
 /// kept as the few sums they depend on: with e = R s + t − x, ∂e/∂(t, yaw) = [I | a],
-/// a = (−(Rs)_y, (Rs)_x, 0).
-#[derive(Default)]
+/// a = (−(Rs)_y, (Rs)_x, 0), and the model normal n at the correspondence.
 struct Accumulator {
     loss: f64,
-    w: f64,
     we: Vector3<f64>,
-    wa: Vector3<f64>,
     wae: f64,
+    /// Σ w, Σ w a and Σ w ‖a‖², weighted by α: the point-to-point curvature.
+    w: f64,
+    wa: Vector3<f64>,
     waa: f64,
+    /// The share α of point-to-point curvature ([`POINT_CURVATURE`] or 1).
+    alpha: f64,
+    /// Σ w n nᵀ, Σ w (n·a) n and Σ w (n·a)², weighted by 1 − α: the point-to-plane
+    /// curvature.
+    wnn: nalgebra::Matrix3<f64>,
+    wnan: Vector3<f64>,
+    wnana: f64,
 }
 
 impl Accumulator {
-    /// One correspondence: the rotated model point `rs`, residual `e`, weight `w`.
-    #[inline]
-    fn add(&mut self, rs: Vector3<f64>, e: Vector3<f64>, w: f64) {
-        let a = Vector3::new(-rs.y, rs.x, 0.0);
-        self.loss += w * e.norm_squared();
-        self.w += w;
-        self.we += e * w;
-        self.wa += a * w;
-        self.wae += w * a.dot(&e);
-        self.waa += w * a.norm_squared();
+    /// No correspondences yet; `alpha` is the share of point-to-point curvature.
+    fn new(alpha: f64) -> Self {
+        Self {
+            loss: 0.0,
+            we: Vector3::zeros(),
+            wae: 0.0,
+            w: 0.0,
+            wa: Vector3::zeros(),
+            waa: 0.0,
+            alpha,
+            wnn: nalgebra::Matrix3::zeros(),
+            wnan: Vector3::zeros(),
+            wnana: 0.0,
+        }
     }
 
-    /// (loss, ∇ = 2 Σ w Jᵀe, Σ w JᵀJ).
+    /// One correspondence: the rotated model point `rs`, residual `e`, the rotated model
+    /// normal `n`, weight `w`.
+    #[inline]
+    fn add(&mut self, rs: Vector3<f64>, e: Vector3<f64>, n: Vector3<f64>, w: f64) {
+        let a = Vector3::new(-rs.y, rs.x, 0.0);
+        self.loss += w * e.norm_squared();
+        self.we += e * w;
+        self.wae += w * a.dot(&e);
+        let (wp, wn) = (w * self.alpha, w * (1.0 - self.alpha));
+        self.w += wp;
+        self.wa += a * wp;
+        self.waa += wp * a.norm_squared();
+        let na = n.dot(&a);
+        self.wnn += n * (n.transpose() * wn);
+        self.wnan += n * (wn * na);
+        self.wnana += wn * na * na;
+    }
+
+    /// (loss, ∇ = 2 Σ w Jᵀe, Σ w Jᵀ (α I + (1 − α) n nᵀ) J).
     fn finish(&self) -> (f64, Vector4<f64>, Matrix4<f64>) {
         let g = Vector4::new(self.we.x, self.we.y, self.we.z, self.wae) * 2.0;
         let mut h = Matrix4::zeros();
         for i in 0..3 {
-            h[(i, i)] = self.w;
-            h[(i, 3)] = self.wa[i];
-            h[(3, i)] = self.wa[i];
+            for j in 0..3 {
+                h[(i, j)] = self.wnn[(i, j)];
+            }
+            h[(i, i)] += self.w;
+            h[(i, 3)] = self.wa[i] + self.wnan[i];
+            h[(3, i)] = h[(i, 3)];
         }
-        h[(3, 3)] = self.waa;
+        h[(3, 3)] = self.waa + self.wnana;
         (self.loss, g, h)
     }
 }
@@ -560,6 +614,16 @@ impl<'a> ChamferProblem<'a> {
         })
     }
 
+    /// The share of point-to-point curvature in the Gauss–Newton matrix: [`POINT_CURVATURE`]
+    /// for scans of at least twice [`COARSE_MIN_POINTS`] points, else 1 (see there).
+    fn point_curvature(&self) -> f64 {
+        if self.lidar.len() >= 2 * COARSE_MIN_POINTS {
+            POINT_CURVATURE
+        } else {
+            1.0
+        }
+    }
+
     /// Adds the camera the points were chosen in (`lidar_to_pixels`: lidar frame →
     /// homogeneous pixels), for the visible variant.
     pub fn with_view(
@@ -601,7 +665,7 @@ impl<'a> ChamferProblem<'a> {
         let r = rot(pose.yaw);
         let rt = r.transpose();
         let t = pose.t;
-        let mut acc = Accumulator::default();
+        let mut acc = Accumulator::new(self.point_curvature());
         // lidar → model: the lidar point in the object frame, nearest model point.
         let w_l = match self.reduction {
             Reduction::Mean => 1.0 / ws.lidar_idx.len().max(1) as f64,
@@ -618,7 +682,7 @@ impl<'a> ChamferProblem<'a> {
                 ws.reuse,
             );
             let rs = r * Vector3::from(self.shape.points[k as usize]);
-            acc.add(rs, rs + t - x, w_l);
+            acc.add(rs, rs + t - x, r * self.shape.normals[k as usize], w_l);
         }
         // model → lidar.
         if self.variant != ChamferVariant::LidarToModel {
@@ -644,7 +708,12 @@ impl<'a> ChamferProblem<'a> {
                 let j =
                     ws.model_nn
                         .nearest(&self.lidar_tree, self.lidar, k, [y.x, y.y, y.z], ws.reuse);
-                acc.add(rs, y - Vector3::from(self.lidar[j as usize]), w_m);
+                acc.add(
+                    rs,
+                    y - Vector3::from(self.lidar[j as usize]),
+                    r * self.shape.normals[k as usize],
+                    w_m,
+                );
             }
         }
         let (chamfer, mut g, mut h) = acc.finish();
@@ -1017,6 +1086,42 @@ mod tests {
         );
         let holds = ws.holds();
         assert!(holds > 0 && holds < ws.reused(), "{holds} held");
+    }
+
+    #[test]
+    fn the_gauss_newton_matrix_takes_curvature_along_the_normal() {
+        // One correspondence: rotated model point (1, 0, 0), so a = (0, 1, 0); normal x̂.
+        let (rs, n) = (Vector3::x(), Vector3::x());
+        let e = Vector3::new(0.1, 0.2, -0.3);
+        let matrix = |alpha: f64| {
+            let mut acc = Accumulator::new(alpha);
+            acc.add(rs, e, n, 2.0);
+            acc.finish()
+        };
+        // Σ w Jᵀ (α I + (1 − α) n nᵀ) J with J = [I | a], w = 2.
+        let (loss, g, h) = matrix(0.5);
+        let expected = Matrix4::new(
+            2.0, 0.0, 0.0, 0.0, //
+            0.0, 1.0, 0.0, 1.0, //
+            0.0, 0.0, 1.0, 0.0, //
+            0.0, 1.0, 0.0, 1.0,
+        );
+        assert!((h - expected).norm() < 1e-12, "{h}");
+        // The loss and gradient do not depend on the curvature model.
+        let (loss1, g1, h1) = matrix(1.0);
+        assert_eq!((loss, g), (loss1, g1));
+        assert!(
+            (g - Vector4::new(0.4, 0.8, -1.2, 0.8)).norm() < 1e-12,
+            "{g}"
+        );
+        // α = 1 is the plain point-to-point JᵀJ.
+        let plain = Matrix4::new(
+            2.0, 0.0, 0.0, 0.0, //
+            0.0, 2.0, 0.0, 2.0, //
+            0.0, 0.0, 2.0, 0.0, //
+            0.0, 2.0, 0.0, 2.0,
+        );
+        assert!((h1 - plain).norm() < 1e-12, "{h1}");
     }
 
     #[test]
