@@ -751,7 +751,7 @@ impl<'a> ChamferProblem<'a> {
     /// [`Self::refine_gn`] with its counts. Coarse to fine: while the pose still moves by
     /// centimetres, every [`COARSE_STRIDE`]-th point of each side stands for its neighbours
     /// (weighted by the stride); the last iterations use every point, so the result is a
-    /// minimum of the full Eq. (cd). Both stages share the kept neighbours ([`NnCache`]:
+    /// minimum of the full Eq. (cd). Both stages share the kept neighbours (`NnCache`:
     /// exact, not approximate); the coarse stage's points are among the fine stage's. The
     /// coarse stage is Anderson-accelerated; the fine stage is not: on sparse real scans
     /// (which skip the coarse stage) acceleration reached lower losses in 55 of 100 fits but

@@ -63,6 +63,62 @@ pub struct TrackerConfig {
     /// plane): such positions do not carry the monocular depth error, and a tight gate
     /// keeps a track from hopping along a row of parked cars.
     pub lidar_sigma: f64,
+    /// σ of a detection's shape code around its car's, per component: a number, `"auto"`
+    /// (default: estimated from the data) or `null` (shape codes take no part in
+    /// association). See [`CodeSigma`].
+    #[serde(with = "code_sigma_json")]
+    pub code_sigma: CodeSigma,
+}
+
+/// How the detectors' shape codes take part in association. Where both a detection and a
+/// track carry codes, a detection whose code lies beyond the 99.9 % χ² gate of the track's
+/// mean code is another car; within it, the codes' Mahalanobis distance adds to the
+/// association cost. It keeps monocular tracks from hopping along a row of parked cars,
+/// where positions alone have a depth σ of metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CodeSigma {
+    /// Codes are not used.
+    Off,
+    /// σ estimated from the data: the robust spread of the codes within the tracks that
+    /// positions alone give (1.4826 × the median absolute deviation from each track's mean
+    /// code). On demo seeds 21–25, whose detector adds σ 0.35, fixed values of 0.25 split
+    /// tracks (AP BEV fell by 4–8 points) and 0.35 to 1.0 all raised the moving precision
+    /// (by up to 30 points); the estimate there is 0.37–0.42.
+    Auto,
+    /// This σ per component.
+    Fixed(f64),
+}
+
+/// [`CodeSigma`] in JSON: `null`, `"auto"` or a number.
+mod code_sigma_json {
+    use super::CodeSigma;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &CodeSigma, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            CodeSigma::Off => s.serialize_none(),
+            CodeSigma::Auto => s.serialize_str("auto"),
+            CodeSigma::Fixed(x) => s.serialize_f64(*x),
+        }
+    }
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Json {
+        Number(f64),
+        Word(String),
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<CodeSigma, D::Error> {
+        match Option::<Json>::deserialize(d)? {
+            None => Ok(CodeSigma::Off),
+            Some(Json::Number(x)) => Ok(CodeSigma::Fixed(x)),
+            Some(Json::Word(w)) if w == "auto" => Ok(CodeSigma::Auto),
+            Some(Json::Word(w)) => Err(serde::de::Error::custom(format!(
+                "code_sigma is a number, \"auto\" or null, not \"{w}\""
+            ))),
+        }
+    }
 }
 
 /// A score floor in JSON: a number, or `null` for none (−∞, which JSON cannot write).
@@ -94,6 +150,7 @@ impl Default for TrackerConfig {
             accel_sigma: 3.0,
             min_score: f64::NEG_INFINITY,
             lidar_sigma: 0.3,
+            code_sigma: CodeSigma::Auto,
         }
     }
 }
@@ -260,6 +317,13 @@ impl RefineConfig {
                 return Err(format!("{k} must be a positive number, not {v}"));
             }
         }
+        if let CodeSigma::Fixed(v) = self.tracker.code_sigma
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(format!(
+                "tracker.code_sigma must be a positive number or null, not {v}"
+            ));
+        }
         if self.segment_frames < 2 || self.yaw_bins < 1 || self.min_frames < 2 {
             return Err("segment_frames ≥ 2, yaw_bins ≥ 1 and min_frames ≥ 2 are needed".into());
         }
@@ -281,5 +345,27 @@ mod tests {
         let back: RefineConfig = serde_json::from_str(&text).unwrap();
         assert_eq!(back, c);
         assert_eq!(back.tracker.min_score, f64::NEG_INFINITY);
+        assert_eq!(back.tracker.code_sigma, CodeSigma::Auto);
+    }
+
+    #[test]
+    fn code_sigma_is_a_number_auto_or_null() {
+        let read = |v: &str| {
+            serde_json::from_str::<RefineConfig>(&format!(r#"{{"tracker":{{"code_sigma":{v}}}}}"#))
+                .map(|c| c.tracker.code_sigma)
+        };
+        assert_eq!(read("0.4").unwrap(), CodeSigma::Fixed(0.4));
+        assert_eq!(read(r#""auto""#).unwrap(), CodeSigma::Auto);
+        assert_eq!(read("null").unwrap(), CodeSigma::Off);
+        let e = read(r#""fast""#).unwrap_err().to_string();
+        assert!(e.contains(r#"not "fast""#), "{e}");
+        let c = RefineConfig {
+            tracker: TrackerConfig {
+                code_sigma: CodeSigma::Fixed(-1.0),
+                ..TrackerConfig::default()
+            },
+            ..RefineConfig::default()
+        };
+        assert!(c.validate().unwrap_err().contains("code_sigma"));
     }
 }

@@ -238,6 +238,7 @@ pub fn refine_sequence_progress(
                 .copied()
                 .unwrap_or(false)
                 .then_some(cfg.tracker.lidar_sigma),
+            code: &d.extra,
         });
         world_idx.push(i);
     }

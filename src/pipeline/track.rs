@@ -1,11 +1,12 @@
 //! An AB3DMOT-style tracker in the world frame (frame 0's camera, ego-motion removed): a
 //! constant-velocity Kalman filter on (x, y, z, yaw, l, w, h, vx, vy, vz), Hungarian
 //! association (pathfinding's Kuhn–Munkres) on the Mahalanobis distance in the ground
-//! plane with a χ² gate, birth after `min_hits`, death after `max_age` misses, yaw flips by
-//! π undone before the update. Monocular positions are far noisier along the viewing ray
+//! plane with a χ² gate (plus the shape codes' distance and gate, where the detector
+//! gives codes: see [`CodeSigma`]), birth after `min_hits`, death after `max_age` misses,
+//! yaw flips by π undone before the update. Monocular positions are far noisier along the viewing ray
 //! than across it, so the measurement covariance is ray-aligned and grows with depth.
 
-use super::config::TrackerConfig;
+use super::config::{CodeSigma, TrackerConfig};
 use super::motion::ray_covariance;
 use crate::geometry::angle_diff;
 use nalgebra::{Point2, SMatrix, SVector};
@@ -18,7 +19,7 @@ type M7 = SMatrix<f64, 7, 7>;
 
 /// One detection as the tracker sees it (world frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WorldDet {
+pub struct WorldDet<'a> {
     /// Frame index.
     pub frame: u32,
     /// Bottom centre, world (x right, y down, z forward of frame 0's camera).
@@ -32,6 +33,9 @@ pub struct WorldDet {
     /// The ground-plane σ of a position fitted to lidar (isotropic, metres); `None` for a
     /// monocular position, whose covariance is ray-aligned and grows with depth.
     pub lidar_sigma: Option<f64>,
+    /// The detector's shape code (empty: none). With `code_sigma` set, a detection whose
+    /// code is surely not the track's (another car's) is not associated with it.
+    pub code: &'a [f64],
 }
 
 /// A finished track: its id and the indices of its detections (time order).
@@ -50,6 +54,9 @@ struct Live {
     hits: u32,
     id: Option<u32>,
     dets: Vec<usize>,
+    /// Σ of its detections' shape codes, and how many there were.
+    code_sum: Vec<f64>,
+    codes: usize,
 }
 
 fn measurement(d: &WorldDet, yaw: f64) -> SVector<f64, 7> {
@@ -105,7 +112,26 @@ impl Live {
             hits: 1,
             id: None,
             dets: vec![idx],
+            code_sum: d.code.to_vec(),
+            codes: usize::from(!d.code.is_empty()),
         }
+    }
+
+    /// Squared Mahalanobis distance of a detection's shape code to the mean of the track's,
+    /// each code σ per component: Σ (c − c̄)² / (σ² (1 + 1/n)). `None` without codes (of
+    /// one length) on both sides.
+    fn code_distance(&self, d: &WorldDet, sigma: f64) -> Option<f64> {
+        if self.codes == 0 || d.code.is_empty() || d.code.len() != self.code_sum.len() {
+            return None;
+        }
+        let n = self.codes as f64;
+        let ss: f64 = d
+            .code
+            .iter()
+            .zip(&self.code_sum)
+            .map(|(c, s)| (c - s / n).powi(2))
+            .sum();
+        Some(ss / (sigma * sigma * (1.0 + 1.0 / n)))
     }
 
     fn predicted(&self, frame: u32, dt_frame: f64, cfg: &TrackerConfig) -> (S10, M10) {
@@ -149,6 +175,17 @@ impl Live {
         self.last_frame = d.frame;
         self.hits += 1;
         self.dets.push(idx);
+        if !d.code.is_empty() {
+            if self.codes == 0 {
+                self.code_sum = vec![0.0; d.code.len()];
+            }
+            if d.code.len() == self.code_sum.len() {
+                for (s, c) in self.code_sum.iter_mut().zip(d.code) {
+                    *s += c;
+                }
+                self.codes += 1;
+            }
+        }
     }
 }
 
@@ -164,6 +201,43 @@ fn ground_mahalanobis(x: &S10, p: &M10, d: &WorldDet, cfg: &TrackerConfig) -> f6
     let v = nalgebra::Vector2::new(d.p.x - x[0], d.p.z - x[2]);
     s.try_inverse()
         .map_or(f64::INFINITY, |si| (v.transpose() * si * v)[(0, 0)])
+}
+
+/// The χ² quantile of `dof` degrees of freedom at 0.999: exact for 1 and 2 dof, else
+/// Wilson–Hilferty (within 2 %).
+fn chi2_999(dof: usize) -> f64 {
+    match dof {
+        0 | 1 => 10.828,
+        // 1 − e^{−x/2} = 0.999
+        2 => -2.0 * 0.001f64.ln(),
+        _ => {
+            let k = dof as f64;
+            let a = 2.0 / (9.0 * k);
+            // z at 0.999 of the standard normal.
+            k * (1.0 - a + 3.090_232 * a.sqrt()).powi(3)
+        }
+    }
+}
+
+/// Association cost of a detection to a predicted track: the ground-plane Mahalanobis
+/// distance, plus the shape codes' (σ `code_sigma` per component) where both have them;
+/// `None` outside either gate.
+fn association_cost(
+    t: &Live,
+    (x, p): &(S10, M10),
+    d: &WorldDet,
+    cfg: &TrackerConfig,
+    code_sigma: Option<f64>,
+) -> Option<f64> {
+    let m = ground_mahalanobis(x, p, d, cfg);
+    if m >= cfg.gate_chi2 {
+        return None;
+    }
+    match code_sigma.and_then(|s| t.code_distance(d, s)) {
+        Some(c) if c >= chi2_999(d.code.len()) => None,
+        Some(c) => Some(m + c),
+        None => Some(m),
+    }
 }
 
 /// Minimum-cost assignment of rows to columns (Kuhn–Munkres on a padded square matrix);
@@ -192,7 +266,55 @@ pub fn hungarian(cost: &[Vec<f64>], forbidden: f64) -> Vec<(usize, usize)> {
 }
 
 /// Tracks detections (any order; processed frame by frame). `frame_dt` is seconds per frame.
-pub fn track(dets: &[WorldDet], cfg: &TrackerConfig, frame_dt: f64) -> Vec<TrackOut> {
+/// With [`CodeSigma::Auto`] and shape codes, a first pass by position alone gives the
+/// codes' σ ([`code_sigma_within`]) for the second.
+pub fn track(dets: &[WorldDet<'_>], cfg: &TrackerConfig, frame_dt: f64) -> Vec<TrackOut> {
+    let sigma = match cfg.code_sigma {
+        CodeSigma::Off => None,
+        CodeSigma::Fixed(s) => Some(s),
+        CodeSigma::Auto if dets.iter().any(|d| !d.code.is_empty()) => {
+            code_sigma_within(dets, &track_with(dets, cfg, frame_dt, None))
+        }
+        CodeSigma::Auto => None,
+    };
+    track_with(dets, cfg, frame_dt, sigma)
+}
+
+/// The σ of the detections' shape codes around their track's mean code: 1.4826 × the
+/// median absolute deviation over every component of every detection, each deviation
+/// scaled by √(n / (n − 1)) for the mean of n it is measured from. Tracks with fewer than
+/// 3 codes of one length are left out; `None` with fewer than 30 deviations.
+pub fn code_sigma_within(dets: &[WorldDet<'_>], tracks: &[TrackOut]) -> Option<f64> {
+    let mut dev = Vec::new();
+    for t in tracks {
+        let codes: Vec<&[f64]> = t.dets.iter().map(|&i| dets[i].code).collect();
+        let k = codes.first().map_or(0, |c| c.len());
+        let n = codes.len();
+        if k == 0 || n < 3 || codes.iter().any(|c| c.len() != k) {
+            continue;
+        }
+        let scale = (n as f64 / (n as f64 - 1.0)).sqrt();
+        for j in 0..k {
+            let mean = codes.iter().map(|c| c[j]).sum::<f64>() / n as f64;
+            dev.extend(codes.iter().map(|c| (c[j] - mean).abs() * scale));
+        }
+    }
+    if dev.len() < 30 {
+        return None;
+    }
+    let mid = dev.len() / 2;
+    let (_, median, _) = dev.select_nth_unstable_by(mid, f64::total_cmp);
+    let sigma = 1.4826 * *median;
+    (sigma > 1e-6).then_some(sigma)
+}
+
+/// [`track`] with the shape codes' σ settled (`None`: codes unused).
+fn track_with(
+    dets: &[WorldDet<'_>],
+    cfg: &TrackerConfig,
+    frame_dt: f64,
+    code_sigma: Option<f64>,
+) -> Vec<TrackOut> {
     let mut order: Vec<usize> = (0..dets.len()).collect();
     order.sort_by_key(|&i| dets[i].frame);
     let mut live: Vec<Live> = Vec::new();
@@ -216,15 +338,26 @@ pub fn track(dets: &[WorldDet], cfg: &TrackerConfig, frame_dt: f64) -> Vec<Track
             .iter()
             .map(|t| t.predicted(frame, frame_dt, cfg))
             .collect();
-        let cost: Vec<Vec<f64>> = preds
+        // Costs of gated pairs are at `forbidden`, above any allowed one (the assignment
+        // weighs one more match against the costs by it, so without codes it stays at the
+        // position gate).
+        let longest = this.iter().map(|&i| dets[i].code.len()).max().unwrap_or(0);
+        let forbidden = match code_sigma {
+            Some(_) if longest > 0 => cfg.gate_chi2 + chi2_999(longest),
+            _ => cfg.gate_chi2,
+        };
+        let cost: Vec<Vec<f64>> = live
             .iter()
-            .map(|(x, p)| {
+            .zip(&preds)
+            .map(|(t, pred)| {
                 this.iter()
-                    .map(|&i| ground_mahalanobis(x, p, &dets[i], cfg))
+                    .map(|&i| {
+                        association_cost(t, pred, &dets[i], cfg, code_sigma).unwrap_or(forbidden)
+                    })
                     .collect()
             })
             .collect();
-        let pairs = hungarian(&cost, cfg.gate_chi2);
+        let pairs = hungarian(&cost, forbidden);
         let mut det_used = vec![false; this.len()];
         for (ti, dj) in pairs {
             let (x, p) = preds[ti];
@@ -258,8 +391,9 @@ pub fn track(dets: &[WorldDet], cfg: &TrackerConfig, frame_dt: f64) -> Vec<Track
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
 
-    fn det(frame: u32, x: f64, z: f64, yaw: f64) -> WorldDet {
+    fn det(frame: u32, x: f64, z: f64, yaw: f64) -> WorldDet<'static> {
         WorldDet {
             frame,
             p: nalgebra::Point3::new(x, 1.6, z),
@@ -267,6 +401,7 @@ mod tests {
             lwh: [4.2, 1.8, 1.5],
             cam: Point2::new(0.0, 0.0),
             lidar_sigma: None,
+            code: &[],
         }
     }
 
@@ -348,6 +483,84 @@ mod tests {
                 .fold((f64::MAX, f64::MIN), |a, &z| (a.0.min(z), a.1.max(z)));
             assert!(hi - lo < 1.0, "track {} spans {lo}…{hi} m", t.id);
         }
+    }
+
+    #[test]
+    fn chi2_quantiles_are_close_to_the_tables() {
+        // χ²(0.999): 1 dof 10.83, 2 dof 13.82, 3 dof 16.27, 6 dof 22.46, 16 dof 39.25.
+        for (dof, q) in [(1, 10.83), (2, 13.82), (3, 16.27), (6, 22.46), (16, 39.25)] {
+            let c = chi2_999(dof);
+            assert!((c - q).abs() < 0.02 * q, "{dof} dof: {c} vs {q}");
+        }
+    }
+
+    #[test]
+    fn shape_codes_keep_a_track_off_the_next_parked_car() {
+        // The parked cars of the lidar test, monocular this time: by position alone one
+        // track takes both; their detectors' shape codes (σ 0.3 around each car's) tell
+        // them apart.
+        let (code_a, code_b) = ([1.2, -0.8, 0.5, 1.0], [-1.0, 0.9, -1.2, -0.4]);
+        let mut codes = Vec::new();
+        let mut frames = Vec::new();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let noisy = |c: &[f64; 4], rng: &mut rand_chacha::ChaCha8Rng| -> Vec<f64> {
+            c.iter()
+                .map(|v| v + 0.3 * rng.sample::<f64, _>(rand_distr::StandardNormal))
+                .collect()
+        };
+        for f in 0..60u32 {
+            let wobble = 0.15 * (f64::from(f) * 1.7).sin();
+            if f % 3 != 0 {
+                frames.push((f, 2.0, 45.0 + wobble));
+                codes.push(noisy(&code_a, &mut rng));
+            }
+            if f % 4 == 0 || (20..30).contains(&f) {
+                frames.push((f, 2.1, 50.5 - wobble));
+                codes.push(noisy(&code_b, &mut rng));
+            }
+        }
+        let dets: Vec<WorldDet> = frames
+            .iter()
+            .zip(&codes)
+            .map(|(&(f, x, z), c)| WorldDet {
+                code: c,
+                ..det(f, x, z, 0.0)
+            })
+            .collect();
+        let spans = |cfg: &TrackerConfig| -> Vec<f64> {
+            track(&dets, cfg, 0.1)
+                .iter()
+                .map(|t| {
+                    let zs: Vec<f64> = t.dets.iter().map(|&i| dets[i].p.z).collect();
+                    zs.iter().fold(f64::MIN, |a, &z| a.max(z))
+                        - zs.iter().fold(f64::MAX, |a, &z| a.min(z))
+                })
+                .collect()
+        };
+        let off = TrackerConfig {
+            code_sigma: CodeSigma::Off,
+            ..TrackerConfig::default()
+        };
+        assert!(spans(&off).iter().any(|&s| s > 4.0), "{:?}", spans(&off));
+        for code_sigma in [CodeSigma::Fixed(0.5), CodeSigma::Auto] {
+            let on = TrackerConfig {
+                code_sigma,
+                ..TrackerConfig::default()
+            };
+            let s = spans(&on);
+            assert!(
+                s.len() >= 2 && s.iter().all(|&s| s < 1.0),
+                "{code_sigma:?}: {s:?}"
+            );
+        }
+        // The estimate from the first pass: about the codes' σ of 0.3 (the one track that
+        // takes both cars widens it).
+        let first = track_with(&dets, &off, 0.1, None);
+        let sigma = code_sigma_within(&dets, &first).unwrap();
+        assert!((0.25..0.6).contains(&sigma), "{sigma}");
+        let apart = track_with(&dets, &off, 0.1, Some(0.3));
+        let sigma = code_sigma_within(&dets, &apart).unwrap();
+        assert!((0.25..0.35).contains(&sigma), "{sigma}");
     }
 
     #[test]
