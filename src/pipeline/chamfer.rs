@@ -67,6 +67,37 @@ pub struct ShapeCloud {
     tree: Tree,
     /// The points' indices in Morton order (neighbours next to each other).
     order: Vec<u32>,
+    /// Per point, its part of the point-to-plane curvature in the object frame.
+    plane: Vec<PlaneTerms>,
+}
+
+/// A model point's point-to-plane curvature terms in the object frame, normal n and point
+/// s: n nᵀ (xx, xy, xz, yy, yz, zz), (n·a) n and (n·a)², with n·a = n_x (−s_y) + n_y s_x.
+/// They do not depend on the pose: a = P R s and n = R n, where P (a quarter turn in the
+/// ground plane that drops z) commutes with the yaw R, so (R n)·(P R s) = n·(P s).
+#[derive(Debug, Clone, Copy)]
+struct PlaneTerms {
+    nn: [f64; 6],
+    nan: [f64; 3],
+    nana: f64,
+}
+
+impl PlaneTerms {
+    fn new(s: &[f64; 3], n: &Vector3<f64>) -> Self {
+        let na = -n.x * s[1] + n.y * s[0];
+        Self {
+            nn: [
+                n.x * n.x,
+                n.x * n.y,
+                n.x * n.z,
+                n.y * n.y,
+                n.y * n.z,
+                n.z * n.z,
+            ],
+            nan: [na * n.x, na * n.y, na * n.z],
+            nana: na * na,
+        }
+    }
 }
 
 impl ShapeCloud {
@@ -78,11 +109,17 @@ impl ShapeCloud {
         }
         let tree = Tree::new_from_slice(&points).ok()?;
         let order = morton_order(&points);
+        let plane = points
+            .iter()
+            .zip(&normals)
+            .map(|(s, n)| PlaneTerms::new(s, n))
+            .collect();
         Some(Self {
             points,
             normals,
             tree,
             order,
+            plane,
         })
     }
 }
@@ -241,11 +278,9 @@ struct Accumulator {
     waa: f64,
     /// The share α of point-to-point curvature ([`POINT_CURVATURE`] or 1).
     alpha: f64,
-    /// Σ w n nᵀ, Σ w (n·a) n and Σ w (n·a)², weighted by 1 − α: the point-to-plane
-    /// curvature.
-    wnn: nalgebra::Matrix3<f64>,
-    wnan: Vector3<f64>,
-    wnana: f64,
+    /// Σ w n nᵀ, Σ w (n·a) n and Σ w (n·a)², weighted by 1 − α, in the object frame
+    /// ([`PlaneTerms`]): the point-to-plane curvature.
+    plane: PlaneTerms,
 }
 
 impl Accumulator {
@@ -259,16 +294,18 @@ impl Accumulator {
             wa: Vector3::zeros(),
             waa: 0.0,
             alpha,
-            wnn: nalgebra::Matrix3::zeros(),
-            wnan: Vector3::zeros(),
-            wnana: 0.0,
+            plane: PlaneTerms {
+                nn: [0.0; 6],
+                nan: [0.0; 3],
+                nana: 0.0,
+            },
         }
     }
 
-    /// One correspondence: the rotated model point `rs`, residual `e`, the rotated model
-    /// normal `n`, weight `w`.
+    /// One correspondence: the rotated model point `rs`, residual `e`, the model point's
+    /// plane terms `pt`, weight `w`.
     #[inline]
-    fn add(&mut self, rs: Vector3<f64>, e: Vector3<f64>, n: Vector3<f64>, w: f64) {
+    fn add(&mut self, rs: Vector3<f64>, e: Vector3<f64>, pt: &PlaneTerms, w: f64) {
         let a = Vector3::new(-rs.y, rs.x, 0.0);
         self.loss += w * e.norm_squared();
         self.we += e * w;
@@ -277,25 +314,32 @@ impl Accumulator {
         self.w += wp;
         self.wa += a * wp;
         self.waa += wp * a.norm_squared();
-        let na = n.dot(&a);
-        self.wnn += n * (n.transpose() * wn);
-        self.wnan += n * (wn * na);
-        self.wnana += wn * na * na;
+        for (acc, v) in self.plane.nn.iter_mut().zip(&pt.nn) {
+            *acc += wn * v;
+        }
+        for (acc, v) in self.plane.nan.iter_mut().zip(&pt.nan) {
+            *acc += wn * v;
+        }
+        self.plane.nana += wn * pt.nana;
     }
 
-    /// (loss, ∇ = 2 Σ w Jᵀe, Σ w Jᵀ (α I + (1 − α) n nᵀ) J).
-    fn finish(&self) -> (f64, Vector4<f64>, Matrix4<f64>) {
+    /// (loss, ∇ = 2 Σ w Jᵀe, Σ w Jᵀ (α I + (1 − α) n nᵀ) J) at yaw rotation `r`: the
+    /// object-frame plane sums turn into the sensor frame, R N Rᵀ and R v.
+    fn finish(&self, r: &nalgebra::Matrix3<f64>) -> (f64, Vector4<f64>, Matrix4<f64>) {
         let g = Vector4::new(self.we.x, self.we.y, self.we.z, self.wae) * 2.0;
+        let [xx, xy, xz, yy, yz, zz] = self.plane.nn;
+        let nn = r * nalgebra::Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz) * r.transpose();
+        let nan = r * Vector3::from(self.plane.nan);
         let mut h = Matrix4::zeros();
         for i in 0..3 {
             for j in 0..3 {
-                h[(i, j)] = self.wnn[(i, j)];
+                h[(i, j)] = nn[(i, j)];
             }
             h[(i, i)] += self.w;
-            h[(i, 3)] = self.wa[i] + self.wnan[i];
+            h[(i, 3)] = self.wa[i] + nan[i];
             h[(3, i)] = h[(i, 3)];
         }
-        h[(3, 3)] = self.waa + self.wnana;
+        h[(3, 3)] = self.waa + self.plane.nana;
         (self.loss, g, h)
     }
 }
@@ -682,7 +726,7 @@ impl<'a> ChamferProblem<'a> {
                 ws.reuse,
             );
             let rs = r * Vector3::from(self.shape.points[k as usize]);
-            acc.add(rs, rs + t - x, r * self.shape.normals[k as usize], w_l);
+            acc.add(rs, rs + t - x, &self.shape.plane[k as usize], w_l);
         }
         // model → lidar.
         if self.variant != ChamferVariant::LidarToModel {
@@ -711,12 +755,12 @@ impl<'a> ChamferProblem<'a> {
                 acc.add(
                     rs,
                     y - Vector3::from(self.lidar[j as usize]),
-                    r * self.shape.normals[k as usize],
+                    &self.shape.plane[k as usize],
                     w_m,
                 );
             }
         }
-        let (chamfer, mut g, mut h) = acc.finish();
+        let (chamfer, mut g, mut h) = acc.finish(&r);
         ws.linearisations += 1;
         let mut temporal = 0.0;
         if let Some((rp, lt, lr)) = self.reference {
@@ -1090,16 +1134,19 @@ mod tests {
 
     #[test]
     fn the_gauss_newton_matrix_takes_curvature_along_the_normal() {
-        // One correspondence: rotated model point (1, 0, 0), so a = (0, 1, 0); normal x̂.
-        let (rs, n) = (Vector3::x(), Vector3::x());
+        // One correspondence: model point s = (1, 0, 0), normal x̂, at yaw 0 (so a = (0, 1, 0))
+        // and at yaw 90° (Rs = ŷ, a = (−1, 0, 0), normal ŷ).
+        let (s, n) = ([1.0, 0.0, 0.0], Vector3::x());
+        let pt = PlaneTerms::new(&s, &n);
         let e = Vector3::new(0.1, 0.2, -0.3);
-        let matrix = |alpha: f64| {
+        let matrix = |alpha: f64, yaw: f64| {
+            let r = rot(yaw);
             let mut acc = Accumulator::new(alpha);
-            acc.add(rs, e, n, 2.0);
-            acc.finish()
+            acc.add(r * Vector3::from(s), e, &pt, 2.0);
+            acc.finish(&r)
         };
         // Σ w Jᵀ (α I + (1 − α) n nᵀ) J with J = [I | a], w = 2.
-        let (loss, g, h) = matrix(0.5);
+        let (loss, g, h) = matrix(0.5, 0.0);
         let expected = Matrix4::new(
             2.0, 0.0, 0.0, 0.0, //
             0.0, 1.0, 0.0, 1.0, //
@@ -1107,8 +1154,17 @@ mod tests {
             0.0, 1.0, 0.0, 1.0,
         );
         assert!((h - expected).norm() < 1e-12, "{h}");
+        // Turned a quarter: the normal is ŷ and a = (−1, 0, 0).
+        let (_, _, h90) = matrix(0.5, std::f64::consts::FRAC_PI_2);
+        let expected90 = Matrix4::new(
+            1.0, 0.0, 0.0, -1.0, //
+            0.0, 2.0, 0.0, 0.0, //
+            0.0, 0.0, 1.0, 0.0, //
+            -1.0, 0.0, 0.0, 1.0,
+        );
+        assert!((h90 - expected90).norm() < 1e-12, "{h90}");
         // The loss and gradient do not depend on the curvature model.
-        let (loss1, g1, h1) = matrix(1.0);
+        let (loss1, g1, h1) = matrix(1.0, 0.0);
         assert_eq!((loss, g), (loss1, g1));
         assert!(
             (g - Vector4::new(0.4, 0.8, -1.2, 0.8)).norm() < 1e-12,
