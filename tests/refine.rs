@@ -167,6 +167,11 @@ fn refine_reports_on_a_demo_sequence() {
                 .unwrap();
         assert_eq!(v["schema"], "time-to-label/refine-report");
         assert_eq!(v["config"]["motion_rule"], "robust");
+        // The demo's detector adds σ 0.35 to each code component; the tracker's estimate
+        // from the tracks by position alone is near it.
+        assert_eq!(v["config"]["tracker"]["code_sigma"], "auto");
+        let sigma = v["code_sigma"].as_f64().unwrap();
+        assert!((0.3..0.5).contains(&sigma), "{sigma}");
         let tr = &v["tracks"][0];
         assert!(
             tr["id"].is_u64()

@@ -9,7 +9,7 @@
 use super::config::{Mode, RefineConfig};
 use super::motion::{GroundObs, MotionEvidence, MotionState, classify};
 use super::temporal::{Target, median, moving_targets, static_target, temporal_loss};
-use super::track::{TrackOut, WorldDet, track};
+use super::track::{TrackOut, WorldDet, track_and_code_sigma};
 use crate::ego::EgoPoses;
 use crate::error::{Error, Result};
 use crate::geometry::{
@@ -120,6 +120,10 @@ pub struct RefineReport {
     pub untracked_detections: usize,
     /// Tracks per state: static, moving, undecided.
     pub tracks_per_state: [usize; 3],
+    /// The σ of the detections' shape codes the tracker used (estimated where the
+    /// configuration says `"auto"`); `null`: codes took no part in association.
+    #[serde(default)]
+    pub code_sigma: Option<f64>,
     /// The tracks.
     pub tracks: Vec<TrackReport>,
 }
@@ -242,7 +246,7 @@ pub fn refine_sequence_progress(
         });
         world_idx.push(i);
     }
-    let tracks = track(&world, &cfg.tracker, cfg.frame_dt);
+    let (tracks, code_sigma) = track_and_code_sigma(&world, &cfg.tracker, cfg.frame_dt);
     let mut in_track = vec![false; input.detections.len()];
     for t in &tracks {
         for &k in &t.dets {
@@ -313,6 +317,7 @@ pub fn refine_sequence_progress(
             detections: input.detections.len(),
             untracked_detections: n_untracked,
             tracks_per_state: per_state,
+            code_sigma,
             tracks: reports,
         },
         labels,

@@ -269,6 +269,15 @@ pub fn hungarian(cost: &[Vec<f64>], forbidden: f64) -> Vec<(usize, usize)> {
 /// With [`CodeSigma::Auto`] and shape codes, a first pass by position alone gives the
 /// codes' σ ([`code_sigma_within`]) for the second.
 pub fn track(dets: &[WorldDet<'_>], cfg: &TrackerConfig, frame_dt: f64) -> Vec<TrackOut> {
+    track_and_code_sigma(dets, cfg, frame_dt).0
+}
+
+/// [`track`], and the shape codes' σ it used (`None`: codes took no part).
+pub fn track_and_code_sigma(
+    dets: &[WorldDet<'_>],
+    cfg: &TrackerConfig,
+    frame_dt: f64,
+) -> (Vec<TrackOut>, Option<f64>) {
     let sigma = match cfg.code_sigma {
         CodeSigma::Off => None,
         CodeSigma::Fixed(s) => Some(s),
@@ -277,7 +286,7 @@ pub fn track(dets: &[WorldDet<'_>], cfg: &TrackerConfig, frame_dt: f64) -> Vec<T
         }
         CodeSigma::Auto => None,
     };
-    track_with(dets, cfg, frame_dt, sigma)
+    (track_with(dets, cfg, frame_dt, sigma), sigma)
 }
 
 /// The σ of the detections' shape codes around their track's mean code: 1.4826 × the
