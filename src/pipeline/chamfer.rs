@@ -83,6 +83,13 @@ struct PlaneTerms {
 }
 
 impl PlaneTerms {
+    /// No terms (an empty sum).
+    const ZERO: Self = Self {
+        nn: [0.0; 6],
+        nan: [0.0; 3],
+        nana: 0.0,
+    };
+
     fn new(s: &[f64; 3], n: &Vector3<f64>) -> Self {
         let na = -n.x * s[1] + n.y * s[0];
         Self {
@@ -258,8 +265,9 @@ pub struct GnRun {
 /// stages crept on in millimetre steps for dozens of iterations). The gradient stays exact
 /// and a step is taken only where it lowers the loss, so the result is still a minimum of
 /// Eq. (cd): on the perf workload the final poses' median errors and losses are unchanged
-/// while the evaluations fall from 48.9 to 36.0 per observation (α = 0.3 and 0.4 refuse
-/// more steps and moved the median yaw error by 0.05°). Sparse scans, under twice
+/// while the evaluations fall from 48.9 to 38.3 per observation (36.0 with α = 0.5 on the
+/// sparse scans too; α = 0.3 and 0.4 refuse more steps and moved the median yaw error by
+/// 0.05°). Sparse scans, under twice
 /// [`COARSE_MIN_POINTS`] points, keep α = 1: there the loss has many shallow minima and the
 /// longer steps found others (real object samples, visible term: median BEV IoU 0.475 with
 /// α = 1 for them, 0.462 with α = 0.5 everywhere, 0.463 with it on the lidar→model half only).
@@ -294,11 +302,7 @@ impl Accumulator {
             wa: Vector3::zeros(),
             waa: 0.0,
             alpha,
-            plane: PlaneTerms {
-                nn: [0.0; 6],
-                nan: [0.0; 3],
-                nana: 0.0,
-            },
+            plane: PlaneTerms::ZERO,
         }
     }
 
