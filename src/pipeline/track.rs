@@ -3,8 +3,9 @@
 //! association (pathfinding's Kuhn–Munkres) on the Mahalanobis distance in the ground
 //! plane with a χ² gate (plus the shape codes' distance and gate, where the detector
 //! gives codes: see [`CodeSigma`]), birth after `min_hits`, death after `max_age` misses,
-//! yaw flips by π undone before the update. Monocular positions are far noisier along the viewing ray
-//! than across it, so the measurement covariance is ray-aligned and grows with depth.
+//! yaw flips by π undone before the update. Monocular positions are far noisier along the
+//! viewing ray than across it, so the measurement covariance is ray-aligned and grows with
+//! depth.
 
 use super::config::{CodeSigma, TrackerConfig};
 use super::motion::ray_covariance;
