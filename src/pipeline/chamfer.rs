@@ -1075,6 +1075,24 @@ mod tests {
         }
     }
 
+    /// Σ_lidar min_model ‖x − y‖² + Σ_model min_lidar ‖x − y‖², by brute force, with the
+    /// model at `pose` (Eq. cd with sums).
+    fn brute_force_chamfer(model: &[[f64; 3]], lidar: &[[f64; 3]], pose: &Pose) -> f64 {
+        let r = rot(pose.yaw);
+        let placed: Vec<Vector3<f64>> = model
+            .iter()
+            .map(|s| r * Vector3::from(*s) + pose.t)
+            .collect();
+        let lidar: Vec<Vector3<f64>> = lidar.iter().map(|x| Vector3::from(*x)).collect();
+        let nearest = |q: &Vector3<f64>, set: &[Vector3<f64>]| {
+            set.iter()
+                .map(|p| (p - q).norm_squared())
+                .fold(f64::INFINITY, f64::min)
+        };
+        lidar.iter().map(|x| nearest(x, &placed)).sum::<f64>()
+            + placed.iter().map(|y| nearest(y, &lidar)).sum::<f64>()
+    }
+
     #[test]
     fn reused_neighbours_are_the_nearest() {
         // A pose walking in steps of up to 6 cm, 2.5 cm, 2.5 mm and 0.25 mm (fast moves,
@@ -1116,6 +1134,13 @@ mod tests {
             pose.yaw -= scale / 25.0 * (f * 0.9).cos();
             let reused = prob.linearise_in(&pose, &mut ws);
             let fresh = prob.linearise(&pose);
+            // An oracle independent of the trees: every pair, both halves summed.
+            let brute = brute_force_chamfer(&shape.points, &lidar, &pose);
+            assert!(
+                (fresh.chamfer - brute).abs() <= 1e-9 * brute,
+                "step {k}: tree {} vs brute force {brute}",
+                fresh.chamfer
+            );
             assert!(
                 (reused.chamfer - fresh.chamfer).abs() <= 1e-9 * fresh.chamfer,
                 "step {k}: {} vs {}",
