@@ -1,7 +1,7 @@
 //! The Chamfer term of Eq. (cd) over a pose (t, yaw) — `P_lidar = R_yaw P + t`, Eq. (trans) —
-//! with nearest neighbours from KD-trees (kiddo) built once per observation: the model's
-//! in the object frame, the lidar points' in the sensor frame, transforming the other side
-//! each step. Analytic gradient and Gauss–Newton normal equations; a damped Gauss–Newton
+//! with nearest neighbours from KD-trees built once per observation: the model's in the
+//! object frame, the lidar points' in the sensor frame, transforming the other side each
+//! step ([`super::kdtree`]: exact, and why not kiddo here). Analytic gradient and Gauss–Newton normal equations; a damped Gauss–Newton
 //! (Levenberg–Marquardt) optimiser, coarse to fine, and, for comparison, Adam.
 //!
 //! Speed without approximation: the coarse stage uses every [`COARSE_STRIDE`]-th point;
@@ -11,20 +11,8 @@
 //!
 //! Frame: z up (the sensor/world frame of the lidar points); `R_yaw` turns about z.
 
+use super::kdtree::KdTree;
 use crate::geometry::angle_diff;
-use kiddo::SquaredEuclidean;
-
-/// The KD-trees of both point sets (kiddo; small buckets suit clouds of a few thousand
-/// points).
-type Tree = kiddo::KdTree<
-    f64,
-    u32,
-    kiddo::Eytzinger,
-    kiddo::leaf_strategy::FlatVec<f64, u32, 3, BUCKET>,
-    3,
-    BUCKET,
->;
-const BUCKET: usize = 16;
 use nalgebra::{Matrix4, Point3, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
@@ -64,7 +52,7 @@ pub struct ShapeCloud {
     /// Outward unit normals, one per point (the visibility-aware variant and the
     /// Gauss–Newton matrix's curvature).
     pub normals: Vec<Vector3<f64>>,
-    tree: Tree,
+    tree: KdTree,
     /// The points' indices in Morton order (neighbours next to each other).
     order: Vec<u32>,
     /// Per point, its part of the point-to-plane curvature in the object frame.
@@ -114,7 +102,7 @@ impl ShapeCloud {
         if normals.len() != points.len() {
             return None;
         }
-        let tree = Tree::new_from_slice(&points).ok()?;
+        let tree = KdTree::new(&points)?;
         let order = morton_order(&points);
         let plane = points
             .iter()
@@ -168,7 +156,7 @@ pub struct ChamferProblem<'a> {
     pub shape: &'a ShapeCloud,
     /// Lidar points in the sensor/world frame.
     pub lidar: &'a [[f64; 3]],
-    lidar_tree: Tree,
+    lidar_tree: KdTree,
     /// The sensor position (for the visible variant).
     pub sensor: Point3<f64>,
     /// Temporal reference pose and weights (λ = 0 switches the term off).
@@ -362,7 +350,8 @@ pub const FAST_MOVE_M: f64 = 0.04;
 /// `b` of `q`, hence within `b + δ` of `q0`, so when `b + δ < R` it is among them and the
 /// scan found it (triangle inequality). Otherwise the point queries the tree again. The
 /// radius adapts by itself: wide on sparse points, narrow where they are dense. A point
-/// that moved more than [`FAST_MOVE_M`] since its previous lookup asks only for the nearest.
+/// that moved more than [`FAST_MOVE_M`] since its previous lookup asks only for the nearest,
+/// the search bounded by the distance to its previous winner.
 ///
 /// Each lookup also knows how much nearer its winner is than any other point could be: a
 /// margin `m` = (lower bound on the runner-up's distance) − (winner's distance). Until the
@@ -371,7 +360,6 @@ pub const FAST_MOVE_M: f64 = 0.04;
 /// list's query is bounded by the farthest point of an older list (any 8 points of the set
 /// bound where its 8 nearest lie), which prunes the tree search.
 struct NnCache {
-    scratch: kiddo::QueryScratch<kiddo::Eytzinger, f64, 3>,
     /// Per point: where it last queried (NaN: never) and the radius `R` of its list.
     anchor: Vec<[f64; 4]>,
     /// Per point, [`NEIGHBOURS_KEPT`] slots: the neighbour's coordinates and its distance
@@ -386,6 +374,8 @@ struct NnCache {
     held: Vec<[f64; 4]>,
     /// …and that winner.
     held_idx: Vec<u32>,
+    /// Per point, its last winner: a bound that starts the next query.
+    warm: Vec<u32>,
     /// Lookups answered by a held winner (among `reused`).
     holds: usize,
     /// The point whose full list was made last.
@@ -397,7 +387,6 @@ struct NnCache {
 impl NnCache {
     fn new(n: usize) -> Self {
         Self {
-            scratch: kiddo::QueryScratch::default(),
             anchor: vec![[f64::NAN; 4]; n],
             kept: vec![[0.0; 4]; n * NEIGHBOURS_KEPT],
             kept_idx: vec![0; n * NEIGHBOURS_KEPT],
@@ -405,6 +394,7 @@ impl NnCache {
             last: vec![[f64::NAN; 3]; n],
             held: vec![[f64::NAN; 4]; n],
             held_idx: vec![0; n],
+            warm: vec![0; n],
             holds: 0,
             last_list: None,
             queries: 0,
@@ -416,7 +406,7 @@ impl NnCache {
     #[inline]
     fn nearest(
         &mut self,
-        tree: &Tree,
+        tree: &KdTree,
         points: &[[f64; 3]],
         i: u32,
         q: [f64; 3],
@@ -467,12 +457,11 @@ impl NnCache {
         self.last[i] = q;
         if !reuse || fast {
             self.anchor[i] = [f64::NAN; 4];
-            return tree
-                .query(&q)
-                .nearest_one::<SquaredEuclidean<f64>>()
-                .with_scratch(&mut self.scratch)
-                .execute()
-                .item;
+            // The previous winner bounds the search (often it is still the nearest).
+            let c = self.warm[i];
+            let (w, _) = tree.nearest_one_from(&q, (d2(&points[c as usize]), c));
+            self.warm[i] = w;
+            return w;
         }
         // Any full list bounds the search — this point's earlier one, else the last one
         // made: its points are all within the farthest of them from q, so the
@@ -489,19 +478,14 @@ impl NnCache {
                 .map(|c| d2(c))
                 .fold(0.0, f64::max)
         });
-        let nn = tree
-            .query(&q)
-            .nearest_n::<SquaredEuclidean<f64>>(
-                const { std::num::NonZeroUsize::new(NEIGHBOURS_KEPT).unwrap() },
-            )
-            .within(bound)
-            .with_scratch(&mut self.scratch)
-            .execute();
+        let mut out = [(0.0, 0u32); NEIGHBOURS_KEPT];
+        let len = tree.nearest_n::<NEIGHBOURS_KEPT>(&q, bound, &mut out);
+        let nn = &out[..len];
         let base = i * NEIGHBOURS_KEPT;
-        for (k, w) in nn.iter().enumerate() {
-            let p = points[w.item as usize];
-            self.kept[base + k] = [p[0], p[1], p[2], w.distance.sqrt()];
-            self.kept_idx[base + k] = w.item;
+        for (k, &(d, item)) in nn.iter().enumerate() {
+            let p = points[item as usize];
+            self.kept[base + k] = [p[0], p[1], p[2], d.sqrt()];
+            self.kept_idx[base + k] = item;
         }
         self.kept_len[i] = nn.len() as u8;
         if nn.len() == NEIGHBOURS_KEPT {
@@ -519,6 +503,7 @@ impl NnCache {
         } else {
             f64::INFINITY
         };
+        self.warm[i] = self.kept_idx[base];
         self.hold(i, q, self.kept_idx[base], self.kept[base][3], runner_up);
         self.kept_idx[base]
     }
@@ -649,7 +634,7 @@ impl<'a> ChamferProblem<'a> {
         variant: ChamferVariant,
         reduction: Reduction,
     ) -> Option<Self> {
-        let lidar_tree = Tree::new_from_slice(lidar).ok()?;
+        let lidar_tree = KdTree::new(lidar)?;
         Some(Self {
             shape,
             lidar,

@@ -4,6 +4,7 @@
 pub mod batch;
 pub mod chamfer;
 pub mod config;
+pub mod kdtree;
 pub mod motion;
 pub mod points;
 pub mod refine;
