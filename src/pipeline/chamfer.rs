@@ -353,10 +353,13 @@ pub const FAST_MOVE_M: f64 = 0.04;
 /// that moved more than [`FAST_MOVE_M`] since its previous lookup asks only for the nearest,
 /// the search bounded by the distance to its previous winner.
 ///
-/// Each lookup also knows how much nearer its winner is than any other point could be: a
-/// margin `m` = (lower bound on the runner-up's distance) − (winner's distance). Until the
-/// point has moved `m / 2` from there the winner stays the nearest (each distance changes
-/// by at most the move), so near convergence most lookups are one distance test. A new
+/// Each lookup also records a lower bound `s0` on every other point's distance (the
+/// runner-up's, or the list bound). Once the point has moved δ from there, every other
+/// point is at least `s0 − δ` away, so while the winner's own distance stays below that it
+/// is still the nearest: near convergence most lookups are two distance tests. (Testing
+/// δ < (s0 − winner's distance) / 2 instead needs no winner distance, but the winner's
+/// distance rarely grows by the whole move: holds 25 400 → 34 600 of the 47 800 reused
+/// lookups per workload observation.) A new
 /// list's query is bounded by the farthest point of an older list (any 8 points of the set
 /// bound where its 8 nearest lie), which prunes the tree search.
 struct NnCache {
@@ -369,9 +372,9 @@ struct NnCache {
     kept_len: Vec<u8>,
     /// Per point: where it looked up last (NaN: never).
     last: Vec<[f64; 3]>,
-    /// Per point: where its winner was proven nearest by a margin, and half that margin
-    /// (NaN: none)…
-    held: Vec<[f64; 4]>,
+    /// Per point: where its winner was proven nearest, the bound `s0` on every other
+    /// point's distance from there (NaN: none), the winner's coordinates and a pad…
+    held: Vec<[f64; 8]>,
     /// …and that winner.
     held_idx: Vec<u32>,
     /// Per point, its last winner: a bound that starts the next query.
@@ -392,7 +395,7 @@ impl NnCache {
             kept_idx: vec![0; n * NEIGHBOURS_KEPT],
             kept_len: vec![0; n],
             last: vec![[f64::NAN; 3]; n],
-            held: vec![[f64::NAN; 4]; n],
+            held: vec![[f64::NAN; 8]; n],
             held_idx: vec![0; n],
             warm: vec![0; n],
             holds: 0,
@@ -414,16 +417,26 @@ impl NnCache {
     ) -> u32 {
         let i = i as usize;
         let d2 = |a: &[f64]| (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
-        if reuse && d2(&self.held[i]) < self.held[i][3] * self.held[i][3] {
-            self.last[i] = q;
-            self.reused += 1;
-            self.holds += 1;
-            return self.held_idx[i];
+        if reuse {
+            // Every other point is at least s0 − δ from q; the winner is at dw.
+            let h = &self.held[i];
+            let s0 = h[3];
+            let dq = d2(&h[..3]);
+            if dq < s0 * s0 {
+                let room = s0 - dq.sqrt();
+                if d2(&h[4..7]) < room * room {
+                    self.last[i] = q;
+                    self.reused += 1;
+                    self.holds += 1;
+                    return self.held_idx[i];
+                }
+            }
         }
         let slots = i * NEIGHBOURS_KEPT..i * NEIGHBOURS_KEPT + usize::from(self.kept_len[i]);
         let [.., big_r] = self.anchor[i];
-        let moved = d2(&self.anchor[i]).sqrt();
-        if reuse && moved < big_r {
+        let moved2 = d2(&self.anchor[i]);
+        if reuse && moved2 < big_r * big_r {
+            let moved = moved2.sqrt();
             // Sorted by their distance r to the anchor: one at r is at least r − δ from q,
             // so the scan stops once r − δ passes the best so far.
             let (mut best, mut second) = ((f64::INFINITY, 0), f64::INFINITY);
@@ -448,12 +461,13 @@ impl NnCache {
                 self.last[i] = q;
                 self.reused += 1;
                 let idx = self.kept_idx[best.1];
-                self.hold(i, q, idx, b, second.sqrt().min(unseen));
+                let c = self.kept[best.1];
+                self.hold(i, q, idx, [c[0], c[1], c[2]], b, second.sqrt().min(unseen));
                 return idx;
             }
         }
         self.queries += 1;
-        let fast = d2(&self.last[i]).sqrt() > FAST_MOVE_M;
+        let fast = d2(&self.last[i]) > FAST_MOVE_M * FAST_MOVE_M;
         self.last[i] = q;
         if !reuse || fast {
             self.anchor[i] = [f64::NAN; 4];
@@ -504,19 +518,27 @@ impl NnCache {
             f64::INFINITY
         };
         self.warm[i] = self.kept_idx[base];
-        self.hold(i, q, self.kept_idx[base], self.kept[base][3], runner_up);
+        let c = self.kept[base];
+        self.hold(
+            i,
+            q,
+            self.kept_idx[base],
+            [c[0], c[1], c[2]],
+            c[3],
+            runner_up,
+        );
         self.kept_idx[base]
     }
 
-    /// Point `i` at `q` has winner `idx` at distance `b`, every other point at least
-    /// `other` away: the winner holds while the point moves less than half the margin.
+    /// Point `i` at `q` has winner `idx` (at `w`) at distance `b`, every other point at
+    /// least `other` away: the winner holds while its distance stays below `other` less
+    /// the point's move.
     #[inline]
-    fn hold(&mut self, i: usize, q: [f64; 3], idx: u32, b: f64, other: f64) {
-        let half = (other - b) / 2.0;
-        self.held[i] = if half > 0.0 {
-            [q[0], q[1], q[2], half]
+    fn hold(&mut self, i: usize, q: [f64; 3], idx: u32, w: [f64; 3], b: f64, other: f64) {
+        self.held[i] = if other > b {
+            [q[0], q[1], q[2], other, w[0], w[1], w[2], 0.0]
         } else {
-            [f64::NAN; 4]
+            [f64::NAN; 8]
         };
         self.held_idx[i] = idx;
     }
