@@ -9,7 +9,8 @@
 //! nothing, while the distance to each node's bounding box does. With box pruning, leaves
 //! scanned coordinate by coordinate, and the nearest-point query started from the point's
 //! previous winner, the same refinement (identical neighbours, poses and losses) runs
-//! ≈ 30 % faster (README, "Speed"). kiddo stays for the lidar odometry's large scans.
+//! ≈ 30 % faster (README, "Measured on the shared KITTI data", the Chamfer kernel). kiddo
+//! stays for the lidar odometry's large scans.
 
 /// Points per leaf at most (16–48 measured alike).
 const LEAF: usize = 32;
