@@ -1,8 +1,9 @@
 //! The Chamfer term of Eq. (cd) over a pose (t, yaw) — `P_lidar = R_yaw P + t`, Eq. (trans) —
 //! with nearest neighbours from KD-trees built once per observation: the model's in the
 //! object frame, the lidar points' in the sensor frame, transforming the other side each
-//! step ([`super::kdtree`]: exact, and why not kiddo here). Analytic gradient and Gauss–Newton normal equations; a damped Gauss–Newton
-//! (Levenberg–Marquardt) optimiser, coarse to fine, and, for comparison, Adam.
+//! step ([`super::kdtree`]: exact, and why not kiddo here). Analytic gradient and
+//! Gauss–Newton normal equations; a damped Gauss–Newton (Levenberg–Marquardt) optimiser,
+//! coarse to fine, and, for comparison, Adam.
 //!
 //! Speed without approximation: the coarse stage uses every [`COARSE_STRIDE`]-th point;
 //! each point keeps its [`NEIGHBOURS_KEPT`] nearest neighbours from its last KD-tree query
