@@ -374,12 +374,12 @@ struct NnCache {
     /// Per point: where it looked up last (NaN: never).
     last: Vec<[f64; 3]>,
     /// Per point: where its winner was proven nearest, the bound `s0` on every other
-    /// point's distance from there (NaN: none), the winner's coordinates and a pad…
+    /// point's distance from there (NaN: none), the winner's coordinates and a pad to 64
+    /// bytes…
     held: Vec<[f64; 8]>,
-    /// …and that winner.
+    /// …and that winner, which is also the point's last winner (a fast mover's has no
+    /// hold): it bounds the next query.
     held_idx: Vec<u32>,
-    /// Per point, its last winner: a bound that starts the next query.
-    warm: Vec<u32>,
     /// Lookups answered by a held winner (among `reused`).
     holds: usize,
     /// The point whose full list was made last.
@@ -398,7 +398,6 @@ impl NnCache {
             last: vec![[f64::NAN; 3]; n],
             held: vec![[f64::NAN; 8]; n],
             held_idx: vec![0; n],
-            warm: vec![0; n],
             holds: 0,
             last_list: None,
             queries: 0,
@@ -461,10 +460,8 @@ impl NnCache {
             if b + moved < big_r {
                 self.last[i] = q;
                 self.reused += 1;
-                let idx = self.kept_idx[best.1];
-                let c = self.kept[best.1];
-                self.hold(i, q, idx, [c[0], c[1], c[2]], b, second.sqrt().min(unseen));
-                return idx;
+                self.hold(i, q, best.1, b, second.sqrt().min(unseen));
+                return self.held_idx[i];
             }
         }
         self.queries += 1;
@@ -472,10 +469,12 @@ impl NnCache {
         self.last[i] = q;
         if !reuse || fast {
             self.anchor[i] = [f64::NAN; 4];
-            // The previous winner bounds the search (often it is still the nearest).
-            let c = self.warm[i];
+            // The previous winner bounds the search (often it is still the nearest); no
+            // margin is known, so it holds nothing.
+            let c = self.held_idx[i];
             let (w, _) = tree.nearest_one_from(&q, (d2(&points[c as usize]), c));
-            self.warm[i] = w;
+            self.held[i] = [f64::NAN; 8];
+            self.held_idx[i] = w;
             return w;
         }
         // Any full list bounds the search — this point's earlier one, else the last one
@@ -518,30 +517,22 @@ impl NnCache {
         } else {
             f64::INFINITY
         };
-        self.warm[i] = self.kept_idx[base];
-        let c = self.kept[base];
-        self.hold(
-            i,
-            q,
-            self.kept_idx[base],
-            [c[0], c[1], c[2]],
-            c[3],
-            runner_up,
-        );
+        self.hold(i, q, base, self.kept[base][3], runner_up);
         self.kept_idx[base]
     }
 
-    /// Point `i` at `q` has winner `idx` (at `w`) at distance `b`, every other point at
-    /// least `other` away: the winner holds while its distance stays below `other` less
-    /// the point's move.
+    /// Point `i` at `q` has the neighbour in kept slot `k` as winner, at distance `b`,
+    /// every other point at least `other` away: the winner holds while its distance stays
+    /// below `other` less the point's move.
     #[inline]
-    fn hold(&mut self, i: usize, q: [f64; 3], idx: u32, w: [f64; 3], b: f64, other: f64) {
+    fn hold(&mut self, i: usize, q: [f64; 3], k: usize, b: f64, other: f64) {
+        let w = self.kept[k];
+        self.held_idx[i] = self.kept_idx[k];
         self.held[i] = if other > b {
             [q[0], q[1], q[2], other, w[0], w[1], w[2], 0.0]
         } else {
             [f64::NAN; 8]
         };
-        self.held_idx[i] = idx;
     }
 }
 

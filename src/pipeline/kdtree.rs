@@ -19,7 +19,7 @@ const LEAF: usize = 32;
 /// the bounding box of its points either way.
 #[derive(Debug, Clone, Copy)]
 struct Node {
-    /// Split axis 0–2, or [`Node::LEAF`].
+    /// Split axis 0–2, or [`Node::NO_AXIS`] for a leaf.
     axis: u32,
     split: f64,
     lo: [f64; 3],
@@ -30,8 +30,8 @@ struct Node {
 }
 
 impl Node {
-    /// The `axis` of a leaf.
-    const LEAF: u32 = 3;
+    /// The `axis` of a leaf (it splits nothing).
+    const NO_AXIS: u32 = 3;
 
     /// Squared distance from `q` to the node's box (0 inside).
     #[inline]
@@ -105,7 +105,7 @@ impl KdTree {
 
     fn one_in(&self, n: usize, q: &[f64; 3], best: &mut (f64, u32)) {
         let node = self.nodes[n];
-        if node.axis == Node::LEAF {
+        if node.axis == Node::NO_AXIS {
             let mut d2 = [0.0; LEAF];
             let idx = self.leaf(&node, q, &mut d2);
             for (&d, &i) in d2.iter().zip(idx) {
@@ -147,7 +147,7 @@ impl KdTree {
         len: &mut usize,
     ) {
         let node = self.nodes[n];
-        if node.axis == Node::LEAF {
+        if node.axis == Node::NO_AXIS {
             let mut d2 = [0.0; LEAF];
             let idx = self.leaf(&node, q, &mut d2);
             for (&d, &i) in d2.iter().zip(idx) {
@@ -218,7 +218,7 @@ fn build(items: &mut [([f64; 3], u32)], offset: usize, nodes: &mut Vec<Node>) ->
     // Offsets fit: the tree holds at most u32::MAX points (KdTree::new).
     let range = (offset as u32, (offset + items.len()) as u32);
     nodes.push(Node {
-        axis: Node::LEAF,
+        axis: Node::NO_AXIS,
         split: 0.0,
         lo,
         hi,
