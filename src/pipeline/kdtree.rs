@@ -108,9 +108,13 @@ impl KdTree {
         if node.axis == Node::NO_AXIS {
             let mut d2 = [0.0; LEAF];
             let idx = self.leaf(&node, q, &mut d2);
-            for (&d, &i) in d2.iter().zip(idx) {
-                if d < best.0 {
-                    *best = (d, i);
+            // Most leaves hold nothing nearer: one vector compare, no branch per point.
+            let mut m = mask(&d2, idx.len(), |d| d < best.0);
+            while m != 0 {
+                let k = m.trailing_zeros() as usize;
+                m &= m - 1;
+                if d2[k] < best.0 {
+                    *best = (d2[k], idx[k]);
                 }
             }
             return;
@@ -150,7 +154,12 @@ impl KdTree {
         if node.axis == Node::NO_AXIS {
             let mut d2 = [0.0; LEAF];
             let idx = self.leaf(&node, q, &mut d2);
-            for (&d, &i) in d2.iter().zip(idx) {
+            let r0 = *r2;
+            let mut m = mask(&d2, idx.len(), |d| d <= r0);
+            while m != 0 {
+                let k = m.trailing_zeros() as usize;
+                m &= m - 1;
+                let (d, i) = (d2[k], idx[k]);
                 if d > *r2 || (*len == K && d >= out[K - 1].0) {
                     continue;
                 }
@@ -201,6 +210,16 @@ impl KdTree {
         }
         &self.idx[a..b]
     }
+}
+
+/// Bit k set where `keep(d2[k])`, for the first `n` of a leaf's distances.
+#[inline]
+fn mask(d2: &[f64; LEAF], n: usize, keep: impl Fn(f64) -> bool) -> u32 {
+    let mut m = 0u32;
+    for (k, &d) in d2.iter().enumerate() {
+        m |= u32::from(keep(d)) << k;
+    }
+    m & u32::MAX.checked_shr((LEAF - n) as u32).unwrap_or(0)
 }
 
 /// Builds the subtree of `items` (whose first point is point `offset` of the tree's
