@@ -91,6 +91,9 @@ pub struct ChamferBench {
     pub reused_per_obs: f64,
     /// Of those, answered by a held winner, per observation.
     pub held_per_obs: f64,
+    /// Correspondences carried over from an earlier proof without a lookup, per
+    /// observation.
+    pub carried_per_obs: f64,
     /// Mean iterations of Gauss–Newton's coarse stage per observation.
     pub coarse_steps_per_obs: f64,
 }
@@ -181,7 +184,7 @@ pub fn run_workload(
         yaw: p.yaw,
     };
     let t0 = std::time::Instant::now();
-    let results: Vec<Option<(Pose, f64, [usize; 5])>> = pool.install(|| {
+    let results: Vec<Option<(Pose, f64, [usize; 6])>> = pool.install(|| {
         w.observations
             .par_iter()
             .map(|o| {
@@ -206,6 +209,7 @@ pub fn run_workload(
                             r.reused,
                             r.coarse_steps,
                             r.held,
+                            r.carried,
                         ];
                         (r.pose, r.history, c)
                     }
@@ -213,7 +217,7 @@ pub fn run_workload(
                         let (p, h) =
                             prob.refine_adam(pose(&o.init), w.params.steps, w.params.adam_lr);
                         let n = h.len();
-                        (p, h, [n, 0, 0, 0, 0])
+                        (p, h, [n, 0, 0, 0, 0, 0])
                     }
                 };
                 Some((p, hist.last().copied().unwrap_or(0.0), counts))
@@ -228,7 +232,7 @@ pub fn run_workload(
             angle_diff(p.yaw, g.yaw).abs().to_degrees(),
         )
     };
-    let counts: Vec<[usize; 5]> = results.iter().flatten().map(|r| r.2).collect();
+    let counts: Vec<[usize; 6]> = results.iter().flatten().map(|r| r.2).collect();
     let per_obs =
         |k: usize| counts.iter().map(|c| c[k] as f64).sum::<f64>() / counts.len().max(1) as f64;
     let done: Vec<(&WObs, Pose, f64)> = w
@@ -262,5 +266,6 @@ pub fn run_workload(
         reused_per_obs: per_obs(2),
         coarse_steps_per_obs: per_obs(3),
         held_per_obs: per_obs(4),
+        carried_per_obs: per_obs(5),
     })
 }

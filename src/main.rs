@@ -689,12 +689,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 r.final_loss
             );
             println!(
-                "per observation: {:.1} loss evaluations ({:.1} coarse steps), {:.0} KD-tree queries, {:.0} nearest neighbours reused ({:.0} of them held)",
+                "per observation: {:.1} loss evaluations ({:.1} coarse steps), {:.0} KD-tree queries, {:.0} nearest neighbours reused ({:.0} of them held), {:.0} correspondences carried over unlooked",
                 r.linearisations_per_obs,
                 r.coarse_steps_per_obs,
                 r.queries_per_obs,
                 r.reused_per_obs,
-                r.held_per_obs
+                r.held_per_obs,
+                r.carried_per_obs
             );
             if let Some(out) = json {
                 let text = serde_json::to_string_pretty(&r).map_err(|e| Error::Json {

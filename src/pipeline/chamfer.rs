@@ -9,6 +9,10 @@
 //! each point keeps its [`NEIGHBOURS_KEPT`] nearest neighbours from its last KD-tree query
 //! and scans them instead of the tree while that provably finds the nearest (triangle
 //! inequality), so iterations that move the pose by centimetres barely touch the trees.
+//! The loss, gradient and Gauss–Newton matrix are summed as pose-independent moments of the
+//! correspondences ([`Moments`]), so near convergence, where a step moves every point less
+//! than the margin of its proof, most correspondences are carried over without looking at
+//! the point at all ([`Frozen`]).
 //!
 //! Frame: z up (the sensor/world frame of the lidar points); `R_yaw` turns about z.
 
@@ -56,44 +60,42 @@ pub struct ShapeCloud {
     tree: KdTree,
     /// The points' indices in Morton order (neighbours next to each other).
     order: Vec<u32>,
-    /// Per point, its part of the point-to-plane curvature in the object frame.
-    plane: Vec<PlaneTerms>,
+    /// Per point, its pose-independent part of a correspondence's [`Moments`].
+    block: Vec<[f64; MODEL_BLOCK]>,
+    /// The largest horizontal distance of a point from the object's vertical axis: a yaw
+    /// change Δψ moves no point further than `arm · |Δψ|`, metres.
+    arm: f64,
 }
 
-/// A model point's point-to-plane curvature terms in the object frame, normal n and point
-/// s: n nᵀ (xx, xy, xz, yy, yz, zz), (n·a) n and (n·a)², with n·a = n_x (−s_y) + n_y s_x.
-/// They do not depend on the pose: a = P R s and n = R n, where P (a quarter turn in the
-/// ground plane that drops z) commutes with the yaw R, so (R n)·(P R s) = n·(P s).
-#[derive(Debug, Clone, Copy)]
-struct PlaneTerms {
-    nn: [f64; 6],
-    nan: [f64; 3],
-    nana: f64,
-}
+/// Entries of a model point's block: 1, s, ‖s‖², s_x² + s_y², then its point-to-plane
+/// curvature terms in the object frame, normal n: n nᵀ (xx, xy, xz, yy, yz, zz), (n·a) n
+/// and (n·a)², with n·a = n_x (−s_y) + n_y s_x. None depends on the pose: a = P R s and
+/// n = R n, where P (a quarter turn in the ground plane that drops z) commutes with the yaw
+/// R, so (R n)·(P R s) = n·(P s).
+const MODEL_BLOCK: usize = 16;
 
-impl PlaneTerms {
-    /// No terms (an empty sum).
-    const ZERO: Self = Self {
-        nn: [0.0; 6],
-        nan: [0.0; 3],
-        nana: 0.0,
-    };
-
-    fn new(s: &[f64; 3], n: &Vector3<f64>) -> Self {
-        let na = -n.x * s[1] + n.y * s[0];
-        Self {
-            nn: [
-                n.x * n.x,
-                n.x * n.y,
-                n.x * n.z,
-                n.y * n.y,
-                n.y * n.z,
-                n.z * n.z,
-            ],
-            nan: [na * n.x, na * n.y, na * n.z],
-            nana: na * na,
-        }
-    }
+/// A model point's block ([`MODEL_BLOCK`]).
+fn model_block(s: &[f64; 3], n: &Vector3<f64>) -> [f64; MODEL_BLOCK] {
+    let na = -n.x * s[1] + n.y * s[0];
+    let sxy2 = s[0] * s[0] + s[1] * s[1];
+    [
+        1.0,
+        s[0],
+        s[1],
+        s[2],
+        sxy2 + s[2] * s[2],
+        sxy2,
+        n.x * n.x,
+        n.x * n.y,
+        n.x * n.z,
+        n.y * n.y,
+        n.y * n.z,
+        n.z * n.z,
+        na * n.x,
+        na * n.y,
+        na * n.z,
+        na * na,
+    ]
 }
 
 impl ShapeCloud {
@@ -105,17 +107,19 @@ impl ShapeCloud {
         }
         let tree = KdTree::new(&points)?;
         let order = morton_order(&points);
-        let plane = points
+        let block = points
             .iter()
             .zip(&normals)
-            .map(|(s, n)| PlaneTerms::new(s, n))
+            .map(|(s, n)| model_block(s, n))
             .collect();
+        let arm = points.iter().map(|s| s[0].hypot(s[1])).fold(0.0, f64::max);
         Some(Self {
             points,
             normals,
             tree,
             order,
-            plane,
+            block,
+            arm,
         })
     }
 }
@@ -158,6 +162,11 @@ pub struct ChamferProblem<'a> {
     /// Lidar points in the sensor/world frame.
     pub lidar: &'a [[f64; 3]],
     lidar_tree: KdTree,
+    /// The origin o of the sums ([`Moments`]): the lidar points' centroid, so that the
+    /// sums stay of the car's size.
+    origin: Vector3<f64>,
+    /// Per lidar point, x − o and ‖x − o‖².
+    lidar_block: Vec<[f64; 4]>,
     /// The sensor position (for the visible variant).
     pub sensor: Point3<f64>,
     /// Temporal reference pose and weights (λ = 0 switches the term off).
@@ -244,6 +253,9 @@ pub struct GnRun {
     pub reused: usize,
     /// Of those, answered by a held winner (one distance test).
     pub held: usize,
+    /// Correspondences carried over from a proof at an earlier pose without looking at
+    /// the point (not among `reused`).
+    pub carried: usize,
 }
 
 /// How much of the point-to-point curvature the Gauss–Newton matrix keeps; the rest is
@@ -262,78 +274,93 @@ pub struct GnRun {
 /// α = 1 for them, 0.462 with α = 0.5 everywhere, 0.463 with it on the lidar→model half only).
 pub const POINT_CURVATURE: f64 = 0.5;
 
-/// Σ over correspondences of w‖e‖², and of the gradient and Gauss–Newton matrix parts,
-/// kept as the few sums they depend on: with e = R s + t − x, ∂e/∂(t, yaw) = [I | a],
-/// a = (−(Rs)_y, (Rs)_x, 0), and the model normal n at the correspondence.
-struct Accumulator {
-    loss: f64,
-    we: Vector3<f64>,
-    wae: f64,
-    /// Σ w, Σ w a and Σ w ‖a‖², weighted by α: the point-to-point curvature.
-    w: f64,
-    wa: Vector3<f64>,
-    waa: f64,
-    /// The share α of point-to-point curvature ([`POINT_CURVATURE`] or 1).
-    alpha: f64,
-    /// Σ w n nᵀ, Σ w (n·a) n and Σ w (n·a)², weighted by 1 − α, in the object frame
-    /// ([`PlaneTerms`]): the point-to-plane curvature.
-    plane: PlaneTerms,
-}
+/// Entries of [`Moments`]: the model block's [`MODEL_BLOCK`], then x′ (3) and ‖x′‖², then
+/// A, B and C (below).
+const MOMENTS: usize = MODEL_BLOCK + 7;
 
-impl Accumulator {
-    /// No correspondences yet; `alpha` is the share of point-to-point curvature.
-    fn new(alpha: f64) -> Self {
-        Self {
-            loss: 0.0,
-            we: Vector3::zeros(),
-            wae: 0.0,
-            w: 0.0,
-            wa: Vector3::zeros(),
-            waa: 0.0,
-            alpha,
-            plane: PlaneTerms::ZERO,
-        }
-    }
+/// Sums over correspondences, each a model point s (object frame) and a lidar point x,
+/// taken relative to the problem's origin o as x′ = x − o, weighted by w: Σ w × (the
+/// model block of s, x′, ‖x′‖², A = x′_x s_x + x′_y s_y, B = x′_y s_x − x′_x s_y,
+/// C = x′_z s_z). None depends on the pose, and Eq. (cd)'s loss, gradient and Gauss–Newton
+/// matrix over the correspondences follow from them at any pose in closed form
+/// ([`Moments::linearise`]), so correspondences proven unchanged cost nothing to sum again.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Moments([f64; MOMENTS]);
 
-    /// One correspondence: the rotated model point `rs`, residual `e`, the model point's
-    /// plane terms `pt`, weight `w`.
+impl Moments {
+    /// No correspondences.
+    const ZERO: Self = Self([0.0; MOMENTS]);
+
+    /// One correspondence: model block `sb`, lidar point `x` relative to the origin (x′ and
+    /// ‖x′‖²), weight `w`.
     #[inline]
-    fn add(&mut self, rs: Vector3<f64>, e: Vector3<f64>, pt: &PlaneTerms, w: f64) {
-        let a = Vector3::new(-rs.y, rs.x, 0.0);
-        self.loss += w * e.norm_squared();
-        self.we += e * w;
-        self.wae += w * a.dot(&e);
-        let (wp, wn) = (w * self.alpha, w * (1.0 - self.alpha));
-        self.w += wp;
-        self.wa += a * wp;
-        self.waa += wp * a.norm_squared();
-        for (acc, v) in self.plane.nn.iter_mut().zip(&pt.nn) {
-            *acc += wn * v;
+    fn add(&mut self, sb: &[f64; MODEL_BLOCK], x: &[f64; 4], w: f64) {
+        let m = &mut self.0;
+        for (acc, v) in m.iter_mut().zip(sb) {
+            *acc += w * v;
         }
-        for (acc, v) in self.plane.nan.iter_mut().zip(&pt.nan) {
-            *acc += wn * v;
+        for (acc, v) in m[MODEL_BLOCK..].iter_mut().zip(x) {
+            *acc += w * v;
         }
-        self.plane.nana += wn * pt.nana;
+        let (s0, s1, s2) = (sb[1], sb[2], sb[3]);
+        m[MODEL_BLOCK + 4] += w * (x[0] * s0 + x[1] * s1);
+        m[MODEL_BLOCK + 5] += w * (x[1] * s0 - x[0] * s1);
+        m[MODEL_BLOCK + 6] += w * (x[2] * s2);
     }
 
-    /// (loss, ∇ = 2 Σ w Jᵀe, Σ w Jᵀ (α I + (1 − α) n nᵀ) J) at yaw rotation `r`: the
-    /// object-frame plane sums turn into the sensor frame, R N Rᵀ and R v.
-    fn finish(&self, r: &nalgebra::Matrix3<f64>) -> (f64, Vector4<f64>, Matrix4<f64>) {
-        let g = Vector4::new(self.we.x, self.we.y, self.we.z, self.wae) * 2.0;
-        let [xx, xy, xz, yy, yz, zz] = self.plane.nn;
+    /// Adds another set's sums.
+    #[inline]
+    fn merge(&mut self, other: &Self) {
+        for (acc, v) in self.0.iter_mut().zip(&other.0) {
+            *acc += v;
+        }
+    }
+
+    /// (loss Σ w‖e‖², ∇ = 2 Σ w Jᵀe, Σ w Jᵀ (α I + (1 − α) n nᵀ) J) at `pose`, with
+    /// e = R s + t − x, ∂e/∂(t, yaw) = [I | a], a = (−(Rs)_y, (Rs)_x, 0), the model normal n
+    /// and `alpha` the share of point-to-point curvature ([`POINT_CURVATURE`] or 1). With
+    /// t′ = t − o, S = Σ w s, W = Σ w and R′ = ∂R/∂yaw:
+    /// - Σ w ‖e‖² = Σ w ‖s‖² + Σ w ‖x′‖² + W ‖t′‖² + 2 t′·R S − 2 t′·Σ w x′
+    ///   − 2 (cos·A + sin·B + C);
+    /// - Σ w e = W t′ + R S − Σ w x′, and Σ w a·e = t′·R′S + sin·A − cos·B;
+    /// - Σ w a = R′S, Σ w ‖a‖² = Σ w (s_x² + s_y²), and the object-frame plane sums turn
+    ///   into the sensor frame as R N Rᵀ and R v.
+    fn linearise(
+        &self,
+        pose: &Pose,
+        origin: &Vector3<f64>,
+        alpha: f64,
+    ) -> (f64, Vector4<f64>, Matrix4<f64>) {
+        let m = &self.0;
+        let (sn, c) = pose.yaw.sin_cos();
+        let t = pose.t - origin;
+        let w = m[0];
+        let rs = Vector3::new(c * m[1] - sn * m[2], sn * m[1] + c * m[2], m[3]);
+        let drs = Vector3::new(-sn * m[1] - c * m[2], c * m[1] - sn * m[2], 0.0);
+        let x = Vector3::new(m[MODEL_BLOCK], m[MODEL_BLOCK + 1], m[MODEL_BLOCK + 2]);
+        let (a, b, cz) = (m[MODEL_BLOCK + 4], m[MODEL_BLOCK + 5], m[MODEL_BLOCK + 6]);
+        let loss = m[4] + m[MODEL_BLOCK + 3] + w * t.norm_squared() + 2.0 * t.dot(&rs)
+            - 2.0 * t.dot(&x)
+            - 2.0 * (c * a + sn * b + cz);
+        let we = t * w + rs - x;
+        let wae = t.dot(&drs) + sn * a - c * b;
+        let g = Vector4::new(we.x, we.y, we.z, wae) * 2.0;
+        let r = rot(pose.yaw);
+        let [xx, xy, xz, yy, yz, zz] = [m[6], m[7], m[8], m[9], m[10], m[11]];
         let nn = r * nalgebra::Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz) * r.transpose();
-        let nan = r * Vector3::from(self.plane.nan);
+        let nan = r * Vector3::new(m[12], m[13], m[14]);
+        let beta = 1.0 - alpha;
         let mut h = Matrix4::zeros();
         for i in 0..3 {
             for j in 0..3 {
-                h[(i, j)] = nn[(i, j)];
+                h[(i, j)] = beta * nn[(i, j)];
             }
-            h[(i, i)] += self.w;
-            h[(i, 3)] = self.wa[i] + nan[i];
+            h[(i, i)] += alpha * w;
+            h[(i, 3)] = alpha * drs[i] + beta * nan[i];
             h[(3, i)] = h[(i, 3)];
         }
-        h[(3, 3)] = self.waa + self.plane.nana;
-        (self.loss, g, h)
+        h[(3, 3)] = alpha * m[5] + beta * m[15];
+        (loss, g, h)
     }
 }
 
@@ -384,6 +411,8 @@ struct NnCache {
     holds: usize,
     /// The point whose full list was made last.
     last_list: Option<usize>,
+    /// The winner of the last nearest-only query.
+    last_winner: u32,
     queries: usize,
     reused: usize,
 }
@@ -400,12 +429,15 @@ impl NnCache {
             held_idx: vec![0; n],
             holds: 0,
             last_list: None,
+            last_winner: 0,
             queries: 0,
             reused: 0,
         }
     }
 
-    /// The nearest of `points` (indexed by `tree`) to `q`, for point `i` of this set.
+    /// The nearest of `points` (indexed by `tree`) to `q`, for point `i` of this set, and
+    /// with `margin` a lower bound on how much farther every other point is (0 where none
+    /// is known or none was asked for).
     #[inline]
     fn nearest(
         &mut self,
@@ -414,7 +446,8 @@ impl NnCache {
         i: u32,
         q: [f64; 3],
         reuse: bool,
-    ) -> u32 {
+        margin: bool,
+    ) -> (u32, f64) {
         let i = i as usize;
         let d2 = |a: &[f64]| (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
         if reuse {
@@ -424,11 +457,13 @@ impl NnCache {
             let dq = d2(&h[..3]);
             if dq < s0 * s0 {
                 let room = s0 - dq.sqrt();
-                if d2(&h[4..7]) < room * room {
+                let dw = d2(&h[4..7]);
+                if dw < room * room {
                     self.last[i] = q;
                     self.reused += 1;
                     self.holds += 1;
-                    return self.held_idx[i];
+                    let m = if margin { room - dw.sqrt() } else { 0.0 };
+                    return (self.held_idx[i], m);
                 }
             }
         }
@@ -460,22 +495,30 @@ impl NnCache {
             if b + moved < big_r {
                 self.last[i] = q;
                 self.reused += 1;
-                self.hold(i, q, best.1, b, second.sqrt().min(unseen));
-                return self.held_idx[i];
+                let other = second.sqrt().min(unseen);
+                self.hold(i, q, best.1, b, other);
+                return (self.held_idx[i], (other - b).max(0.0));
             }
         }
         self.queries += 1;
+        let first = self.last[i][0].is_nan();
         let fast = d2(&self.last[i]) > FAST_MOVE_M * FAST_MOVE_M;
         self.last[i] = q;
         if !reuse || fast {
             self.anchor[i] = [f64::NAN; 4];
-            // The previous winner bounds the search (often it is still the nearest); no
-            // margin is known, so it holds nothing.
-            let c = self.held_idx[i];
+            // The previous winner bounds the search (often it is still the nearest), or on
+            // a first lookup the last one's winner, a neighbour's; no margin is known, so
+            // it holds nothing.
+            let c = if first {
+                self.last_winner
+            } else {
+                self.held_idx[i]
+            };
             let (w, _) = tree.nearest_one_from(&q, (d2(&points[c as usize]), c));
             self.held[i] = [f64::NAN; 8];
             self.held_idx[i] = w;
-            return w;
+            self.last_winner = w;
+            return (w, 0.0);
         }
         // Any full list bounds the search — this point's earlier one, else the last one
         // made: its points are all within the farthest of them from q, so the
@@ -518,7 +561,7 @@ impl NnCache {
             f64::INFINITY
         };
         self.hold(i, q, base, self.kept[base][3], runner_up);
-        self.kept_idx[base]
+        (self.kept_idx[base], runner_up - self.kept[base][3])
     }
 
     /// Point `i` at `q` has the neighbour in kept slot `k` as winner, at distance `b`,
@@ -536,14 +579,188 @@ impl NnCache {
     }
 }
 
+/// [`Frozen`]'s buckets: bucket 0 below [`FROZEN_MIN_M`], then quarter octaves.
+const BUCKETS: usize = 96;
+/// A point whose σ is below this (or unknown) is looked up at every evaluation, metres.
+const FROZEN_MIN_M: f64 = 1.0 / 16_777_216.0;
+/// An evaluation that would look up more than this share of a half's points looks up all
+/// of them and proves them anew at its pose (0.3–0.9 measured alike on the perf workload).
+const FULL_PASS_SHARE: f64 = 0.7;
+
+/// The bucket of σ: 0 below [`FROZEN_MIN_M`] or NaN, else one more than the quarter
+/// octaves above it (the float's exponent and top two mantissa bits), at most
+/// `BUCKETS − 1`. Bucket b ≥ 1 holds the σ whose quarter octave is b − 1 above
+/// [`FROZEN_MIN_M`]'s, so every σ of a bucket above `bucket(β)` exceeds β.
+fn bucket(sigma: f64) -> usize {
+    // NaN compares false: bucket 0.
+    if sigma.partial_cmp(&FROZEN_MIN_M).is_none_or(|o| o.is_lt()) {
+        return 0;
+    }
+    let quarter_octave = |v: f64| v.to_bits() >> 50;
+    let b = quarter_octave(sigma) - quarter_octave(FROZEN_MIN_M) + 1;
+    usize::try_from(b).map_or(BUCKETS - 1, |b| b.min(BUCKETS - 1))
+}
+
+/// One half's correspondences, proven all at once at `pose`. Each point's σ is half the
+/// margin by which every other candidate was farther than its winner: the winner stays the
+/// nearest until the point has moved σ (triangle inequality, both distances changing by at
+/// most the move). A pose change (Δt, Δψ) moves no point further than Δt + |Δψ| (arm + Δt),
+/// where arm bounds the points' horizontal distance from the object's vertical axis at
+/// `pose`; so at a new pose the points of σ above that bound keep their correspondences,
+/// and their sums, grouped in buckets of σ, are added without looking at them.
+struct Frozen {
+    /// Where the proof was made (`None`: not yet, or the point set changed).
+    pose: Option<Pose>,
+    arm: f64,
+    /// `order[start[b]..start[b + 1]]`: the points of bucket b, in the half's order.
+    start: [u32; BUCKETS + 1],
+    order: Vec<u32>,
+    /// `suffix[b]`: the sums over buckets b and above (`suffix[BUCKETS]` is zero).
+    suffix: Vec<Moments>,
+    /// Each bucket's sums (scratch for a full pass).
+    sums: Vec<Moments>,
+    /// Per point of the half (by position), its bucket.
+    of: Vec<u8>,
+}
+
+impl Frozen {
+    fn new() -> Self {
+        Self {
+            pose: None,
+            arm: 0.0,
+            start: [0; BUCKETS + 1],
+            order: Vec::new(),
+            suffix: vec![Moments::ZERO; BUCKETS + 1],
+            sums: vec![Moments::ZERO; BUCKETS],
+            of: Vec::new(),
+        }
+    }
+
+    /// How far a point may have moved since the proof at `p0`, at most, metres.
+    fn moved(&self, p0: &Pose, pose: &Pose) -> f64 {
+        let dt = (pose.t - p0.t).norm();
+        let bound = dt + (pose.yaw - p0.yaw).abs() * (self.arm + dt);
+        // Room for rounding in the distances the margins came from.
+        bound * (1.0 + 1e-9) + 1e-12
+    }
+}
+
+/// One half of Eq. (cd): its nearest-neighbour cache and its frozen correspondences.
+struct Side {
+    nn: NnCache,
+    frozen: Frozen,
+    /// Correspondences carried over from a proof without looking at the point.
+    carried: usize,
+}
+
+/// How one half looks its points up at a pose.
+struct HalfQuery<'p> {
+    /// The half's points, and the tree and points to search.
+    ids: &'p [u32],
+    tree: &'p KdTree,
+    targets: &'p [[f64; 3]],
+    /// Reuse neighbours and proofs from earlier evaluations.
+    reuse: bool,
+    /// Prove correspondences at full passes (the point set and weights do not change with
+    /// the pose).
+    freeze: bool,
+    /// The bound on the points' horizontal distance from the object's axis, when known
+    /// without looking (the model's); else the largest query's, in the object frame.
+    arm: Option<f64>,
+}
+
+impl Side {
+    fn new(n: usize) -> Self {
+        Self {
+            nn: NnCache::new(n),
+            frozen: Frozen::new(),
+            carried: 0,
+        }
+    }
+
+    /// Adds the half's correspondences at `pose` into `m`: point `id` queries at
+    /// `query(id)`, and `add(m, id, winner)` adds its correspondence.
+    fn evaluate(
+        &mut self,
+        h: &HalfQuery,
+        pose: &Pose,
+        query: impl Fn(u32) -> [f64; 3],
+        add: impl Fn(&mut Moments, u32, u32),
+        m: &mut Moments,
+    ) {
+        if !(h.reuse && h.freeze) {
+            for &id in h.ids {
+                let (w, _) = self
+                    .nn
+                    .nearest(h.tree, h.targets, id, query(id), h.reuse, false);
+                add(m, id, w);
+            }
+            return;
+        }
+        let fr = &mut self.frozen;
+        if let Some(p0) = fr.pose {
+            let b = bucket(fr.moved(&p0, pose));
+            let active = fr.start[b + 1] as usize;
+            if (active as f64) <= FULL_PASS_SHARE * h.ids.len() as f64 {
+                m.merge(&fr.suffix[b + 1]);
+                for &id in &fr.order[..active] {
+                    let (w, _) = self
+                        .nn
+                        .nearest(h.tree, h.targets, id, query(id), true, false);
+                    add(m, id, w);
+                }
+                self.carried += h.ids.len() - active;
+                return;
+            }
+        }
+        // A full pass: every point looked up, its σ bucketed.
+        fr.sums.fill(Moments::ZERO);
+        let mut counts = [0u32; BUCKETS];
+        let mut arm2: f64 = 0.0;
+        fr.of.clear();
+        for &id in h.ids {
+            let q = query(id);
+            if h.arm.is_none() {
+                arm2 = arm2.max(q[0] * q[0] + q[1] * q[1]);
+            }
+            let (w, margin) = self.nn.nearest(h.tree, h.targets, id, q, true, true);
+            let b = bucket(margin / 2.0);
+            add(&mut fr.sums[b], id, w);
+            counts[b] += 1;
+            fr.of.push(b as u8);
+        }
+        fr.arm = h.arm.unwrap_or(arm2.sqrt());
+        fr.start[0] = 0;
+        for (b, c) in counts.iter().enumerate() {
+            fr.start[b + 1] = fr.start[b] + c;
+        }
+        let mut next = fr.start;
+        fr.order.clear();
+        fr.order.resize(h.ids.len(), 0);
+        for (&id, &b) in h.ids.iter().zip(&fr.of) {
+            let slot = &mut next[usize::from(b)];
+            fr.order[*slot as usize] = id;
+            *slot += 1;
+        }
+        fr.suffix[BUCKETS] = Moments::ZERO;
+        for b in (0..BUCKETS).rev() {
+            let mut s = fr.suffix[b + 1];
+            s.merge(&fr.sums[b]);
+            fr.suffix[b] = s;
+        }
+        m.merge(&fr.suffix[0]);
+        fr.pose = Some(*pose);
+    }
+}
+
 /// The points one stage of the refinement uses, their weights, and their caches.
 struct Workspace {
     lidar_idx: Vec<u32>,
     model_idx: Vec<u32>,
     lidar_weight: f64,
     model_weight: f64,
-    lidar_nn: NnCache,
-    model_nn: NnCache,
+    lidar: Side,
+    model: Side,
     reuse: bool,
     linearisations: usize,
 }
@@ -557,8 +774,8 @@ impl Workspace {
             model_idx: Vec::new(),
             lidar_weight: 1.0,
             model_weight: 1.0,
-            lidar_nn: NnCache::new(p.lidar.len()),
-            model_nn: NnCache::new(p.shape.points.len()),
+            lidar: Side::new(p.lidar.len()),
+            model: Side::new(p.shape.points.len()),
             reuse: true,
             linearisations: 0,
         };
@@ -581,6 +798,9 @@ impl Workspace {
         } else {
             pick(p.shape.points.len(), model_stride)
         };
+        // New points and weights: earlier proofs no longer sum them.
+        self.lidar.frozen.pose = None;
+        self.model.frozen.pose = None;
         self.lidar_weight = p.lidar.len() as f64 / self.lidar_idx.len().max(1) as f64;
         self.model_weight = p.shape.points.len() as f64 / self.model_idx.len().max(1) as f64;
     }
@@ -591,15 +811,19 @@ impl Workspace {
     }
 
     fn queries(&self) -> usize {
-        self.lidar_nn.queries + self.model_nn.queries
+        self.lidar.nn.queries + self.model.nn.queries
     }
 
     fn reused(&self) -> usize {
-        self.lidar_nn.reused + self.model_nn.reused
+        self.lidar.nn.reused + self.model.nn.reused
     }
 
     fn holds(&self) -> usize {
-        self.lidar_nn.holds + self.model_nn.holds
+        self.lidar.nn.holds + self.model.nn.holds
+    }
+
+    fn carried(&self) -> usize {
+        self.lidar.carried + self.model.carried
     }
 }
 
@@ -649,10 +873,23 @@ impl<'a> ChamferProblem<'a> {
         reduction: Reduction,
     ) -> Option<Self> {
         let lidar_tree = KdTree::new(lidar)?;
+        let origin = lidar
+            .iter()
+            .fold(Vector3::zeros(), |a, x| a + Vector3::from(*x))
+            / lidar.len() as f64;
+        let lidar_block = lidar
+            .iter()
+            .map(|x| {
+                let d = Vector3::from(*x) - origin;
+                [d.x, d.y, d.z, d.norm_squared()]
+            })
+            .collect();
         Some(Self {
             shape,
             lidar,
             lidar_tree,
+            origin,
+            lidar_block,
             sensor,
             reference: None,
             view: None,
@@ -712,58 +949,70 @@ impl<'a> ChamferProblem<'a> {
         let r = rot(pose.yaw);
         let rt = r.transpose();
         let t = pose.t;
-        let mut acc = Accumulator::new(self.point_curvature());
+        let mut m = Moments::ZERO;
+        let (shape, lidar, lidar_block) = (self.shape, self.lidar, &self.lidar_block);
         // lidar → model: the lidar point in the object frame, nearest model point.
         let w_l = match self.reduction {
             Reduction::Mean => 1.0 / ws.lidar_idx.len().max(1) as f64,
             Reduction::Sum => ws.lidar_weight,
         };
-        for &i in &ws.lidar_idx {
-            let x = Vector3::from(self.lidar[i as usize]);
-            let p = rt * (x - t);
-            let k = ws.lidar_nn.nearest(
-                &self.shape.tree,
-                &self.shape.points,
-                i,
-                [p.x, p.y, p.z],
-                ws.reuse,
-            );
-            let rs = r * Vector3::from(self.shape.points[k as usize]);
-            acc.add(rs, rs + t - x, &self.shape.plane[k as usize], w_l);
-        }
+        let half = HalfQuery {
+            ids: &ws.lidar_idx,
+            tree: &shape.tree,
+            targets: &shape.points,
+            reuse: ws.reuse,
+            freeze: true,
+            arm: None,
+        };
+        ws.lidar.evaluate(
+            &half,
+            pose,
+            |i| {
+                let p = rt * (Vector3::from(lidar[i as usize]) - t);
+                [p.x, p.y, p.z]
+            },
+            |m, i, k| m.add(&shape.block[k as usize], &lidar_block[i as usize], w_l),
+            &mut m,
+        );
         // model → lidar.
         if self.variant != ChamferVariant::LidarToModel {
             let sensor_obj = rt * (self.sensor.coords - t);
             let faces = |k: u32| {
-                self.variant == ChamferVariant::Symmetric || {
-                    let s = Vector3::from(self.shape.points[k as usize]);
-                    (sensor_obj - s).dot(&self.shape.normals[k as usize]) > 0.0
-                        && self.in_view(&(r * s + t))
-                }
+                let s = Vector3::from(shape.points[k as usize]);
+                (sensor_obj - s).dot(&shape.normals[k as usize]) > 0.0 && self.in_view(&(r * s + t))
             };
-            let n_m = ws.model_idx.iter().filter(|&&k| faces(k)).count();
+            // The visible points change with the pose: looked up afresh every time.
+            let facing: Vec<u32>;
+            let ids = if self.variant == ChamferVariant::Symmetric {
+                &ws.model_idx
+            } else {
+                facing = ws.model_idx.iter().copied().filter(|&k| faces(k)).collect();
+                &facing
+            };
             let w_m = match self.reduction {
-                Reduction::Mean => 1.0 / n_m.max(1) as f64,
+                Reduction::Mean => 1.0 / ids.len().max(1) as f64,
                 Reduction::Sum => ws.model_weight,
             };
-            for &k in &ws.model_idx {
-                if !faces(k) {
-                    continue;
-                }
-                let rs = r * Vector3::from(self.shape.points[k as usize]);
-                let y = rs + t;
-                let j =
-                    ws.model_nn
-                        .nearest(&self.lidar_tree, self.lidar, k, [y.x, y.y, y.z], ws.reuse);
-                acc.add(
-                    rs,
-                    y - Vector3::from(self.lidar[j as usize]),
-                    &self.shape.plane[k as usize],
-                    w_m,
-                );
-            }
+            let half = HalfQuery {
+                ids,
+                tree: &self.lidar_tree,
+                targets: lidar,
+                reuse: ws.reuse,
+                freeze: self.variant == ChamferVariant::Symmetric,
+                arm: Some(shape.arm),
+            };
+            ws.model.evaluate(
+                &half,
+                pose,
+                |k| {
+                    let y = r * Vector3::from(shape.points[k as usize]) + t;
+                    [y.x, y.y, y.z]
+                },
+                |m, k, j| m.add(&shape.block[k as usize], &lidar_block[j as usize], w_m),
+                &mut m,
+            );
         }
-        let (chamfer, mut g, mut h) = acc.finish(&r);
+        let (chamfer, mut g, mut h) = m.linearise(pose, &self.origin, self.point_curvature());
         ws.linearisations += 1;
         let mut temporal = 0.0;
         if let Some((rp, lt, lr)) = self.reference {
@@ -853,6 +1102,7 @@ impl<'a> ChamferProblem<'a> {
             queries: full.queries(),
             reused: full.reused(),
             held: full.holds(),
+            carried: full.carried(),
         }
     }
 
@@ -1158,6 +1408,8 @@ mod tests {
         );
         let holds = ws.holds();
         assert!(holds > 0 && holds < ws.reused(), "{holds} held");
+        // Some evaluations carried correspondences over from a proof at an earlier pose.
+        assert!(ws.carried() > 0);
     }
 
     #[test]
@@ -1165,13 +1417,21 @@ mod tests {
         // One correspondence: model point s = (1, 0, 0), normal x̂, at yaw 0 (so a = (0, 1, 0))
         // and at yaw 90° (Rs = ŷ, a = (−1, 0, 0), normal ŷ).
         let (s, n) = ([1.0, 0.0, 0.0], Vector3::x());
-        let pt = PlaneTerms::new(&s, &n);
         let e = Vector3::new(0.1, 0.2, -0.3);
+        // The lidar point x = R s − e, so that the residual R s + t − x is e at t = 0.
         let matrix = |alpha: f64, yaw: f64| {
-            let r = rot(yaw);
-            let mut acc = Accumulator::new(alpha);
-            acc.add(r * Vector3::from(s), e, &pt, 2.0);
-            acc.finish(&r)
+            let x = rot(yaw) * Vector3::from(s) - e;
+            let mut m = Moments::ZERO;
+            m.add(
+                &model_block(&s, &n),
+                &[x.x, x.y, x.z, x.norm_squared()],
+                2.0,
+            );
+            let pose = Pose {
+                t: Vector3::zeros(),
+                yaw,
+            };
+            m.linearise(&pose, &Vector3::zeros(), alpha)
         };
         // Σ w Jᵀ (α I + (1 − α) n nᵀ) J with J = [I | a], w = 2.
         let (loss, g, h) = matrix(0.5, 0.0);
