@@ -1259,6 +1259,32 @@ mod tests {
     }
 
     #[test]
+    fn buckets_follow_sigma_and_a_higher_bucket_exceeds_any_sigma_below() {
+        // σ from 1e-9 m to 10 m in steps of 1 %, plus the edge cases.
+        let sigmas: Vec<f64> = (0..2100).map(|k| 1e-9 * 1.01f64.powi(k)).collect();
+        for w in sigmas.windows(2) {
+            assert!(bucket(w[0]) <= bucket(w[1]), "{} {}", w[0], w[1]);
+        }
+        for &beta in &sigmas {
+            let b = bucket(beta);
+            for &s in &sigmas {
+                if bucket(s) > b {
+                    assert!(
+                        s > beta,
+                        "σ {s} in bucket {} above β {beta}'s {b}",
+                        bucket(s)
+                    );
+                }
+            }
+        }
+        assert_eq!(bucket(f64::NAN), 0);
+        assert_eq!(bucket(0.0), 0);
+        assert_eq!(bucket(-1.0), 0);
+        assert_eq!(bucket(f64::INFINITY), BUCKETS - 1);
+        assert!(bucket(FROZEN_MIN_M) == 1 && bucket(FROZEN_MIN_M * 0.999) == 0);
+    }
+
+    #[test]
     fn anderson_finds_the_fixed_point_of_a_uniform_contraction() {
         // g(x) = 0.9 x + c: its fixed point is 10 c; two plain steps suffice for depth 1.
         let c = Vector4::new(0.1, -0.2, 0.05, 0.3);
