@@ -364,8 +364,10 @@ impl Moments {
     }
 }
 
-/// Each point keeps this many nearest neighbours from its last KD-tree query.
-pub const NEIGHBOURS_KEPT: usize = 8;
+/// Each point keeps this many nearest neighbours from its last KD-tree query (perf
+/// workload, 5 interleaved runs: 6 against 8, 253.0 against 246.0 obs/s on 1 thread and
+/// 489.6 against 479.7 on 2, though 870 more queries; 12 or more were slower).
+pub const NEIGHBOURS_KEPT: usize = 6;
 /// A point that has moved further than this since its previous lookup, and whose kept
 /// neighbours no longer hold, asks the tree for its nearest neighbour only (a third of the
 /// cost) and keeps none: it is still moving too fast for a list to last, metres.
@@ -388,8 +390,8 @@ pub const FAST_MOVE_M: f64 = 0.04;
 /// δ < (s0 − winner's distance) / 2 instead needs no winner distance, but the winner's
 /// distance rarely grows by the whole move: holds 25 400 → 34 600 of the 47 800 reused
 /// lookups per workload observation.) A new
-/// list's query is bounded by the farthest point of an older list (any 8 points of the set
-/// bound where its 8 nearest lie), which prunes the tree search.
+/// list's query is bounded by the farthest point of an older list (any [`NEIGHBOURS_KEPT`]
+/// points of the set bound where its as many nearest lie), which prunes the tree search.
 struct NnCache {
     /// Per point: where it last queried (NaN: never) and the radius `R` of its list.
     anchor: Vec<[f64; 4]>,

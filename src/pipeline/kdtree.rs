@@ -12,8 +12,10 @@
 //! ≈ 30 % faster (README, "Measured on the shared KITTI data", the Chamfer kernel). kiddo
 //! stays for the lidar odometry's large scans.
 
-/// Points per leaf at most (16–48 measured alike).
+/// Points per leaf at most (16–48 measured alike), at most 32: a leaf's distances are
+/// compared into a `u32` mask.
 const LEAF: usize = 32;
+const _: () = assert!(LEAF <= 32);
 
 /// A node: a split (axis, value, two children) or a leaf (a range of the points), and
 /// the bounding box of its points either way.
@@ -219,7 +221,8 @@ fn mask(d2: &[f64; LEAF], n: usize, keep: impl Fn(f64) -> bool) -> u32 {
     for (k, &d) in d2.iter().enumerate() {
         m |= u32::from(keep(d)) << k;
     }
-    m & u32::MAX.checked_shr((LEAF - n) as u32).unwrap_or(0)
+    // The low n bits: the rest of `d2` is stale.
+    m & u32::MAX.checked_shr(u32::BITS - n as u32).unwrap_or(0)
 }
 
 /// Builds the subtree of `items` (whose first point is point `offset` of the tree's
