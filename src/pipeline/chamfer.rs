@@ -332,7 +332,8 @@ impl Moments {
         alpha: f64,
     ) -> (f64, Vector4<f64>, Matrix4<f64>) {
         let m = &self.0;
-        let (sn, c) = pose.yaw.sin_cos();
+        let r = rot(pose.yaw);
+        let (sn, c) = (r[(1, 0)], r[(0, 0)]);
         let t = pose.t - origin;
         let w = m[0];
         let rs = Vector3::new(c * m[1] - sn * m[2], sn * m[1] + c * m[2], m[3]);
@@ -345,7 +346,6 @@ impl Moments {
         let we = t * w + rs - x;
         let wae = t.dot(&drs) + sn * a - c * b;
         let g = Vector4::new(we.x, we.y, we.z, wae) * 2.0;
-        let r = rot(pose.yaw);
         let [xx, xy, xz, yy, yz, zz] = [m[6], m[7], m[8], m[9], m[10], m[11]];
         let nn = r * nalgebra::Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz) * r.transpose();
         let nan = r * Vector3::new(m[12], m[13], m[14]);
@@ -617,7 +617,8 @@ struct Frozen {
     /// `order[start[b]..start[b + 1]]`: the points of bucket b, in the half's order.
     start: [u32; BUCKETS + 1],
     order: Vec<u32>,
-    /// `suffix[b]`: the sums over buckets b and above (`suffix[BUCKETS]` is zero).
+    /// `suffix[b]`: the sums over buckets b and above (`suffix[BUCKETS]` is zero); empty
+    /// until the first full pass.
     suffix: Vec<Moments>,
     /// Each bucket's sums (scratch for a full pass).
     sums: Vec<Moments>,
@@ -632,8 +633,10 @@ impl Frozen {
             arm: 0.0,
             start: [0; BUCKETS + 1],
             order: Vec::new(),
-            suffix: vec![Moments::ZERO; BUCKETS + 1],
-            sums: vec![Moments::ZERO; BUCKETS],
+            // Allocated by the first full pass: a workspace without reuse (`linearise`,
+            // Adam) never makes one.
+            suffix: Vec::new(),
+            sums: Vec::new(),
             of: Vec::new(),
         }
     }
@@ -716,7 +719,9 @@ impl Side {
             }
         }
         // A full pass: every point looked up, its σ bucketed.
-        fr.sums.fill(Moments::ZERO);
+        fr.sums.clear();
+        fr.sums.resize(BUCKETS, Moments::ZERO);
+        fr.suffix.resize(BUCKETS + 1, Moments::ZERO);
         let mut counts = [0u32; BUCKETS];
         let mut arm2: f64 = 0.0;
         fr.of.clear();
@@ -983,7 +988,8 @@ impl<'a> ChamferProblem<'a> {
                 let s = Vector3::from(shape.points[k as usize]);
                 (sensor_obj - s).dot(&shape.normals[k as usize]) > 0.0 && self.in_view(&(r * s + t))
             };
-            // The visible points change with the pose: looked up afresh every time.
+            // The visible points, and with them the Mean weight, change with the pose:
+            // never frozen, though their neighbours are reused.
             let facing: Vec<u32>;
             let ids = if self.variant == ChamferVariant::Symmetric {
                 &ws.model_idx
