@@ -16,6 +16,7 @@ struct WPose {
 
 #[derive(Deserialize)]
 struct WObs {
+    id: u64,
     lidar: Vec<[f64; 3]>,
     init: WPose,
     #[serde(rename = "ref")]
@@ -94,8 +95,22 @@ pub struct ChamferBench {
     /// Correspondences carried over from an earlier proof without a lookup, per
     /// observation.
     pub carried_per_obs: f64,
-    /// Mean iterations of Gauss–Newton's coarse stage per observation.
+    /// Mean iterations of Gauss–Newton's coarse stages per observation.
     pub coarse_steps_per_obs: f64,
+    /// Every refined observation's final pose, as the Python references' result files
+    /// list them (to compare with `results/*.json` there).
+    pub poses: Vec<BenchPose>,
+}
+
+/// One observation's final pose.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchPose {
+    /// The observation's id in the workload.
+    pub id: u64,
+    /// Translation, metres.
+    pub t: [f64; 3],
+    /// Yaw, radians.
+    pub yaw: f64,
 }
 
 /// The median (the mean of the middle two of an even count, as Python's
@@ -185,8 +200,13 @@ pub fn run_workload(
     };
     let t0 = std::time::Instant::now();
     let results: Vec<Option<(Pose, f64, [usize; 6])>> = pool.install(|| {
+        // One observation per task: rayon's default splitting leaves sequential runs of
+        // observations that cannot be stolen, and observations differ tenfold in cost, so
+        // one thread could idle for a quarter of the run (2 threads: both busy 0.39 s
+        // against 0.51 s and 0.40 s).
         w.observations
             .par_iter()
+            .with_max_len(1)
             .map(|o| {
                 let prob = ChamferProblem::new(
                     shape,
@@ -267,5 +287,44 @@ pub fn run_workload(
         coarse_steps_per_obs: per_obs(3),
         held_per_obs: per_obs(4),
         carried_per_obs: per_obs(5),
+        poses: done
+            .iter()
+            .map(|(o, p, _)| BenchPose {
+                id: o.id,
+                t: [p.t.x, p.t.y, p.t.z],
+                yaw: p.yaw,
+            })
+            .collect(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn every_pose_is_reported_in_workload_order_and_the_errors_follow_from_them() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/perf/workload.json");
+        if !path.is_file() {
+            eprintln!("skipping: {} is absent", path.display());
+            return;
+        }
+        let mut w = ChamferWorkload::read(&path).unwrap();
+        w.w.observations.truncate(7);
+        let r = run_workload(&w, Method::Gn, ChamferVariant::Symmetric, 2).unwrap();
+        assert_eq!((r.observations, r.poses.len()), (7, 7));
+        let errors: Vec<f64> = r
+            .poses
+            .iter()
+            .zip(&w.w.observations)
+            .map(|(p, o)| {
+                assert_eq!(p.id, o.id);
+                (Vector3::from(p.t) - Vector3::from(o.gt.t)).norm()
+            })
+            .collect();
+        assert_eq!(r.t_error, median(errors));
+        // The refinement moves every pose: the initial errors are 0.5–1.5 m.
+        assert!(r.t_error < r.initial_t_error);
+    }
 }

@@ -52,14 +52,16 @@ pub const GN_TOLERANCE_RAD: f64 = 1e-5;
 
 /// A model point cloud in the object frame (x forward, y left, z up), with its KD-tree.
 pub struct ShapeCloud {
-    /// Points.
+    /// Points, in Morton order (neighbours next to each other: the refinement visits them
+    /// in this order, so its per-point data is read front to back).
     pub points: Vec<[f64; 3]>,
     /// Outward unit normals, one per point (the visibility-aware variant and the
     /// Gauss–Newton matrix's curvature).
     pub normals: Vec<Vector3<f64>>,
     tree: KdTree,
-    /// The points' indices in Morton order (neighbours next to each other).
-    order: Vec<u32>,
+    /// Per point as given to [`ShapeCloud::new`], its position in `points`: the coarse
+    /// stage subsamples in the given order (a Morton-strided sample fitted worse).
+    rank: Vec<u32>,
     /// Per point, its pose-independent part of a correspondence's [`Moments`].
     block: Vec<[f64; MODEL_BLOCK]>,
     /// The largest horizontal distance of a point from the object's vertical axis: a yaw
@@ -99,14 +101,20 @@ fn model_block(s: &[f64; 3], n: &Vector3<f64>) -> [f64; MODEL_BLOCK] {
 }
 
 impl ShapeCloud {
-    /// Builds the tree once (`None` for an empty cloud, or one whose normals are not one
-    /// per point).
+    /// Sorts the points into Morton order and builds the tree once (`None` for an empty
+    /// cloud, or one whose normals are not one per point).
     pub fn new(points: Vec<[f64; 3]>, normals: Vec<Vector3<f64>>) -> Option<Self> {
         if normals.len() != points.len() {
             return None;
         }
-        let tree = KdTree::new(&points)?;
         let order = morton_order(&points);
+        let mut rank = vec![0u32; points.len()];
+        for (pos, &i) in (0u32..).zip(&order) {
+            rank[i as usize] = pos;
+        }
+        let points: Vec<[f64; 3]> = order.iter().map(|&i| points[i as usize]).collect();
+        let normals: Vec<Vector3<f64>> = order.iter().map(|&i| normals[i as usize]).collect();
+        let tree = KdTree::new(&points)?;
         let block = points
             .iter()
             .zip(&normals)
@@ -117,7 +125,7 @@ impl ShapeCloud {
             points,
             normals,
             tree,
-            order,
+            rank,
             block,
             arm,
         })
@@ -474,25 +482,21 @@ impl NnCache {
         let moved2 = d2(&self.anchor[i]);
         if reuse && moved2 < big_r * big_r {
             let moved = moved2.sqrt();
-            // Sorted by their distance r to the anchor: one at r is at least r − δ from q,
-            // so the scan stops once r − δ passes the best so far.
-            let (mut best, mut second) = ((f64::INFINITY, 0), f64::INFINITY);
-            // Points not in the list are at least R − δ from q.
-            let mut unseen = big_r - moved;
+            // The nearest and the runner-up of the whole list, by selects rather than
+            // branches (which one wins is as good as random; the first of equals does).
+            // Scanning every kept point, rather than stopping where the rest cannot win,
+            // also bounds the others tighter: more holds and carried correspondences.
+            let (mut best_d, mut best_k, mut second) = (f64::INFINITY, slots.start, f64::INFINITY);
             for k in slots {
-                let c = &self.kept[k];
-                if c[3] > moved && (c[3] - moved) * (c[3] - moved) > best.0 {
-                    unseen = unseen.min(c[3] - moved);
-                    break;
-                }
-                let d = d2(c);
-                if d < best.0 {
-                    second = best.0;
-                    best = (d, k);
-                } else if d < second {
-                    second = d;
-                }
+                let d = d2(&self.kept[k]);
+                let nearer = d < best_d;
+                second = second.min(best_d.max(d));
+                best_d = best_d.min(d);
+                best_k = if nearer { k } else { best_k };
             }
+            let best = (best_d, best_k);
+            // Points not in the list are at least R − δ from q.
+            let unseen = big_r - moved;
             let b = best.0.sqrt();
             if b + moved < big_r {
                 self.last[i] = q;
@@ -796,15 +800,16 @@ impl Workspace {
         let pick = |n: usize, stride: usize| -> Vec<u32> {
             (0..n).step_by(stride.max(1)).map(|i| i as u32).collect()
         };
-        // Lidar points keep their order (a scan's keeps neighbours together); every model
-        // point is taken in Morton order, so that each new list's query is bounded by a
-        // near neighbour's list.
+        // Lidar points keep their order (a scan's keeps neighbours together); the model's
+        // are in Morton order, so that each new list's query is bounded by a near
+        // neighbour's list, and a subsample of them follows the order they were given in.
         self.lidar_idx = pick(p.lidar.len(), lidar_stride);
-        self.model_idx = if model_stride <= 1 {
-            p.shape.order.clone()
-        } else {
-            pick(p.shape.points.len(), model_stride)
-        };
+        self.model_idx = pick(p.shape.points.len(), model_stride);
+        if model_stride > 1 {
+            for k in &mut self.model_idx {
+                *k = p.shape.rank[*k as usize];
+            }
+        }
         // New points and weights: earlier proofs no longer sum them.
         self.lidar.frozen.pose = None;
         self.model.frozen.pose = None;

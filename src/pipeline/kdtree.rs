@@ -14,7 +14,7 @@
 
 /// Points per leaf at most (16–48 measured alike), at most 32: a leaf's distances are
 /// compared into a `u32` mask.
-const LEAF: usize = 32;
+const LEAF: usize = 24;
 const _: () = assert!(LEAF <= 32);
 
 /// A node: a split (axis, value, two children) or a leaf (a range of the points), and
@@ -26,7 +26,7 @@ struct Node {
     split: f64,
     lo: [f64; 3],
     hi: [f64; 3],
-    /// Children (a split) or the point range `a..b` (a leaf).
+    /// Children (a split), or the leaf's index in `leaves` and its point count.
     a: u32,
     b: u32,
 }
@@ -53,11 +53,21 @@ impl Node {
 /// coordinate, each with its index in the original cloud.
 #[derive(Debug, Clone)]
 pub struct KdTree {
-    xs: Vec<f64>,
-    ys: Vec<f64>,
-    zs: Vec<f64>,
-    idx: Vec<u32>,
+    leaves: Vec<Leaf>,
+    /// Points in the tree.
+    len: usize,
     nodes: Vec<Node>,
+}
+
+/// A leaf's points, coordinate by coordinate, with their indices in the cloud; the slots
+/// beyond its points are NaN (never nearer than anything), so that a leaf is scanned by a
+/// loop of fixed length, without a mispredicted exit.
+#[derive(Debug, Clone)]
+struct Leaf {
+    x: [f64; LEAF],
+    y: [f64; LEAF],
+    z: [f64; LEAF],
+    idx: [u32; LEAF],
 }
 
 impl KdTree {
@@ -71,23 +81,39 @@ impl KdTree {
             points.iter().zip(0u32..).map(|(p, i)| (*p, i)).collect();
         let mut nodes = Vec::with_capacity(2 * points.len() / LEAF + 2);
         build(&mut items, 0, &mut nodes);
-        Some(Self {
-            xs: items.iter().map(|i| i.0[0]).collect(),
-            ys: items.iter().map(|i| i.0[1]).collect(),
-            zs: items.iter().map(|i| i.0[2]).collect(),
-            idx: items.iter().map(|i| i.1).collect(),
+        // Each leaf gets LEAF slots, the unused ones NaN (never nearer than anything), so
+        // that a leaf is scanned by a loop of fixed length.
+        let mut tree = Self {
+            leaves: Vec::with_capacity(points.len() / (LEAF / 2) + 1),
+            len: points.len(),
             nodes,
-        })
+        };
+        for node in tree.nodes.iter_mut().filter(|n| n.axis == Node::NO_AXIS) {
+            let mut leaf = Leaf {
+                x: [f64::NAN; LEAF],
+                y: [f64::NAN; LEAF],
+                z: [f64::NAN; LEAF],
+                idx: [u32::MAX; LEAF],
+            };
+            let range = node.a as usize..node.b as usize;
+            for (k, (p, i)) in items[range].iter().enumerate() {
+                (leaf.x[k], leaf.y[k], leaf.z[k], leaf.idx[k]) = (p[0], p[1], p[2], *i);
+            }
+            // Fewer leaves than points: the index fits.
+            node.a = tree.leaves.len() as u32;
+            tree.leaves.push(leaf);
+        }
+        Some(tree)
     }
 
     /// Points in the tree.
     pub fn len(&self) -> usize {
-        self.idx.len()
+        self.len
     }
 
     /// Whether it has none (never: [`KdTree::new`] refuses an empty cloud).
     pub fn is_empty(&self) -> bool {
-        self.idx.is_empty()
+        self.len == 0
     }
 
     /// The nearest point to `q`: its index and squared distance.
@@ -106,12 +132,12 @@ impl KdTree {
     }
 
     fn one_in(&self, n: usize, q: &[f64; 3], best: &mut (f64, u32)) {
-        let node = self.nodes[n];
+        let node = &self.nodes[n];
         if node.axis == Node::NO_AXIS {
             let mut d2 = [0.0; LEAF];
-            let idx = self.leaf(&node, q, &mut d2);
+            let idx = self.leaf(node, q, &mut d2);
             // Most leaves hold nothing nearer: one vector compare, no branch per point.
-            let mut m = mask(&d2, idx.len(), |d| d < best.0);
+            let mut m = mask(&d2, |d| d < best.0);
             while m != 0 {
                 let k = m.trailing_zeros() as usize;
                 m &= m - 1;
@@ -121,7 +147,7 @@ impl KdTree {
             }
             return;
         }
-        for c in self.children(&node, q) {
+        for c in self.children(node, q) {
             if self.nodes[c].box_d2(q) < best.0 {
                 self.one_in(c, q, best);
             }
@@ -138,54 +164,37 @@ impl KdTree {
         bound2: f64,
         out: &mut [(f64, u32); K],
     ) -> usize {
-        let mut len = 0;
-        let mut r2 = bound2;
-        self.n_in::<K>(0, q, &mut r2, out, &mut len);
-        len
+        // Empty slots are infinitely far: an insertion needs no count.
+        let mut best = Best {
+            d2: [f64::INFINITY; K],
+            idx: [0; K],
+            len: 0,
+            r2: bound2,
+        };
+        self.n_in::<K>(0, q, &mut best);
+        for (o, (&d, &i)) in out.iter_mut().zip(best.d2.iter().zip(&best.idx)) {
+            *o = (d, i);
+        }
+        best.len
     }
 
-    fn n_in<const K: usize>(
-        &self,
-        n: usize,
-        q: &[f64; 3],
-        r2: &mut f64,
-        out: &mut [(f64, u32); K],
-        len: &mut usize,
-    ) {
-        let node = self.nodes[n];
+    fn n_in<const K: usize>(&self, n: usize, q: &[f64; 3], best: &mut Best<K>) {
+        let node = &self.nodes[n];
         if node.axis == Node::NO_AXIS {
             let mut d2 = [0.0; LEAF];
-            let idx = self.leaf(&node, q, &mut d2);
-            let r0 = *r2;
-            let mut m = mask(&d2, idx.len(), |d| d <= r0);
+            let idx = self.leaf(node, q, &mut d2);
+            let r0 = best.r2;
+            let mut m = mask(&d2, |d| d <= r0);
             while m != 0 {
                 let k = m.trailing_zeros() as usize;
                 m &= m - 1;
-                let (d, i) = (d2[k], idx[k]);
-                if d > *r2 || (*len == K && d >= out[K - 1].0) {
-                    continue;
-                }
-                // Insert in order; when full, the farthest drops out and bounds the rest.
-                let mut k = if *len < K {
-                    *len += 1;
-                    *len - 1
-                } else {
-                    K - 1
-                };
-                while k > 0 && out[k - 1].0 > d {
-                    out[k] = out[k - 1];
-                    k -= 1;
-                }
-                out[k] = (d, i);
-                if *len == K {
-                    *r2 = r2.min(out[K - 1].0);
-                }
+                best.insert(d2[k], idx[k]);
             }
             return;
         }
-        for c in self.children(&node, q) {
-            if self.nodes[c].box_d2(q) <= *r2 {
-                self.n_in::<K>(c, q, r2, out, len);
+        for c in self.children(node, q) {
+            if self.nodes[c].box_d2(q) <= best.r2 {
+                self.n_in::<K>(c, q, best);
             }
         }
     }
@@ -200,29 +209,65 @@ impl KdTree {
         }
     }
 
-    /// A leaf's squared distances from `q` into `out` (the first as many as it has points,
-    /// computed coordinate by coordinate); returns its points' indices.
+    /// A leaf's squared distances from `q` into `out`, computed coordinate by coordinate,
+    /// NaN in its unused slots; returns its slots' point indices.
     #[inline]
-    fn leaf(&self, node: &Node, q: &[f64; 3], out: &mut [f64; LEAF]) -> &[u32] {
-        let (a, b) = (node.a as usize, node.b as usize);
-        let (xs, ys, zs) = (&self.xs[a..b], &self.ys[a..b], &self.zs[a..b]);
-        for (((o, x), y), z) in out.iter_mut().zip(xs).zip(ys).zip(zs) {
+    fn leaf(&self, node: &Node, q: &[f64; 3], out: &mut [f64; LEAF]) -> &[u32; LEAF] {
+        let l = &self.leaves[node.a as usize];
+        for (((o, x), y), z) in out.iter_mut().zip(&l.x).zip(&l.y).zip(&l.z) {
             let (dx, dy, dz) = (x - q[0], y - q[1], z - q[2]);
             *o = dx * dx + dy * dy + dz * dz;
         }
-        &self.idx[a..b]
+        &l.idx
     }
 }
 
-/// Bit k set where `keep(d2[k])`, for the first `n` of a leaf's distances.
+/// The `K` nearest points found so far, sorted, nearest first (unfilled slots infinitely
+/// far), how many were found, and the squared search radius: the bound, or the farthest
+/// kept once there are `K`.
+struct Best<const K: usize> {
+    d2: [f64; K],
+    idx: [u32; K],
+    len: usize,
+    r2: f64,
+}
+
+impl<const K: usize> Best<K> {
+    /// Keeps point `i` at squared distance `d` if it is within the radius and nearer than
+    /// the farthest kept, after any at an equal distance. Its place is counted and the
+    /// farther ones moved up by selects, not branches: where a point goes is as good as
+    /// random, and a loop that stopped there mispredicted about once an insertion.
+    #[inline]
+    fn insert(&mut self, d: f64, i: u32) {
+        if d > self.r2 || d >= self.d2[K - 1] {
+            return;
+        }
+        // Below K: the last slot is farther than d, so pos < K.
+        let pos: usize = self.d2.iter().map(|&x| usize::from(x <= d)).sum();
+        for j in (1..K).rev() {
+            // All ones where slot j takes slot j − 1's point (bit masks: a float select
+            // compiled to a branch).
+            let up = 0u64.wrapping_sub(u64::from(j > pos));
+            let (hi, lo) = (self.d2[j].to_bits(), self.d2[j - 1].to_bits());
+            self.d2[j] = f64::from_bits((lo & up) | (hi & !up));
+            let up = up as u32;
+            self.idx[j] = (self.idx[j - 1] & up) | (self.idx[j] & !up);
+        }
+        self.d2[pos] = d;
+        self.idx[pos] = i;
+        self.len = (self.len + 1).min(K);
+        self.r2 = self.r2.min(self.d2[K - 1]);
+    }
+}
+
+/// Bit k set where `keep(d2[k])` (never for a NaN, an unused slot, where `keep` compares).
 #[inline]
-fn mask(d2: &[f64; LEAF], n: usize, keep: impl Fn(f64) -> bool) -> u32 {
+fn mask(d2: &[f64; LEAF], keep: impl Fn(f64) -> bool) -> u32 {
     let mut m = 0u32;
     for (k, &d) in d2.iter().enumerate() {
         m |= u32::from(keep(d)) << k;
     }
-    // The low n bits: the rest of `d2` is stale.
-    m & u32::MAX.checked_shr(u32::BITS - n as u32).unwrap_or(0)
+    m
 }
 
 /// Builds the subtree of `items` (whose first point is point `offset` of the tree's

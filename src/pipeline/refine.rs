@@ -258,8 +258,11 @@ pub fn refine_sequence_progress(
         .filter(|t| overrides.only.as_ref().is_none_or(|o| o.contains(&t.id)))
         .collect();
     progress.total.store(chosen.len(), Ordering::Relaxed);
+    // A task per track (and per detection below): their costs differ tenfold, and rayon's
+    // default splitting leaves runs of them that cannot be stolen.
     let results: Vec<Option<(TrackReport, Vec<Label>)>> = chosen
         .par_iter()
+        .with_max_len(1)
         .map(|t| {
             if progress.cancel.load(Ordering::Relaxed) {
                 return None;
@@ -392,6 +395,7 @@ fn refine_track(
     // override) uses every core.
     let per_obs: Vec<(Label, ObservationReport)> = ds
         .par_iter()
+        .with_max_len(1)
         .enumerate()
         .map(|(k, d)| {
             let det = &input.detections[world_idx[t.dets[k]]];
@@ -700,6 +704,7 @@ fn lidar_prepass(input: &SequenceInput, cfg: &RefineConfig) -> (SequenceInput, V
     let refined: Vec<Option<Box3d>> = input
         .detections
         .par_iter()
+        .with_max_len(1)
         .enumerate()
         .map(|(i, d)| {
             let (pts, _) = input.lidar.get(i)?.as_ref()?;
