@@ -66,9 +66,11 @@ pub struct ChamferBench {
     pub observations: usize,
     /// Threads used.
     pub threads: usize,
-    /// Wall-clock seconds.
+    /// Wall-clock seconds: the median run's.
     pub seconds: f64,
-    /// Observations per second.
+    /// Every run's wall-clock seconds, in order (the same refinement each time).
+    pub run_seconds: Vec<f64>,
+    /// Observations per second, of the median run.
     pub obs_per_s: f64,
     /// Median translation error before, metres.
     #[serde(rename = "initial_t_err_median_m")]
@@ -169,15 +171,25 @@ impl ChamferWorkload {
 }
 
 /// Refines every observation of `../shared/perf/workload.json` (100 steps, λ_t 0.25,
-/// λ_r 2, the loss as a sum over points, the sensor at (0, 0, 1.73)) and reports speed and
-/// accuracy.
+/// λ_r 2, the loss as a sum over points, the sensor at (0, 0, 1.73)) `runs` times (at
+/// least once) and reports the median run's speed, and the accuracy.
 pub fn chamfer_workload(
     path: &Path,
     method: Method,
     variant: ChamferVariant,
     threads: usize,
+    runs: usize,
 ) -> Result<ChamferBench> {
-    run_workload(&ChamferWorkload::read(path)?, method, variant, threads)
+    let w = ChamferWorkload::read(path)?;
+    let mut first = run_workload(&w, method, variant, threads)?;
+    for _ in 1..runs {
+        let r = run_workload(&w, method, variant, threads)?;
+        first.run_seconds.extend(r.run_seconds);
+    }
+    // The median run, as the Python references report theirs (the median of 3 clean runs).
+    first.seconds = median(first.run_seconds.clone());
+    first.obs_per_s = first.observations as f64 / first.seconds.max(1e-9);
+    Ok(first)
 }
 
 /// [`chamfer_workload`] on a workload already read (the timing covers the refinement
@@ -267,6 +279,7 @@ pub fn run_workload(
         observations: done.len(),
         threads: threads.max(1),
         seconds,
+        run_seconds: vec![seconds],
         obs_per_s: done.len() as f64 / seconds.max(1e-9),
         initial_t_error: median(
             done.iter()
@@ -314,6 +327,7 @@ mod tests {
         w.w.observations.truncate(7);
         let r = run_workload(&w, Method::Gn, ChamferVariant::Symmetric, 2).unwrap();
         assert_eq!((r.observations, r.poses.len()), (7, 7));
+        assert_eq!(r.run_seconds, vec![r.seconds]);
         let errors: Vec<f64> = r
             .poses
             .iter()

@@ -240,6 +240,10 @@ enum BenchCommand {
         /// Threads.
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// Refine the workload this many times and report the median run (on a shared
+        /// machine one run can be slowed by its neighbours).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
+        runs: u64,
         /// Also write the figures as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -654,6 +658,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             method,
             variant,
             threads,
+            runs,
             json,
         }) => {
             use time_to_label::bench::{Method, chamfer_workload};
@@ -673,7 +678,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     )));
                 }
             };
-            let r = chamfer_workload(&workload, method, variant, threads)?;
+            let r = chamfer_workload(&workload, method, variant, threads, runs as usize)?;
             println!(
                 "{} observations, {:?} {:?}, {} thread(s): {:.1} obs/s ({:.2} ms/obs); median error {:.3} m / {:.2}° → {:.3} m / {:.2}°; median final loss {:.2}",
                 r.observations,
@@ -688,6 +693,19 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 r.yaw_error_deg,
                 r.final_loss
             );
+            if r.run_seconds.len() > 1 {
+                let obs = r.observations as f64;
+                let rates: Vec<String> = r
+                    .run_seconds
+                    .iter()
+                    .map(|s| format!("{:.1}", obs / s.max(1e-9)))
+                    .collect();
+                println!(
+                    "the median of {} runs; each run, obs/s: {}",
+                    rates.len(),
+                    rates.join(" ")
+                );
+            }
             println!(
                 "per observation: {:.1} loss evaluations ({:.1} coarse steps), {:.0} KD-tree queries, {:.0} nearest neighbours reused ({:.0} of them held), {:.0} correspondences carried over unlooked",
                 r.linearisations_per_obs,
