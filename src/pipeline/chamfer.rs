@@ -494,15 +494,14 @@ impl NnCache {
                 best_d = best_d.min(d);
                 best_k = if nearer { k } else { best_k };
             }
-            let best = (best_d, best_k);
             // Points not in the list are at least R − δ from q.
             let unseen = big_r - moved;
-            let b = best.0.sqrt();
+            let b = best_d.sqrt();
             if b + moved < big_r {
                 self.last[i] = q;
                 self.reused += 1;
                 let other = second.sqrt().min(unseen);
-                self.hold(i, q, best.1, b, other);
+                self.hold(i, q, best_k, b, other);
                 return (self.held_idx[i], (other - b).max(0.0));
             }
         }

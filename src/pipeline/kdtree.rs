@@ -26,7 +26,8 @@ struct Node {
     split: f64,
     lo: [f64; 3],
     hi: [f64; 3],
-    /// Children (a split), or the leaf's index in `leaves` and its point count.
+    /// Children (a split), or the leaf's index in `leaves` (and `b` unused: while the tree
+    /// is built, a leaf's range `a..b` of the sorted points).
     a: u32,
     b: u32,
 }
@@ -168,14 +169,14 @@ impl KdTree {
         let mut best = Best {
             d2: [f64::INFINITY; K],
             idx: [0; K],
-            len: 0,
             r2: bound2,
         };
         self.n_in::<K>(0, q, &mut best);
         for (o, (&d, &i)) in out.iter_mut().zip(best.d2.iter().zip(&best.idx)) {
             *o = (d, i);
         }
-        best.len
+        // A found point is within a finite distance; an unfilled slot is not.
+        best.d2.iter().filter(|d| d.is_finite()).count()
     }
 
     fn n_in<const K: usize>(&self, n: usize, q: &[f64; 3], best: &mut Best<K>) {
@@ -223,12 +224,10 @@ impl KdTree {
 }
 
 /// The `K` nearest points found so far, sorted, nearest first (unfilled slots infinitely
-/// far), how many were found, and the squared search radius: the bound, or the farthest
-/// kept once there are `K`.
+/// far), and the squared search radius: the bound, or the farthest kept once there are `K`.
 struct Best<const K: usize> {
     d2: [f64; K],
     idx: [u32; K],
-    len: usize,
     r2: f64,
 }
 
@@ -255,7 +254,6 @@ impl<const K: usize> Best<K> {
         }
         self.d2[pos] = d;
         self.idx[pos] = i;
-        self.len = (self.len + 1).min(K);
         self.r2 = self.r2.min(self.d2[K - 1]);
     }
 }
