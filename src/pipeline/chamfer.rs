@@ -20,6 +20,7 @@ use super::kdtree::KdTree;
 use crate::geometry::angle_diff;
 use nalgebra::{Matrix4, Point3, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 
 /// Which Chamfer term.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -427,16 +428,38 @@ struct NnCache {
     reused: usize,
 }
 
+thread_local! {
+    /// Caches of finished refinements on this thread, for the next: their buffers are
+    /// reset rather than allocated and filled anew (on the perf workload allocating them
+    /// took 3 % of the instructions, half of it the zeroing of the neighbour slots).
+    static SPARE_CACHES: RefCell<Vec<NnCache>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Spare caches kept per thread at most (a refinement uses two).
+const SPARE_CACHES_KEPT: usize = 4;
+
 impl NnCache {
+    /// A cache for `n` points: a spare one reset, else a new one.
     fn new(n: usize) -> Self {
+        let spare = SPARE_CACHES
+            .try_with(|s| s.borrow_mut().pop())
+            .ok()
+            .flatten();
+        let mut c = spare.unwrap_or_else(Self::empty);
+        c.reset(n);
+        c
+    }
+
+    /// A cache without buffers.
+    fn empty() -> Self {
         Self {
-            anchor: vec![[f64::NAN; 4]; n],
-            kept: vec![[0.0; 4]; n * NEIGHBOURS_KEPT],
-            kept_idx: vec![0; n * NEIGHBOURS_KEPT],
-            kept_len: vec![0; n],
-            last: vec![[f64::NAN; 3]; n],
-            held: vec![[f64::NAN; 8]; n],
-            held_idx: vec![0; n],
+            anchor: Vec::new(),
+            kept: Vec::new(),
+            kept_idx: Vec::new(),
+            kept_len: Vec::new(),
+            last: Vec::new(),
+            held: Vec::new(),
+            held_idx: Vec::new(),
             holds: 0,
             last_list: None,
             last_winner: 0,
@@ -445,10 +468,32 @@ impl NnCache {
         }
     }
 
+    /// Forgets every point's lookups, for `n` points. The neighbour slots and held
+    /// indices are only resized: a slot is read only below its point's `kept_len`, a held
+    /// index only after a lookup wrote it.
+    fn reset(&mut self, n: usize) {
+        self.anchor.clear();
+        self.anchor.resize(n, [f64::NAN; 4]);
+        self.kept.resize(n * NEIGHBOURS_KEPT, [0.0; 4]);
+        self.kept_idx.resize(n * NEIGHBOURS_KEPT, 0);
+        self.kept_len.clear();
+        self.kept_len.resize(n, 0);
+        self.last.clear();
+        self.last.resize(n, [f64::NAN; 3]);
+        self.held.clear();
+        self.held.resize(n, [f64::NAN; 8]);
+        self.held_idx.resize(n, 0);
+        self.holds = 0;
+        self.last_list = None;
+        self.last_winner = 0;
+        self.queries = 0;
+        self.reused = 0;
+    }
+
     /// The nearest of `points` (indexed by `tree`) to `q`, for point `i` of this set, and
     /// with `margin` a lower bound on how much farther every other point is (0 where none
     /// is known or none was asked for).
-    #[inline]
+    #[inline(always)]
     fn nearest(
         &mut self,
         tree: &KdTree,
@@ -458,25 +503,41 @@ impl NnCache {
         reuse: bool,
         margin: bool,
     ) -> (u32, f64) {
-        let i = i as usize;
         let d2 = |a: &[f64]| (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
         if reuse {
-            // Every other point is at least s0 − δ from q; the winner is at dw.
-            let h = &self.held[i];
+            // Every other point is at least s0 − δ from q; the winner is at dw. The most
+            // frequent answer, so it is tested where the lookup is made, the rest out of line.
+            let ix = i as usize;
+            let h = &self.held[ix];
             let s0 = h[3];
             let dq = d2(&h[..3]);
             if dq < s0 * s0 {
                 let room = s0 - dq.sqrt();
                 let dw = d2(&h[4..7]);
                 if dw < room * room {
-                    self.last[i] = q;
+                    self.last[ix] = q;
                     self.reused += 1;
                     self.holds += 1;
                     let m = if margin { room - dw.sqrt() } else { 0.0 };
-                    return (self.held_idx[i], m);
+                    return (self.held_idx[ix], m);
                 }
             }
         }
+        self.nearest_unheld(tree, points, i, q, reuse)
+    }
+
+    /// [`Self::nearest`] where the held winner does not hold: the kept list, else a query.
+    #[inline(never)]
+    fn nearest_unheld(
+        &mut self,
+        tree: &KdTree,
+        points: &[[f64; 3]],
+        i: u32,
+        q: [f64; 3],
+        reuse: bool,
+    ) -> (u32, f64) {
+        let i = i as usize;
+        let d2 = |a: &[f64]| (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
         let slots = i * NEIGHBOURS_KEPT..i * NEIGHBOURS_KEPT + usize::from(self.kept_len[i]);
         let [.., big_r] = self.anchor[i];
         let moved2 = d2(&self.anchor[i]);
@@ -581,6 +642,22 @@ impl NnCache {
         } else {
             [f64::NAN; 8]
         };
+    }
+}
+
+impl Drop for NnCache {
+    /// Gives the buffers to the thread's spares (none once the thread is ending).
+    fn drop(&mut self) {
+        if self.anchor.capacity() == 0 {
+            return;
+        }
+        let _ = SPARE_CACHES.try_with(|s| {
+            if let Ok(mut spares) = s.try_borrow_mut()
+                && spares.len() < SPARE_CACHES_KEPT
+            {
+                spares.push(std::mem::replace(self, Self::empty()));
+            }
+        });
     }
 }
 

@@ -17,36 +17,54 @@
 const LEAF: usize = 24;
 const _: () = assert!(LEAF <= 32);
 
-/// A node: a split (axis, value, two children) or a leaf (a range of the points), and
-/// the bounding box of its points either way.
+/// Children per node: a node holds its children's boxes axis by axis, so that the
+/// query's distance to all of them is one vector computation (a binary tree tested two
+/// boxes per node, visiting 17 nodes for 3 leaves scanned in a typical bounded 6-nearest
+/// query on the perf workload).
+const FAN: usize = 4;
+
+/// A child reference: a node's index, or a leaf's with this bit set.
+const LEAF_BIT: u32 = 1 << 31;
+
+/// A node: up to [`FAN`] children (nodes or leaves) with their points' bounding boxes.
 #[derive(Debug, Clone, Copy)]
 struct Node {
-    /// Split axis 0–2, or [`Node::NO_AXIS`] for a leaf.
-    axis: u32,
-    split: f64,
-    lo: [f64; 3],
-    hi: [f64; 3],
-    /// Children (a split), or the leaf's index in `leaves` (and `b` unused: while the tree
-    /// is built, a leaf's range `a..b` of the sorted points).
-    a: u32,
-    b: u32,
+    /// Per axis, the children's lower and upper bounds (unused slots: infinite).
+    lo: [[f64; FAN]; 3],
+    hi: [[f64; FAN]; 3],
+    /// The children ([`LEAF_BIT`] marks a leaf), the first `len` of them used.
+    child: [u32; FAN],
+    len: u32,
 }
 
 impl Node {
-    /// The `axis` of a leaf (it splits nothing).
-    const NO_AXIS: u32 = 3;
-
-    /// Squared distance from `q` to the node's box (0 inside).
+    /// Squared distance from `q` to each child's box (0 inside).
     #[inline]
-    fn box_d2(&self, q: &[f64; 3]) -> f64 {
-        let mut d = 0.0;
-        for ((lo, hi), x) in self.lo.iter().zip(&self.hi).zip(q) {
-            let (below, above) = (lo - x, x - hi);
-            let e = if below > above { below } else { above };
-            let e = if e > 0.0 { e } else { 0.0 };
-            d += e * e;
+    fn box_d2(&self, q: &[f64; 3]) -> [f64; FAN] {
+        let mut d = [0.0; FAN];
+        for (axis, &x) in q.iter().enumerate() {
+            for ((d, &lo), &hi) in d.iter_mut().zip(&self.lo[axis]).zip(&self.hi[axis]) {
+                let (below, above) = (lo - x, x - hi);
+                let e = if below > above { below } else { above };
+                let e = if e > 0.0 { e } else { 0.0 };
+                *d += e * e;
+            }
         }
         d
+    }
+
+    /// The children's slots ordered by their box distances `d`, nearest first (a sorting
+    /// network of selects: which child is nearest is as good as random).
+    #[inline]
+    fn order(d: &[f64; FAN]) -> [usize; FAN] {
+        let mut o = [(d[0], 0), (d[1], 1), (d[2], 2), (d[3], 3)];
+        for (a, b) in [(0, 1), (2, 3), (0, 2), (1, 3), (1, 2)] {
+            let swap = o[b].0 < o[a].0;
+            let (x, y) = (o[a], o[b]);
+            o[a] = if swap { y } else { x };
+            o[b] = if swap { x } else { y };
+        }
+        [o[0].1, o[1].1, o[2].1, o[3].1]
     }
 }
 
@@ -57,6 +75,7 @@ pub struct KdTree {
     leaves: Vec<Leaf>,
     /// Points in the tree.
     len: usize,
+    /// The root is node 0 (a cloud of at most [`LEAF`] points: one node, one leaf).
     nodes: Vec<Node>,
 }
 
@@ -72,39 +91,76 @@ struct Leaf {
 }
 
 impl KdTree {
-    /// Builds the tree (median splits along each box's widest axis); `None` for an empty
-    /// cloud or one of more than `u32::MAX` points.
+    /// Builds the tree (median splits along each part's widest axis, two levels a node);
+    /// `None` for an empty cloud or one of more than `u32::MAX / 2` points.
     pub fn new(points: &[[f64; 3]]) -> Option<Self> {
-        if points.is_empty() || u32::try_from(points.len()).is_err() {
+        if points.is_empty() || points.len() >= LEAF_BIT as usize {
             return None;
         }
         let mut items: Vec<([f64; 3], u32)> =
             points.iter().zip(0u32..).map(|(p, i)| (*p, i)).collect();
-        let mut nodes = Vec::with_capacity(2 * points.len() / LEAF + 2);
-        build(&mut items, 0, &mut nodes);
-        // Each leaf gets LEAF slots, the unused ones NaN (never nearer than anything), so
-        // that a leaf is scanned by a loop of fixed length.
         let mut tree = Self {
             leaves: Vec::with_capacity(points.len() / (LEAF / 2) + 1),
             len: points.len(),
-            nodes,
+            nodes: Vec::with_capacity(points.len() / LEAF + 1),
         };
-        for node in tree.nodes.iter_mut().filter(|n| n.axis == Node::NO_AXIS) {
-            let mut leaf = Leaf {
-                x: [f64::NAN; LEAF],
-                y: [f64::NAN; LEAF],
-                z: [f64::NAN; LEAF],
-                idx: [u32::MAX; LEAF],
-            };
-            let range = node.a as usize..node.b as usize;
-            for (k, (p, i)) in items[range].iter().enumerate() {
-                (leaf.x[k], leaf.y[k], leaf.z[k], leaf.idx[k]) = (p[0], p[1], p[2], *i);
-            }
-            // Fewer leaves than points: the index fits.
-            node.a = tree.leaves.len() as u32;
-            tree.leaves.push(leaf);
-        }
+        tree.node(&mut items);
         Some(tree)
+    }
+
+    /// Adds the node of `items` (more than [`LEAF`], or the whole of a small cloud) and
+    /// its subtree; returns its index.
+    fn node(&mut self, items: &mut [([f64; 3], u32)]) -> u32 {
+        let me = self.nodes.len();
+        // Unused slots' boxes are infinitely far: they sort last.
+        self.nodes.push(Node {
+            lo: [[f64::INFINITY; FAN]; 3],
+            hi: [[f64::INFINITY; FAN]; 3],
+            child: [0; FAN],
+            len: 0,
+        });
+        // Two median splits: up to four parts, each a leaf or a node of its own.
+        let mut parts: Vec<&mut [([f64; 3], u32)]> = Vec::with_capacity(FAN);
+        for half in halve(items) {
+            if half.len() > LEAF {
+                parts.extend(halve(half));
+            } else {
+                parts.push(half);
+            }
+        }
+        for (slot, part) in parts.into_iter().filter(|p| !p.is_empty()).enumerate() {
+            let (lo, hi) = bounds(part);
+            let child = if part.len() <= LEAF {
+                self.leaf_of(part)
+            } else {
+                self.node(part)
+            };
+            let n = &mut self.nodes[me];
+            for k in 0..3 {
+                n.lo[k][slot] = lo[k];
+                n.hi[k][slot] = hi[k];
+            }
+            n.child[slot] = child;
+            n.len = slot as u32 + 1;
+        }
+        me as u32
+    }
+
+    /// Adds a leaf of `items` (at most [`LEAF`]); returns its child reference.
+    fn leaf_of(&mut self, items: &[([f64; 3], u32)]) -> u32 {
+        let mut leaf = Leaf {
+            x: [f64::NAN; LEAF],
+            y: [f64::NAN; LEAF],
+            z: [f64::NAN; LEAF],
+            idx: [u32::MAX; LEAF],
+        };
+        for (k, (p, i)) in items.iter().enumerate() {
+            (leaf.x[k], leaf.y[k], leaf.z[k], leaf.idx[k]) = (p[0], p[1], p[2], *i);
+        }
+        // Fewer leaves than points, and those fewer than LEAF_BIT: the index fits.
+        let r = self.leaves.len() as u32 | LEAF_BIT;
+        self.leaves.push(leaf);
+        r
     }
 
     /// Points in the tree.
@@ -132,11 +188,26 @@ impl KdTree {
         (best.1, best.0)
     }
 
+    /// The children of node `n` nearer than `best`, nearest box first, into it.
     fn one_in(&self, n: usize, q: &[f64; 3], best: &mut (f64, u32)) {
         let node = &self.nodes[n];
-        if node.axis == Node::NO_AXIS {
+        let d = node.box_d2(q);
+        for slot in Node::order(&d) {
+            // Nearest first: once one box is beyond the best, so are the rest (a NaN query
+            // is nowhere nearer: it visits every box and finds nothing).
+            if d[slot] >= best.0 {
+                break;
+            }
+            if slot as u32 >= node.len {
+                continue;
+            }
+            let c = node.child[slot];
+            if c & LEAF_BIT == 0 {
+                self.one_in(c as usize, q, best);
+                continue;
+            }
             let mut d2 = [0.0; LEAF];
-            let idx = self.leaf(node, q, &mut d2);
+            let idx = self.leaf(c, q, &mut d2);
             // Most leaves hold nothing nearer: one vector compare, no branch per point.
             let mut m = mask(&d2, |d| d < best.0);
             while m != 0 {
@@ -145,12 +216,6 @@ impl KdTree {
                 if d2[k] < best.0 {
                     *best = (d2[k], idx[k]);
                 }
-            }
-            return;
-        }
-        for c in self.children(node, q) {
-            if self.nodes[c].box_d2(q) < best.0 {
-                self.one_in(c, q, best);
             }
         }
     }
@@ -166,24 +231,30 @@ impl KdTree {
         out: &mut [(f64, u32); K],
     ) -> usize {
         // Empty slots are infinitely far: an insertion needs no count.
-        let mut best = Best {
-            d2: [f64::INFINITY; K],
-            idx: [0; K],
-            r2: bound2,
-        };
+        let mut best = Best::new(bound2);
         self.n_in::<K>(0, q, &mut best);
-        for (o, (&d, &i)) in out.iter_mut().zip(best.d2.iter().zip(&best.idx)) {
-            *o = (d, i);
-        }
-        // A found point is within a finite distance; an unfilled slot is not.
-        best.d2.iter().filter(|d| d.is_finite()).count()
+        best.sorted_into(out)
     }
 
+    /// The children of node `n` within the radius of `best`, nearest box first, into it.
     fn n_in<const K: usize>(&self, n: usize, q: &[f64; 3], best: &mut Best<K>) {
         let node = &self.nodes[n];
-        if node.axis == Node::NO_AXIS {
+        let d = node.box_d2(q);
+        for slot in Node::order(&d) {
+            // Nearest first: once one box is beyond the radius, so are the rest.
+            if d[slot] > best.r2 {
+                break;
+            }
+            if slot as u32 >= node.len {
+                continue;
+            }
+            let c = node.child[slot];
+            if c & LEAF_BIT == 0 {
+                self.n_in::<K>(c as usize, q, best);
+                continue;
+            }
             let mut d2 = [0.0; LEAF];
-            let idx = self.leaf(node, q, &mut d2);
+            let idx = self.leaf(c, q, &mut d2);
             let r0 = best.r2;
             let mut m = mask(&d2, |d| d <= r0);
             while m != 0 {
@@ -191,30 +262,14 @@ impl KdTree {
                 m &= m - 1;
                 best.insert(d2[k], idx[k]);
             }
-            return;
-        }
-        for c in self.children(node, q) {
-            if self.nodes[c].box_d2(q) <= best.r2 {
-                self.n_in::<K>(c, q, best);
-            }
         }
     }
 
-    /// A split node's children, the side of `q` first.
+    /// Leaf `c`'s (a child reference) squared distances from `q` into `out`, computed
+    /// coordinate by coordinate, NaN in its unused slots; returns its slots' point indices.
     #[inline]
-    fn children(&self, node: &Node, q: &[f64; 3]) -> [usize; 2] {
-        if q[node.axis as usize] < node.split {
-            [node.a as usize, node.b as usize]
-        } else {
-            [node.b as usize, node.a as usize]
-        }
-    }
-
-    /// A leaf's squared distances from `q` into `out`, computed coordinate by coordinate,
-    /// NaN in its unused slots; returns its slots' point indices.
-    #[inline]
-    fn leaf(&self, node: &Node, q: &[f64; 3], out: &mut [f64; LEAF]) -> &[u32; LEAF] {
-        let l = &self.leaves[node.a as usize];
+    fn leaf(&self, c: u32, q: &[f64; 3], out: &mut [f64; LEAF]) -> &[u32; LEAF] {
+        let l = &self.leaves[(c & !LEAF_BIT) as usize];
         for (((o, x), y), z) in out.iter_mut().zip(&l.x).zip(&l.y).zip(&l.z) {
             let (dx, dy, dz) = (x - q[0], y - q[1], z - q[2]);
             *o = dx * dx + dy * dy + dz * dz;
@@ -223,38 +278,70 @@ impl KdTree {
     }
 }
 
-/// The `K` nearest points found so far, sorted, nearest first (unfilled slots infinitely
-/// far), and the squared search radius: the bound, or the farthest kept once there are `K`.
+/// The `K` nearest points found so far, in no order (unfilled slots infinitely far), the
+/// slot of the farthest, and the squared search radius: the bound, or the farthest kept
+/// once there are `K`.
 struct Best<const K: usize> {
     d2: [f64; K],
     idx: [u32; K],
+    worst: usize,
     r2: f64,
 }
 
 impl<const K: usize> Best<K> {
-    /// Keeps point `i` at squared distance `d` if it is within the radius and nearer than
-    /// the farthest kept, after any at an equal distance. Its place is counted and the
-    /// farther ones moved up by selects, not branches: where a point goes is as good as
-    /// random, and a loop that stopped there mispredicted about once an insertion.
+    /// Nothing found yet, within squared distance `bound2`.
+    fn new(bound2: f64) -> Self {
+        Self {
+            d2: [f64::INFINITY; K],
+            idx: [0; K],
+            worst: 0,
+            r2: bound2,
+        }
+    }
+
+    /// Keeps point `i` at squared distance `d` in place of the farthest kept if it is
+    /// within the radius and nearer. The farthest is then found again by selects, not
+    /// branches (which slot it is is as good as random); kept sorted instead, each
+    /// insertion moved the farther points up, 50 instructions against 20.
     #[inline]
     fn insert(&mut self, d: f64, i: u32) {
-        if d > self.r2 || d >= self.d2[K - 1] {
+        if d > self.r2 || d >= self.d2[self.worst] {
             return;
         }
-        // Below K: the last slot is farther than d, so pos < K.
-        let pos: usize = self.d2.iter().map(|&x| usize::from(x <= d)).sum();
-        for j in (1..K).rev() {
-            // All ones where slot j takes slot j − 1's point (bit masks: a float select
-            // compiled to a branch).
-            let up = 0u64.wrapping_sub(u64::from(j > pos));
-            let (hi, lo) = (self.d2[j].to_bits(), self.d2[j - 1].to_bits());
-            self.d2[j] = f64::from_bits((lo & up) | (hi & !up));
-            let up = up as u32;
-            self.idx[j] = (self.idx[j - 1] & up) | (self.idx[j] & !up);
+        self.d2[self.worst] = d;
+        self.idx[self.worst] = i;
+        let (mut worst, mut far) = (0, self.d2[0]);
+        for (j, &x) in self.d2.iter().enumerate().skip(1) {
+            let farther = x > far;
+            far = if farther { x } else { far };
+            worst = if farther { j } else { worst };
         }
-        self.d2[pos] = d;
-        self.idx[pos] = i;
-        self.r2 = self.r2.min(self.d2[K - 1]);
+        self.worst = worst;
+        self.r2 = self.r2.min(far);
+    }
+
+    /// The points found, nearest first, as `(squared distance, index)` into `out`;
+    /// returns how many. Sorted by an odd–even transposition network of selects (a
+    /// comparison sort branched on every comparison: 270 instructions a query against
+    /// about 100).
+    fn sorted_into(&self, out: &mut [(f64, u32); K]) -> usize {
+        let (mut d, mut idx) = (self.d2, self.idx);
+        for round in 0..K {
+            for a in (round % 2..K.saturating_sub(1)).step_by(2) {
+                let swap = d[a + 1] < d[a];
+                let (da, db) = (d[a], d[a + 1]);
+                let (ia, ib) = (idx[a], idx[a + 1]);
+                d[a] = if swap { db } else { da };
+                d[a + 1] = if swap { da } else { db };
+                idx[a] = if swap { ib } else { ia };
+                idx[a + 1] = if swap { ia } else { ib };
+            }
+        }
+        for (o, (&d, &i)) in out.iter_mut().zip(d.iter().zip(&idx)) {
+            *o = (d, i);
+        }
+        // A found point is within a finite distance; an unfilled slot is not.
+        d.iter().filter(|d| d.is_finite()).count()
     }
 }
 
@@ -268,45 +355,34 @@ fn mask(d2: &[f64; LEAF], keep: impl Fn(f64) -> bool) -> u32 {
     m
 }
 
-/// Builds the subtree of `items` (whose first point is point `offset` of the tree's
-/// order) and returns its node's index.
-fn build(items: &mut [([f64; 3], u32)], offset: usize, nodes: &mut Vec<Node>) -> u32 {
+/// The bounding box of `items` (not empty).
+fn bounds(items: &[([f64; 3], u32)]) -> ([f64; 3], [f64; 3]) {
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
-    for (p, _) in items.iter() {
+    for (p, _) in items {
         for k in 0..3 {
             lo[k] = lo[k].min(p[k]);
             hi[k] = hi[k].max(p[k]);
         }
     }
-    let me = nodes.len();
-    // Offsets fit: the tree holds at most u32::MAX points (KdTree::new).
-    let range = (offset as u32, (offset + items.len()) as u32);
-    nodes.push(Node {
-        axis: Node::NO_AXIS,
-        split: 0.0,
-        lo,
-        hi,
-        a: range.0,
-        b: range.1,
-    });
+    (lo, hi)
+}
+
+/// `items` split at the median of their widest axis (a set of at most [`LEAF`] points,
+/// or of one point, stays whole: the second half is empty).
+fn halve(items: &mut [([f64; 3], u32)]) -> [&mut [([f64; 3], u32)]; 2] {
     if items.len() <= LEAF {
-        return me as u32;
+        let (a, b) = items.split_at_mut(items.len());
+        return [a, b];
     }
+    let (lo, hi) = bounds(items);
     let axis = (0..3)
         .max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b])))
         .unwrap_or(0);
     let mid = items.len() / 2;
     items.select_nth_unstable_by(mid, |a, b| a.0[axis].total_cmp(&b.0[axis]));
-    let split = items[mid].0[axis];
-    let (left, right) = items.split_at_mut(mid);
-    let a = build(left, offset, nodes);
-    let b = build(right, offset + mid, nodes);
-    nodes[me].axis = axis as u32;
-    nodes[me].split = split;
-    nodes[me].a = a;
-    nodes[me].b = b;
-    me as u32
+    let (a, b) = items.split_at_mut(mid);
+    [a, b]
 }
 
 #[cfg(test)]
@@ -342,7 +418,16 @@ mod tests {
 
     #[test]
     fn queries_match_brute_force_near_and_far() {
-        for (n, seed) in [(1, 1), (7, 2), (33, 3), (700, 4), (1500, 5)] {
+        for (n, seed) in [
+            (1, 1),
+            (7, 2),
+            (25, 6),
+            (33, 3),
+            (49, 7),
+            (700, 4),
+            (1500, 5),
+            (5000, 8),
+        ] {
             let pts = cloud(n, seed);
             let tree = KdTree::new(&pts).unwrap();
             assert_eq!(tree.len(), n);
