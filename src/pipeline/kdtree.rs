@@ -9,11 +9,13 @@
 //! nothing, while the distance to each node's bounding box does. With box pruning, leaves
 //! scanned coordinate by coordinate, and the nearest-point query started from the point's
 //! previous winner, the same refinement (identical neighbours, poses and losses) runs
-//! ≈ 30 % faster (README, "Measured on the shared KITTI data", the Chamfer kernel). kiddo
+//! ≈ 30 % faster (README, "Measured on the shared KITTI data", the Chamfer kernel). Each
+//! node holds four children's boxes, tested at once and visited nearest first. kiddo
 //! stays for the lidar odometry's large scans.
 
-/// Points per leaf at most (16–48 measured alike), at most 32: a leaf's distances are
-/// compared into a `u32` mask.
+/// Points per leaf at most, at most 32: a leaf's distances are compared into a `u32`
+/// mask (with 4 children a node, 16 or 32 took 3 % more instructions on the perf
+/// workload than 24).
 const LEAF: usize = 24;
 const _: () = assert!(LEAF <= 32);
 
