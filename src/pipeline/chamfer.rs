@@ -503,7 +503,7 @@ impl NnCache {
         reuse: bool,
         margin: bool,
     ) -> (u32, f64) {
-        let d2 = |a: &[f64]| (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
+        let d2 = |a: &[f64]| dist2(&q, a);
         if reuse {
             // Every other point is at least s0 − δ from q; the winner is at dw. The most
             // frequent answer, so it is tested where the lookup is made, the rest out of line.
@@ -537,7 +537,7 @@ impl NnCache {
         reuse: bool,
     ) -> (u32, f64) {
         let i = i as usize;
-        let d2 = |a: &[f64]| (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
+        let d2 = |a: &[f64]| dist2(&q, a);
         let slots = i * NEIGHBOURS_KEPT..i * NEIGHBOURS_KEPT + usize::from(self.kept_len[i]);
         let [.., big_r] = self.anchor[i];
         let moved2 = d2(&self.anchor[i]);
@@ -643,6 +643,12 @@ impl NnCache {
             [f64::NAN; 8]
         };
     }
+}
+
+/// Squared distance from `q` to the point in the first three entries of `a`.
+#[inline(always)]
+fn dist2(q: &[f64; 3], a: &[f64]) -> f64 {
+    (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2)
 }
 
 impl Drop for NnCache {

@@ -24,6 +24,8 @@ const _: () = assert!(LEAF <= 32);
 /// boxes per node, visiting 17 nodes for 3 leaves scanned in a typical bounded 6-nearest
 /// query on the perf workload).
 const FAN: usize = 4;
+// Node::order's sorting network is written for four.
+const _: () = assert!(FAN == 4);
 
 /// A child reference: a node's index, or a leaf's with this bit set.
 const LEAF_BIT: u32 = 1 << 31;
