@@ -66,6 +66,8 @@ pub struct ChamferBench {
     pub observations: usize,
     /// Threads used.
     pub threads: usize,
+    /// The vector instructions the build was compiled for ([`crate::cpu::build_simd`]).
+    pub simd: &'static str,
     /// Wall-clock seconds: the median run's.
     pub seconds: f64,
     /// Every run's wall-clock seconds, in order (the same refinement each time).
@@ -278,6 +280,7 @@ pub fn run_workload(
         variant,
         observations: done.len(),
         threads: threads.max(1),
+        simd: crate::cpu::build_simd(),
         seconds,
         run_seconds: vec![seconds],
         obs_per_s: done.len() as f64 / seconds.max(1e-9),

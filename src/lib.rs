@@ -4,6 +4,7 @@
 #[cfg(feature = "app")]
 pub mod app;
 pub mod bench;
+pub mod cpu;
 pub mod ego;
 pub mod error;
 pub mod eval;

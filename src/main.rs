@@ -420,6 +420,14 @@ impl SourceArg {
 
 fn main() -> ExitCode {
     quiet_on_closed_pipe();
+    let missing = time_to_label::cpu::missing_features();
+    if !missing.is_empty() {
+        eprintln!(
+            "error: this build of ttl uses CPU instructions this CPU lacks ({}); build it for this CPU with RUSTFLAGS=\"\" cargo build --release (see .cargo/config.toml)",
+            missing.join(", ")
+        );
+        return ExitCode::from(2);
+    }
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,
@@ -680,11 +688,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
             };
             let r = chamfer_workload(&workload, method, variant, threads, runs as usize)?;
             println!(
-                "{} observations, {:?} {:?}, {} thread(s): {:.1} obs/s ({:.2} ms/obs); median error {:.3} m / {:.2}° → {:.3} m / {:.2}°; median final loss {:.2}",
+                "{} observations, {:?} {:?}, {} thread(s), {} build: {:.1} obs/s ({:.2} ms/obs); median error {:.3} m / {:.2}° → {:.3} m / {:.2}°; median final loss {:.2}",
                 r.observations,
                 method,
                 variant,
                 r.threads,
+                r.simd,
                 r.obs_per_s,
                 1000.0 / r.obs_per_s,
                 r.initial_t_error,
