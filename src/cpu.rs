@@ -22,10 +22,20 @@ pub fn build_simd() -> &'static str {
 /// Linux, or without a readable cpuinfo). `std::is_x86_feature_detected!` cannot tell:
 /// it answers true for any feature the build was compiled with.
 pub fn missing_features() -> Vec<&'static str> {
-    let Ok(cpuinfo) = std::fs::read_to_string("/proc/cpuinfo") else {
+    use std::io::BufRead;
+    let wanted = compiled_features();
+    if wanted.is_empty() {
+        return wanted;
+    }
+    let Ok(file) = std::fs::File::open("/proc/cpuinfo") else {
         return Vec::new();
     };
-    missing_from(&cpuinfo, &compiled_features())
+    // Only the first processor's flags: on a many-core machine the whole file is large.
+    let flags = std::io::BufReader::new(file)
+        .lines()
+        .map_while(std::result::Result::ok)
+        .find(|l| l.starts_with("flags"));
+    flags.map_or_else(Vec::new, |l| missing_from(&l, &wanted))
 }
 
 /// The x86 features checked that this build was compiled for.
