@@ -64,26 +64,28 @@ pub fn parse_velodyne(path: &Path, bytes: &[u8]) -> Result<Vec<VeloPoint>> {
         });
     }
     let f = |c: &[u8], i: usize| f32::from_le_bytes([c[i], c[i + 1], c[i + 2], c[i + 3]]);
-    bytes
+    // Decoded into a vector of the right size, then checked: a `Result` per record
+    // collected into a vector grew it by doubling, and took a tenth of a 200-frame
+    // refinement's time.
+    let out: Vec<VeloPoint> = bytes
         .chunks_exact(16)
-        .enumerate()
-        .map(|(k, c)| {
-            let p = VeloPoint {
-                x: f(c, 0),
-                y: f(c, 4),
-                z: f(c, 8),
-                reflectance: f(c, 12),
-            };
-            if p.x.is_finite() && p.y.is_finite() && p.z.is_finite() && p.reflectance.is_finite() {
-                Ok(p)
-            } else {
-                Err(Error::Velodyne {
-                    path: path.to_path_buf(),
-                    what: format!("record {k} (byte {}) has a non-finite value", k * 16),
-                })
-            }
+        .map(|c| VeloPoint {
+            x: f(c, 0),
+            y: f(c, 4),
+            z: f(c, 8),
+            reflectance: f(c, 12),
         })
-        .collect()
+        .collect();
+    let finite = |p: &VeloPoint| {
+        p.x.is_finite() && p.y.is_finite() && p.z.is_finite() && p.reflectance.is_finite()
+    };
+    if let Some(k) = out.iter().position(|p| !finite(p)) {
+        return Err(Error::Velodyne {
+            path: path.to_path_buf(),
+            what: format!("record {k} (byte {}) has a non-finite value", k * 16),
+        });
+    }
+    Ok(out)
 }
 
 /// Encodes points as KITTI writes them.

@@ -189,7 +189,7 @@ pub fn select_points(
     calib: Option<&crate::kitti::Calib>,
     use_masks: bool,
 ) -> Result<Vec<Option<super::points::Selection>>> {
-    use super::points::{Mask, ProjectedScan, fit_ground, select_projected};
+    use super::points::{Mask, ProjectedScan, ScanRegion, fit_ground, select_projected};
     let Some(calib) = calib else {
         return Ok(vec![None; dets.len()]);
     };
@@ -230,7 +230,13 @@ pub fn select_points(
             } else {
                 None
             };
-            let scan = ProjectedScan::new(&points, calib);
+            // Only the points some detection of the frame can take are projected and kept.
+            let region = ScanRegion::of(
+                idx.iter()
+                    .map(|&i| (dets[i].bbox, dets[i].box3d.location.z)),
+            )
+            .unwrap_or(ScanRegion::ALL);
+            let scan = ProjectedScan::within(&points, calib, &region);
             Ok(idx
                 .iter()
                 .map(|&i| {

@@ -252,6 +252,9 @@ pub struct GnRun {
     pub pose: Pose,
     /// The full loss after each step of the fine stage.
     pub history: Vec<f64>,
+    /// The Chamfer part of the loss at `pose`, over every point (as
+    /// [`ChamferProblem::linearise`] gives it, up to the order of the sums).
+    pub chamfer: f64,
     /// Iterations of the coarse stage.
     pub coarse_steps: usize,
     /// Evaluations of the loss and its linearisation.
@@ -1165,13 +1168,14 @@ impl<'a> ChamferProblem<'a> {
             stride(self.shape.points.len()),
         );
         let (mut pose, mut history) = if coarse_budget > 0 && coarse.is_coarser(self) {
-            self.lm(
+            let (p, h, _) = self.lm(
                 init,
                 coarse_budget,
                 &mut coarse,
                 (COARSE_TOLERANCE_M, COARSE_TOLERANCE_RAD),
                 true,
-            )
+            );
+            (p, h)
         } else {
             (init, Vec::new())
         };
@@ -1180,7 +1184,7 @@ impl<'a> ChamferProblem<'a> {
         history.clear();
         let mut full = coarse;
         full.set_strides(self, 1, 1);
-        let (p, h) = self.lm(
+        let (p, h, last) = self.lm(
             pose,
             steps.saturating_sub(coarse_steps).max(1),
             &mut full,
@@ -1192,6 +1196,7 @@ impl<'a> ChamferProblem<'a> {
         GnRun {
             pose,
             history,
+            chamfer: last.chamfer,
             coarse_steps,
             linearisations: full.linearisations,
             queries: full.queries(),
@@ -1213,7 +1218,7 @@ impl<'a> ChamferProblem<'a> {
         ws: &mut Workspace,
         tol: (f64, f64),
         accelerate: bool,
-    ) -> (Pose, Vec<f64>) {
+    ) -> (Pose, Vec<f64>, Linearisation) {
         let mut st = LmState {
             pose: init,
             lin: self.linearise_in(&init, ws),
@@ -1276,7 +1281,7 @@ impl<'a> ChamferProblem<'a> {
                 }
             }
         }
-        (st.pose, st.history)
+        (st.pose, st.history, st.lin)
     }
 
     /// Adam on the exact gradient (the references' optimiser), `steps` iterations.

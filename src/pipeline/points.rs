@@ -181,7 +181,9 @@ impl Mask {
         if self.ids.is_empty() || self.ids.len() != self.width as usize * self.height as usize {
             return Vec::new();
         }
-        let mut count: HashMap<u16, usize> = HashMap::new();
+        // (id, pixels) of the few instances met, the last one first to look at: a row of a
+        // box crosses one instance after another in runs (a hash per pixel was slower).
+        let mut count: Vec<(u16, usize)> = Vec::new();
         let (x0, x1) = (
             b.x1.max(0.0) as u32,
             (b.x2.min(self.width as f64 - 1.0)).max(0.0) as u32,
@@ -191,13 +193,25 @@ impl Mask {
             (b.y2.min(self.height as f64 - 1.0)).max(0.0) as u32,
         );
         let mut total = 0usize;
+        let mut last = 0usize;
         for y in y0..=y1 {
+            let row = y as usize * self.width as usize;
             for x in x0..=x1 {
                 total += 1;
-                let id = self.ids[y as usize * self.width as usize + x as usize];
-                if id > 0 {
-                    *count.entry(id).or_default() += 1;
+                let id = self.ids[row + x as usize];
+                if id == 0 {
+                    continue;
                 }
+                if count.get(last).is_none_or(|c| c.0 != id) {
+                    last = match count.iter().position(|c| c.0 == id) {
+                        Some(k) => k,
+                        None => {
+                            count.push((id, 0));
+                            count.len() - 1
+                        }
+                    };
+                }
+                count[last].1 += 1;
             }
         }
         let mut v: Vec<(u16, usize)> = count
@@ -299,8 +313,8 @@ pub fn fit_ground(points: &[VeloPoint], seed: u64) -> Option<Plane> {
 }
 
 /// A scan projected into the image once per frame: the points in front of the camera that
-/// project, bucketed by image column, so that each detection only looks at the points of
-/// its own columns.
+/// project into the frame's detections' region, bucketed by image column, so that each
+/// detection only looks at the points of its own columns.
 pub struct ProjectedScan {
     /// Per point: velodyne position, camera depth, pixel.
     points: Vec<(Point3<f64>, f64, (f64, f64))>,
@@ -311,21 +325,87 @@ pub struct ProjectedScan {
 /// Width of a column bucket, pixels.
 pub const COLUMN_BUCKET_PX: f64 = 16.0;
 
+/// The depth gate around a detection's initial depth: points farther than this from it,
+/// along the camera axis, are not its (metres).
+pub fn depth_gate(depth: f64) -> f64 {
+    2.0 + 0.1 * depth
+}
+
+/// Where a frame's detections can find points: the pixels of their 2D boxes' hull and the
+/// camera depths of their gates' hull. A point outside is no detection's candidate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScanRegion {
+    /// Pixel hull: left, top, right, bottom.
+    pub pixels: Rect,
+    /// Depth hull (open interval), metres.
+    pub depth: (f64, f64),
+}
+
+impl ScanRegion {
+    /// Everywhere.
+    pub const ALL: Self = Self {
+        pixels: Rect {
+            x1: f64::NEG_INFINITY,
+            y1: f64::NEG_INFINITY,
+            x2: f64::INFINITY,
+            y2: f64::INFINITY,
+        },
+        depth: (f64::NEG_INFINITY, f64::INFINITY),
+    };
+
+    /// The hull of detections' 2D boxes and depth gates (`None` for no detections).
+    pub fn of(dets: impl IntoIterator<Item = (Rect, f64)>) -> Option<Self> {
+        dets.into_iter()
+            .fold(None, |hull: Option<Self>, (b, depth)| {
+                // A detection tests |z − depth| < gate; the hull is widened by a hair so that no
+                // rounding of `depth ± gate` leaves out a point that test would keep.
+                let g = depth_gate(depth) * (1.0 + 1e-9) + 1e-9;
+                let r = Self {
+                    pixels: b,
+                    depth: (depth - g, depth + g),
+                };
+                Some(hull.map_or(r, |h| Self {
+                    pixels: Rect {
+                        x1: h.pixels.x1.min(r.pixels.x1),
+                        y1: h.pixels.y1.min(r.pixels.y1),
+                        x2: h.pixels.x2.max(r.pixels.x2),
+                        y2: h.pixels.y2.max(r.pixels.y2),
+                    },
+                    depth: (h.depth.0.min(r.depth.0), h.depth.1.max(r.depth.1)),
+                }))
+            })
+    }
+}
+
 impl ProjectedScan {
     /// Projects a scan (points less than 0.5 m ahead of the sensor are left out).
     pub fn new(points: &[VeloPoint], calib: &Calib) -> Self {
-        let mut out = Vec::with_capacity(points.len() / 3);
+        Self::within(points, calib, &ScanRegion::ALL)
+    }
+
+    /// [`Self::new`] keeping only the points in `region`: the frame's detections find the
+    /// same candidates, and a scan's 120 000 points shrink to the few thousand on them.
+    pub fn within(points: &[VeloPoint], calib: &Calib, region: &ScanRegion) -> Self {
+        let mut out = Vec::new();
         let mut columns: Vec<Vec<u32>> = Vec::new();
+        let (r, (z0, z1)) = (&region.pixels, region.depth);
         for p in points {
             let pv = Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
             if pv.x < 0.5 {
                 continue;
             }
             let pc = calib.velo_to_cam(&pv);
+            // Outside every gate (NaN is too).
+            if !(pc.z > z0 && pc.z < z1) {
+                continue;
+            }
             let Some(px) = calib.project_cam(&pc) else {
                 continue;
             };
             if !(px.x.is_finite() && px.y.is_finite()) || px.x < -1.0e5 || px.x > 1.0e5 {
+                continue;
+            }
+            if px.x < r.x1 || px.x > r.x2 || px.y < r.y1 || px.y > r.y2 {
                 continue;
             }
             let b = ((px.x / COLUMN_BUCKET_PX).floor() + 1.0).max(0.0) as usize;
@@ -401,7 +481,7 @@ pub fn select_projected(
     mask: Option<&Mask>,
     ground: Option<&Plane>,
 ) -> (Vec<[f64; 3]>, PointPath) {
-    let gate = 2.0 + 0.1 * depth;
+    let gate = depth_gate(depth);
     // Candidate points: in front, projecting into the box, within the depth gate.
     let cand = scan.candidates(bbox, depth, gate);
     if let Some(m) = mask {
@@ -568,6 +648,88 @@ mod tests {
                 .to_string()
                 .contains("cover 9 pixels")
         );
+    }
+
+    #[test]
+    fn a_scan_kept_within_its_detections_region_gives_each_the_same_points() {
+        let calib = Calib::parse(
+            std::path::Path::new("demo calib"),
+            &crate::scene::generate::calib_text(),
+        )
+        .unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        // Points all around, half of them near the cars' depths.
+        let scan: Vec<VeloPoint> = (0..40_000)
+            .map(|_| VeloPoint {
+                x: rng.random_range(-60.0..60.0),
+                y: rng.random_range(-40.0..40.0),
+                z: rng.random_range(-2.0..1.5),
+                reflectance: 0.5,
+            })
+            .collect();
+        let dets: Vec<(Rect, f64)> = (0..6)
+            .map(|k| {
+                let x1 = 100.0 + 170.0 * f64::from(k);
+                let r = Rect {
+                    x1,
+                    y1: 150.0,
+                    x2: x1 + rng.random_range(20.0..250.0),
+                    y2: rng.random_range(180.0..370.0),
+                };
+                (r, rng.random_range(4.0..45.0))
+            })
+            .collect();
+        let region = ScanRegion::of(dets.iter().copied()).unwrap();
+        let (all, kept) = (
+            ProjectedScan::new(&scan, &calib),
+            ProjectedScan::within(&scan, &calib, &region),
+        );
+        assert!(
+            kept.points.len() * 2 < all.points.len(),
+            "{}",
+            kept.points.len()
+        );
+        let ground = fit_ground(&scan, 1);
+        for (b, depth) in &dets {
+            for g in [None, ground.as_ref()] {
+                let a = select_projected(&all, b, *depth, None, g);
+                assert!(!a.0.is_empty());
+                assert_eq!(a, select_projected(&kept, b, *depth, None, g));
+            }
+        }
+        assert_eq!(ScanRegion::of(std::iter::empty()), None);
+    }
+
+    #[test]
+    fn instances_are_ranked_by_their_share_of_the_box() {
+        // A 10×4 mask: instance 3 covers 12 pixels, 5 covers 8 and 9 covers 2.
+        let mut ids = vec![0u16; 40];
+        for y in 0..4 {
+            for x in 0..3 {
+                ids[y * 10 + x] = 3;
+            }
+            for x in 5..7 {
+                ids[y * 10 + x] = 5;
+            }
+        }
+        ids[9] = 9;
+        ids[19] = 9;
+        let m = Mask {
+            width: 10,
+            height: 4,
+            ids,
+        };
+        let whole = Rect {
+            x1: 0.0,
+            y1: 0.0,
+            x2: 9.0,
+            y2: 3.0,
+        };
+        assert_eq!(m.instances_in(&whole, 0.0), vec![3, 5, 9]);
+        assert_eq!(m.instances_in(&whole, 0.1), vec![3, 5]);
+        assert_eq!(m.instance_in(&whole), Some(3));
+        let right = Rect { x1: 5.0, ..whole };
+        assert_eq!(m.instances_in(&right, 0.1), vec![5, 9]);
     }
 
     #[test]

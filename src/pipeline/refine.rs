@@ -661,7 +661,8 @@ fn box_temporal(b: &Box3d, r: &Box3d, cfg: &RefineConfig) -> f64 {
 
 /// Minimises `L_CD` (mean convention) `+ L_temporal` towards `reference` when given, over
 /// (t, yaw) in the velodyne frame, starting from the detection. Returns the box and the
-/// Chamfer term before and after.
+/// Chamfer term before and after (the refinement's own last evaluation: a fresh one cost a
+/// tenth of the fit and differs by some 1e-13 relative, the order of the sums).
 fn chamfer_refine(
     model: &super::chamfer::ShapeCloud,
     pts: &[[f64; 3]],
@@ -686,9 +687,12 @@ fn chamfer_refine(
     }
     let start = box_to_velo(init, calib);
     let before = prob.linearise(&start).chamfer;
-    let (p, _) = prob.refine_gn(start, cfg.steps as usize);
-    let after = prob.linearise(&p).chamfer;
-    (velo_to_box(&p, init.dims, calib), before, after)
+    let run = prob.refine_gn_run(start, cfg.steps as usize);
+    (
+        velo_to_box(&run.pose, init.dims, calib),
+        before,
+        run.chamfer,
+    )
 }
 
 /// The lidar pre-pass: each Car detection with enough points is first fitted alone by the
