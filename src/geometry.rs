@@ -54,6 +54,19 @@ impl Rect {
         let h = self.y2.min(other.y2) - self.y1.max(other.y1);
         if w <= 0.0 || h <= 0.0 { 0.0 } else { w * h }
     }
+    /// Whether pixel `(x, y)` lies inside, edges included (never for NaN).
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        x >= self.x1 && x <= self.x2 && y >= self.y1 && y <= self.y2
+    }
+    /// The smallest rectangle holding both.
+    pub fn hull(&self, other: &Rect) -> Rect {
+        Rect {
+            x1: self.x1.min(other.x1),
+            y1: self.y1.min(other.y1),
+            x2: self.x2.max(other.x2),
+            y2: self.y2.max(other.y2),
+        }
+    }
     /// Intersection over union with `other` (0 when both are empty).
     pub fn iou(&self, other: &Rect) -> f64 {
         let inter = self.intersection_area(other);
@@ -360,6 +373,17 @@ mod tests {
         // inter = 8 * 0.75 = 6, union = 12 + 12 - 6 = 18
         assert!((a.iou_3d(&b) - 6.0 / 18.0).abs() < 1e-12);
         assert!((a.height_overlap(&b) - 0.75).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rect_hull_holds_both_and_contains_its_edges() {
+        let r = |x1, y1, x2, y2| Rect { x1, y1, x2, y2 };
+        let (a, b) = (r(0.0, 0.0, 10.0, 5.0), r(20.0, -3.0, 30.0, 4.0));
+        let h = a.hull(&b);
+        assert_eq!(h, r(0.0, -3.0, 30.0, 5.0));
+        assert!(a.contains(0.0, 5.0) && a.contains(10.0, 0.0));
+        assert!(!a.contains(10.5, 1.0) && !a.contains(f64::NAN, 1.0));
+        assert!(h.contains(15.0, -2.0) && !b.contains(15.0, -2.0));
     }
 
     #[test]

@@ -365,12 +365,7 @@ impl ScanRegion {
                     depth: (depth - g, depth + g),
                 };
                 Some(hull.map_or(r, |h| Self {
-                    pixels: Rect {
-                        x1: h.pixels.x1.min(r.pixels.x1),
-                        y1: h.pixels.y1.min(r.pixels.y1),
-                        x2: h.pixels.x2.max(r.pixels.x2),
-                        y2: h.pixels.y2.max(r.pixels.y2),
-                    },
+                    pixels: h.pixels.hull(&r.pixels),
                     depth: (h.depth.0.min(r.depth.0), h.depth.1.max(r.depth.1)),
                 }))
             })
@@ -384,7 +379,7 @@ impl ProjectedScan {
     }
 
     /// [`Self::new`] keeping only the points in `region`: the frame's detections find the
-    /// same candidates, and a scan's 120 000 points shrink to the few thousand on them.
+    /// same candidates, and the points no detection can take are not stored.
     pub fn within(points: &[VeloPoint], calib: &Calib, region: &ScanRegion) -> Self {
         let mut out = Vec::new();
         let mut columns: Vec<Vec<u32>> = Vec::new();
@@ -405,7 +400,7 @@ impl ProjectedScan {
             if !(px.x.is_finite() && px.y.is_finite()) || px.x < -1.0e5 || px.x > 1.0e5 {
                 continue;
             }
-            if px.x < r.x1 || px.x > r.x2 || px.y < r.y1 || px.y > r.y2 {
+            if !r.contains(px.x, px.y) {
                 continue;
             }
             let b = ((px.x / COLUMN_BUCKET_PX).floor() + 1.0).max(0.0) as usize;
@@ -441,12 +436,7 @@ impl ProjectedScan {
             for &i in col {
                 let c = self.points[i as usize];
                 let (x, y) = c.2;
-                if x >= bbox.x1
-                    && x <= bbox.x2
-                    && y >= bbox.y1
-                    && y <= bbox.y2
-                    && (c.1 - depth).abs() < gate
-                {
+                if bbox.contains(x, y) && (c.1 - depth).abs() < gate {
                     cand.push(c);
                 }
             }
