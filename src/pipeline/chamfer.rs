@@ -1146,14 +1146,13 @@ impl<'a> ChamferProblem<'a> {
     /// centimetres, every [`COARSE_STRIDE`]-th point of each side stands for its neighbours
     /// (weighted by the stride); the last iterations use every point, so the result is a
     /// minimum of the full Eq. (cd). Both stages share the kept neighbours (`NnCache`:
-    /// exact, not approximate); the coarse stage's points are among the fine stage's. Both
-    /// stages are Anderson-accelerated, except on sparse scans (under twice
-    /// [`COARSE_MIN_POINTS`] points: no coarse stage, and the fine stage plain): there
-    /// acceleration reached lower losses in 55 of 100 real object fits but other minima, and
-    /// the object samples' median BEV IoU fell from 0.475 to 0.450. On dense scans the fine
-    /// stage creeps on from the coarse stage's minimum (a subsample's, median 6 cm and 1.4°
-    /// from the full one on the perf workload), and accelerated it takes 0.9 fewer
-    /// evaluations per observation, 5 % less time.
+    /// exact, not approximate); the coarse stage's points are among the fine stage's. The
+    /// coarse stage is Anderson-accelerated; the fine stage is not: on sparse real scans
+    /// (which skip the coarse stage) acceleration reached lower losses in 55 of 100 fits but
+    /// other minima, and the object samples' median BEV IoU fell from 0.475 to 0.450. On
+    /// dense scans alone (those with a coarse stage) it took 0.9 fewer evaluations per
+    /// observation on the perf workload (5 % less time), but on lidar acceptance seed 13
+    /// without masks (visible term, pre-pass) static precision fell from 100 % to 95.5 %.
     pub fn refine_gn_run(&self, init: Pose, steps: usize) -> GnRun {
         let coarse_budget = steps / 2;
         // Each side keeps at least COARSE_MIN_POINTS points, and sparse scans (under twice
@@ -1193,7 +1192,7 @@ impl<'a> ChamferProblem<'a> {
             steps.saturating_sub(coarse_steps).max(1),
             &mut full,
             (GN_TOLERANCE_M, GN_TOLERANCE_RAD),
-            coarse_steps > 0,
+            false,
         );
         pose = p;
         history.extend(h);
