@@ -362,8 +362,8 @@ impl<const K: usize> Best<K> {
         for (o, (&d, &i)) in out.iter_mut().zip(d.iter().zip(&idx)) {
             *o = (d, i);
         }
-        // A found point is within a finite distance; an unfilled slot is not.
-        d.iter().filter(|d| d.is_finite()).count()
+        // Unfilled slots are infinitely far: they sort after every point found.
+        self.len
     }
 }
 
