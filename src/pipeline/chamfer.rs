@@ -244,6 +244,18 @@ pub const COARSE_MIN_POINTS: usize = 100;
 pub const COARSE_TOLERANCE_M: f64 = 2e-3;
 /// …and the yaw less than this, radians.
 pub const COARSE_TOLERANCE_RAD: f64 = 2e-4;
+/// With the symmetric term, sparse scans (under twice [`COARSE_MIN_POINTS`] lidar points)
+/// subsample only the model in the coarse stage, and for this many loss evaluations at
+/// most: the first, long steps, where nearly every model point moves centimetres a step
+/// and looks its neighbour up in the tree again (perf workload: 8.6 % fewer instructions,
+/// the 34 sparse observations' median errors unchanged; real object samples: median BEV
+/// IoU 0.274 as without the stage; lidar acceptance, symmetric columns: within 1.6 points).
+/// The visible term keeps no coarse stage on sparse scans: there the same stage moved
+/// lidar acceptance without masks (pre-pass) by −4.7 to +2.1 points and seed 13's static
+/// precision from 100 % to 95.7 %; and a longer one led sparse real scans to other minima
+/// (object samples, visible term: median BEV IoU 0.413 with 14 evaluations, 0.403 with 50,
+/// against 0.475 without the stage).
+pub const SPARSE_COARSE_EVALUATIONS: usize = 6;
 
 /// What one Gauss–Newton refinement did.
 #[derive(Debug, Clone)]
@@ -1148,28 +1160,26 @@ impl<'a> ChamferProblem<'a> {
     /// minimum of the full Eq. (cd). Both stages share the kept neighbours (`NnCache`:
     /// exact, not approximate); the coarse stage's points are among the fine stage's. The
     /// coarse stage is Anderson-accelerated; the fine stage is not: on sparse real scans
-    /// (which skip the coarse stage) acceleration reached lower losses in 55 of 100 fits but
+    /// (which then had no coarse stage) acceleration reached lower losses in 55 of 100 fits but
     /// other minima, and the object samples' median BEV IoU fell from 0.475 to 0.450. On
     /// dense scans alone (those with a coarse stage) it took 0.9 fewer evaluations per
     /// observation on the perf workload (5 % less time), but on lidar acceptance seed 13
     /// without masks (visible term, pre-pass) static precision fell from 100 % to 95.5 %.
     pub fn refine_gn_run(&self, init: Pose, steps: usize) -> GnRun {
-        let coarse_budget = steps / 2;
         // Each side keeps at least COARSE_MIN_POINTS points, and sparse scans (under twice
-        // that) skip the stage: subsampled, a handful of lidar points lead it astray (real
-        // object scans: median BEV IoU 0.37 instead of 0.47 with the visible variant).
-        let stride = |n: usize| {
-            if self.lidar.len() < 2 * COARSE_MIN_POINTS {
-                1
-            } else {
-                (n / COARSE_MIN_POINTS).clamp(1, COARSE_STRIDE)
-            }
+        // that) keep all their lidar points: subsampled, a handful of them lead it astray
+        // (real object scans: median BEV IoU 0.37 instead of 0.47 with the visible
+        // variant); with the symmetric term their coarse stage is short, with the others
+        // there is none (SPARSE_COARSE_EVALUATIONS).
+        let sparse = self.lidar.len() < 2 * COARSE_MIN_POINTS;
+        let coarse_budget = match (sparse, self.variant) {
+            (false, _) => steps / 2,
+            (true, ChamferVariant::Symmetric) => SPARSE_COARSE_EVALUATIONS.min(steps / 2),
+            (true, _) => 0,
         };
-        let mut coarse = Workspace::new(
-            self,
-            stride(self.lidar.len()),
-            stride(self.shape.points.len()),
-        );
+        let stride = |n: usize| (n / COARSE_MIN_POINTS).clamp(1, COARSE_STRIDE);
+        let lidar_stride = if sparse { 1 } else { stride(self.lidar.len()) };
+        let mut coarse = Workspace::new(self, lidar_stride, stride(self.shape.points.len()));
         let (mut pose, mut history) = if coarse_budget > 0 && coarse.is_coarser(self) {
             let (p, h, _) = self.lm(
                 init,
