@@ -426,13 +426,8 @@ struct NnCache {
     kept_len: Vec<u8>,
     /// Per point: where it looked up last (NaN: never).
     last: Vec<[f64; 3]>,
-    /// Per point: where its winner was proven nearest, the bound `s0` on every other
-    /// point's distance from there (NaN: none), the winner's coordinates and a pad to 64
-    /// bytes…
-    held: Vec<[f64; 8]>,
-    /// …and that winner, which is also the point's last winner (a fast mover's has no
-    /// hold): it bounds the next query.
-    held_idx: Vec<u32>,
+    /// Per point: its held winner.
+    held: Vec<Held>,
     /// Lookups answered by a held winner (among `reused`).
     holds: usize,
     /// The point whose full list was made last.
@@ -441,6 +436,32 @@ struct NnCache {
     last_winner: u32,
     queries: usize,
     reused: usize,
+}
+
+/// A point's held winner, in one cache line (a held lookup reads nothing else of the
+/// point): where the winner was proven nearest, the bound on every other point's distance
+/// from there, the winner's coordinates and its index.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Held {
+    /// Where the winner was proven nearest (NaN: no hold).
+    at: [f64; 3],
+    /// The bound `s0` on every other point's distance from `at` (NaN: none).
+    s0: f64,
+    winner: [f64; 3],
+    /// The winner, which is also the point's last winner where it holds nothing (a fast
+    /// mover's): it bounds the next query.
+    idx: u32,
+}
+
+impl Held {
+    /// No hold (and a last winner of 0, read only after a lookup wrote one).
+    const NONE: Self = Self {
+        at: [f64::NAN; 3],
+        s0: f64::NAN,
+        winner: [f64::NAN; 3],
+        idx: 0,
+    };
 }
 
 thread_local! {
@@ -474,7 +495,6 @@ impl NnCache {
             kept_len: Vec::new(),
             last: Vec::new(),
             held: Vec::new(),
-            held_idx: Vec::new(),
             holds: 0,
             last_list: None,
             last_winner: 0,
@@ -496,8 +516,7 @@ impl NnCache {
         self.last.clear();
         self.last.resize(n, [f64::NAN; 3]);
         self.held.clear();
-        self.held.resize(n, [f64::NAN; 8]);
-        self.held_idx.resize(n, 0);
+        self.held.resize(n, Held::NONE);
         self.holds = 0;
         self.last_list = None;
         self.last_winner = 0;
@@ -524,17 +543,17 @@ impl NnCache {
             // frequent answer, so it is tested where the lookup is made, the rest out of line.
             let ix = i as usize;
             let h = &self.held[ix];
-            let s0 = h[3];
-            let dq = d2(&h[..3]);
+            let s0 = h.s0;
+            let dq = d2(&h.at);
             if dq < s0 * s0 {
                 let room = s0 - dq.sqrt();
-                let dw = d2(&h[4..7]);
+                let dw = d2(&h.winner);
                 if dw < room * room {
                     self.last[ix] = q;
                     self.reused += 1;
                     self.holds += 1;
                     let m = if margin { room - dw.sqrt() } else { 0.0 };
-                    return (self.held_idx[ix], m);
+                    return (h.idx, m);
                 }
             }
         }
@@ -578,7 +597,7 @@ impl NnCache {
                 self.reused += 1;
                 let other = second.sqrt().min(unseen);
                 self.hold(i, q, best_k, b, other);
-                return (self.held_idx[i], (other - b).max(0.0));
+                return (self.held[i].idx, (other - b).max(0.0));
             }
         }
         self.queries += 1;
@@ -593,11 +612,13 @@ impl NnCache {
             let c = if first {
                 self.last_winner
             } else {
-                self.held_idx[i]
+                self.held[i].idx
             };
             let (w, _) = tree.nearest_one_from(&q, (d2(&points[c as usize]), c));
-            self.held[i] = [f64::NAN; 8];
-            self.held_idx[i] = w;
+            self.held[i] = Held {
+                idx: w,
+                ..Held::NONE
+            };
             self.last_winner = w;
             return (w, 0.0);
         }
@@ -650,12 +671,17 @@ impl NnCache {
     /// below `other` less the point's move.
     #[inline]
     fn hold(&mut self, i: usize, q: [f64; 3], k: usize, b: f64, other: f64) {
-        let w = self.kept[k];
-        self.held_idx[i] = self.kept_idx[k];
+        let [x, y, z, _] = self.kept[k];
+        let idx = self.kept_idx[k];
         self.held[i] = if other > b {
-            [q[0], q[1], q[2], other, w[0], w[1], w[2], 0.0]
+            Held {
+                at: q,
+                s0: other,
+                winner: [x, y, z],
+                idx,
+            }
         } else {
-            [f64::NAN; 8]
+            Held { idx, ..Held::NONE }
         };
     }
 }
