@@ -63,8 +63,9 @@ pub struct ShapeCloud {
     /// Per point as given to [`ShapeCloud::new`], its position in `points`: the coarse
     /// stage subsamples in the given order (a Morton-strided sample fitted worse).
     rank: Vec<u32>,
-    /// Per point, its pose-independent part of a correspondence's [`Moments`].
-    block: Vec<[f64; MODEL_BLOCK]>,
+    /// Per point, what its pose-independent part of a correspondence's [`Moments`] is
+    /// computed from.
+    block: Vec<ModelPoint>,
     /// The largest horizontal distance of a point from the object's vertical axis: a yaw
     /// change Δψ moves no point further than `arm · |Δψ|`, metres.
     arm: f64,
@@ -77,28 +78,58 @@ pub struct ShapeCloud {
 /// R, so (R n)·(P R s) = n·(P s).
 const MODEL_BLOCK: usize = 16;
 
+/// What a model point's block is computed from, in one cache line: s, s_x² + s_y², n and
+/// n·a. A correspondence reads its model point's block at a random place: the 16 entries
+/// themselves spanned three cache lines, and computing them from these eight values
+/// (the same operations, so the same values) costs less than the misses did.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct ModelPoint {
+    s: [f64; 3],
+    sxy2: f64,
+    n: [f64; 3],
+    na: f64,
+}
+
+impl ModelPoint {
+    fn new(s: &[f64; 3], n: &Vector3<f64>) -> Self {
+        Self {
+            s: *s,
+            sxy2: s[0] * s[0] + s[1] * s[1],
+            n: [n.x, n.y, n.z],
+            na: -n.x * s[1] + n.y * s[0],
+        }
+    }
+
+    /// The point's block ([`MODEL_BLOCK`]).
+    #[inline(always)]
+    fn block(&self) -> [f64; MODEL_BLOCK] {
+        let (s, [nx, ny, nz], na) = (&self.s, self.n, self.na);
+        [
+            1.0,
+            s[0],
+            s[1],
+            s[2],
+            self.sxy2 + s[2] * s[2],
+            self.sxy2,
+            nx * nx,
+            nx * ny,
+            nx * nz,
+            ny * ny,
+            ny * nz,
+            nz * nz,
+            na * nx,
+            na * ny,
+            na * nz,
+            na * na,
+        ]
+    }
+}
+
 /// A model point's block ([`MODEL_BLOCK`]).
+#[cfg(test)]
 fn model_block(s: &[f64; 3], n: &Vector3<f64>) -> [f64; MODEL_BLOCK] {
-    let na = -n.x * s[1] + n.y * s[0];
-    let sxy2 = s[0] * s[0] + s[1] * s[1];
-    [
-        1.0,
-        s[0],
-        s[1],
-        s[2],
-        sxy2 + s[2] * s[2],
-        sxy2,
-        n.x * n.x,
-        n.x * n.y,
-        n.x * n.z,
-        n.y * n.y,
-        n.y * n.z,
-        n.z * n.z,
-        na * n.x,
-        na * n.y,
-        na * n.z,
-        na * na,
-    ]
+    ModelPoint::new(s, n).block()
 }
 
 impl ShapeCloud {
@@ -119,7 +150,7 @@ impl ShapeCloud {
         let block = points
             .iter()
             .zip(&normals)
-            .map(|(s, n)| model_block(s, n))
+            .map(|(s, n)| ModelPoint::new(s, n))
             .collect();
         let arm = points.iter().map(|s| s[0].hypot(s[1])).fold(0.0, f64::max);
         Some(Self {
@@ -332,6 +363,29 @@ impl Moments {
         m[MODEL_BLOCK + 6] += w * (x[2] * s2);
     }
 
+    /// One correspondence whose model block is summed elsewhere (a half whose model points
+    /// and weights do not change with the pose: [`Workspace::model_blocks`]): model point
+    /// `s`, lidar point `x` relative to the origin, weight `w`; the same sums as
+    /// [`Moments::add`] less the model block's.
+    #[inline]
+    fn add_unblocked(&mut self, s: &[f64; 3], x: &[f64; 4], w: f64) {
+        let m = &mut self.0;
+        for (acc, v) in m[MODEL_BLOCK..].iter_mut().zip(x) {
+            *acc += w * v;
+        }
+        m[MODEL_BLOCK + 4] += w * (x[0] * s[0] + x[1] * s[1]);
+        m[MODEL_BLOCK + 5] += w * (x[1] * s[0] - x[0] * s[1]);
+        m[MODEL_BLOCK + 6] += w * (x[2] * s[2]);
+    }
+
+    /// Adds summed model blocks.
+    #[inline]
+    fn add_blocks(&mut self, blocks: &[f64; MODEL_BLOCK]) {
+        for (acc, v) in self.0.iter_mut().zip(blocks) {
+            *acc += v;
+        }
+    }
+
     /// Adds another set's sums.
     #[inline]
     fn merge(&mut self, other: &Self) {
@@ -417,16 +471,9 @@ pub const FAST_MOVE_M: f64 = 0.04;
 /// list's query is bounded by the farthest point of an older list (any [`NEIGHBOURS_KEPT`]
 /// points of the set bound where its as many nearest lie), which prunes the tree search.
 struct NnCache {
-    /// Per point: where it last queried (NaN: never) and the radius `R` of its list.
-    anchor: Vec<[f64; 4]>,
-    /// Per point, [`NEIGHBOURS_KEPT`] slots: the neighbour's coordinates and its distance
-    /// to the anchor (sorted by it), and its index.
-    kept: Vec<[f64; 4]>,
-    kept_idx: Vec<u32>,
-    kept_len: Vec<u8>,
-    /// Per point: where it looked up last (NaN: never).
-    last: Vec<[f64; 3]>,
-    /// Per point: its held winner.
+    /// Per point: its list.
+    lists: Vec<List>,
+    /// Per point: its held winner, and where it looked up last.
     held: Vec<Held>,
     /// Lookups answered by a held winner (among `reused`).
     holds: usize,
@@ -438,9 +485,43 @@ struct NnCache {
     reused: usize,
 }
 
-/// A point's held winner, in one cache line (a held lookup reads nothing else of the
-/// point): where the winner was proven nearest, the bound on every other point's distance
-/// from there, the winner's coordinates and its index.
+/// A point's list of neighbours, in one cache line: where it made its last full query
+/// (NaN: never, or a nearest-only query since), the radius `R` of its list, and the
+/// [`NEIGHBOURS_KEPT`] nearest points' indices, nearest first (the first `len` used).
+/// Their coordinates are read from the searched points: those are a few thousand at
+/// most, mostly in the L1 cache, while copies in the lists (32 bytes a point) took 0.7 MB
+/// an observation and missed it.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct List {
+    anchor: [f64; 3],
+    r: f64,
+    idx: [u32; NEIGHBOURS_KEPT],
+    len: u8,
+}
+
+// One cache line (NEIGHBOURS_KEPT of at most 8).
+const _: () = assert!(std::mem::size_of::<List>() == 64);
+
+impl List {
+    /// No list.
+    const NONE: Self = Self {
+        anchor: [f64::NAN; 3],
+        r: f64::NAN,
+        idx: [0; NEIGHBOURS_KEPT],
+        len: 0,
+    };
+
+    /// Valid nowhere, though its points still bound a new query.
+    fn invalidate(&mut self) {
+        (self.anchor, self.r) = ([f64::NAN; 3], f64::NAN);
+    }
+}
+
+/// A point's held winner and where it looked up last, in one cache line (a held lookup
+/// reads and writes nothing else of the point, besides the winner's coordinates among the
+/// searched points): where the winner was proven nearest, the bound on every other
+/// point's distance from there, and the winner's index.
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(64))]
 struct Held {
@@ -448,20 +529,32 @@ struct Held {
     at: [f64; 3],
     /// The bound `s0` on every other point's distance from `at` (NaN: none).
     s0: f64,
-    winner: [f64; 3],
+    /// Where the point looked up last (NaN: never).
+    last: [f64; 3],
     /// The winner, which is also the point's last winner where it holds nothing (a fast
     /// mover's): it bounds the next query.
     idx: u32,
 }
 
+const _: () = assert!(std::mem::size_of::<Held>() == 64);
+
 impl Held {
-    /// No hold (and a last winner of 0, read only after a lookup wrote one).
+    /// Never looked up (and a last winner of 0, read only after a lookup wrote one).
     const NONE: Self = Self {
         at: [f64::NAN; 3],
         s0: f64::NAN,
-        winner: [f64::NAN; 3],
+        last: [f64::NAN; 3],
         idx: 0,
     };
+
+    /// Winner `idx` found at `q`, holding nothing.
+    fn unheld(idx: u32, q: [f64; 3]) -> Self {
+        Self {
+            last: q,
+            idx,
+            ..Self::NONE
+        }
+    }
 }
 
 thread_local! {
@@ -489,11 +582,7 @@ impl NnCache {
     /// A cache without buffers.
     fn empty() -> Self {
         Self {
-            anchor: Vec::new(),
-            kept: Vec::new(),
-            kept_idx: Vec::new(),
-            kept_len: Vec::new(),
-            last: Vec::new(),
+            lists: Vec::new(),
             held: Vec::new(),
             holds: 0,
             last_list: None,
@@ -507,14 +596,8 @@ impl NnCache {
     /// indices are only resized: a slot is read only below its point's `kept_len`, a held
     /// index only after a lookup wrote it.
     fn reset(&mut self, n: usize) {
-        self.anchor.clear();
-        self.anchor.resize(n, [f64::NAN; 4]);
-        self.kept.resize(n * NEIGHBOURS_KEPT, [0.0; 4]);
-        self.kept_idx.resize(n * NEIGHBOURS_KEPT, 0);
-        self.kept_len.clear();
-        self.kept_len.resize(n, 0);
-        self.last.clear();
-        self.last.resize(n, [f64::NAN; 3]);
+        self.lists.clear();
+        self.lists.resize(n, List::NONE);
         self.held.clear();
         self.held.resize(n, Held::NONE);
         self.holds = 0;
@@ -542,14 +625,14 @@ impl NnCache {
             // Every other point is at least s0 − δ from q; the winner is at dw. The most
             // frequent answer, so it is tested where the lookup is made, the rest out of line.
             let ix = i as usize;
-            let h = &self.held[ix];
+            let h = &mut self.held[ix];
             let s0 = h.s0;
             let dq = d2(&h.at);
             if dq < s0 * s0 {
                 let room = s0 - dq.sqrt();
-                let dw = d2(&h.winner);
+                let dw = d2(&points[h.idx as usize]);
                 if dw < room * room {
-                    self.last[ix] = q;
+                    h.last = q;
                     self.reused += 1;
                     self.holds += 1;
                     let m = if margin { room - dw.sqrt() } else { 0.0 };
@@ -572,40 +655,39 @@ impl NnCache {
     ) -> (u32, f64) {
         let i = i as usize;
         let d2 = |a: &[f64]| dist2(&q, a);
-        let slots = i * NEIGHBOURS_KEPT..i * NEIGHBOURS_KEPT + usize::from(self.kept_len[i]);
-        let [.., big_r] = self.anchor[i];
-        let moved2 = d2(&self.anchor[i]);
+        let list = &self.lists[i];
+        let big_r = list.r;
+        let moved2 = d2(&list.anchor);
         if reuse && moved2 < big_r * big_r {
             let moved = moved2.sqrt();
             // The nearest and the runner-up of the whole list, by selects rather than
             // branches (which one wins is as good as random; the first of equals does).
             // Scanning every kept point, rather than stopping where the rest cannot win,
             // also bounds the others tighter: more holds and carried correspondences.
-            let (mut best_d, mut best_k, mut second) = (f64::INFINITY, slots.start, f64::INFINITY);
-            for k in slots {
-                let d = d2(&self.kept[k]);
+            let (mut best_d, mut best, mut second) = (f64::INFINITY, list.idx[0], f64::INFINITY);
+            for &k in &list.idx[..usize::from(list.len)] {
+                let d = d2(&points[k as usize]);
                 let nearer = d < best_d;
                 second = second.min(best_d.max(d));
                 best_d = best_d.min(d);
-                best_k = if nearer { k } else { best_k };
+                best = if nearer { k } else { best };
             }
             // Points not in the list are at least R − δ from q.
             let unseen = big_r - moved;
             let b = best_d.sqrt();
             if b + moved < big_r {
-                self.last[i] = q;
                 self.reused += 1;
                 let other = second.sqrt().min(unseen);
-                self.hold(i, q, best_k, b, other);
-                return (self.held[i].idx, (other - b).max(0.0));
+                self.hold(i, q, best, b, other);
+                return (best, (other - b).max(0.0));
             }
         }
         self.queries += 1;
-        let first = self.last[i][0].is_nan();
-        let fast = d2(&self.last[i]) > FAST_MOVE_M * FAST_MOVE_M;
-        self.last[i] = q;
+        let last = self.held[i].last;
+        let first = last[0].is_nan();
+        let fast = d2(&last) > FAST_MOVE_M * FAST_MOVE_M;
         if !reuse || fast {
-            self.anchor[i] = [f64::NAN; 4];
+            self.lists[i].invalidate();
             // The previous winner bounds the search (often it is still the nearest), or on
             // a first lookup the last one's winner, a neighbour's; no margin is known, so
             // it holds nothing.
@@ -615,38 +697,33 @@ impl NnCache {
                 self.held[i].idx
             };
             let (w, _) = tree.nearest_one_from(&q, (d2(&points[c as usize]), c));
-            self.held[i] = Held {
-                idx: w,
-                ..Held::NONE
-            };
+            self.held[i] = Held::unheld(w, q);
             self.last_winner = w;
             return (w, 0.0);
         }
         // Any full list bounds the search — this point's earlier one, else the last one
         // made: its points are all within the farthest of them from q, so the
         // NEIGHBOURS_KEPT nearest are too.
-        let source = if usize::from(self.kept_len[i]) == NEIGHBOURS_KEPT {
+        let source = if usize::from(self.lists[i].len) == NEIGHBOURS_KEPT {
             Some(i)
         } else {
             self.last_list
         };
         let bound = source.map_or(f64::INFINITY, |j| {
-            let b = j * NEIGHBOURS_KEPT;
-            self.kept[b..b + NEIGHBOURS_KEPT]
+            self.lists[j]
+                .idx
                 .iter()
-                .map(|c| d2(c))
+                .map(|&c| d2(&points[c as usize]))
                 .fold(0.0, f64::max)
         });
         let mut out = [(0.0, 0u32); NEIGHBOURS_KEPT];
         let len = tree.nearest_n::<NEIGHBOURS_KEPT>(&q, bound, &mut out);
         let nn = &out[..len];
-        let base = i * NEIGHBOURS_KEPT;
-        for (k, &(d, item)) in nn.iter().enumerate() {
-            let p = points[item as usize];
-            self.kept[base + k] = [p[0], p[1], p[2], d.sqrt()];
-            self.kept_idx[base + k] = item;
+        let list = &mut self.lists[i];
+        for (slot, &(_, item)) in list.idx.iter_mut().zip(nn) {
+            *slot = item;
         }
-        self.kept_len[i] = nn.len() as u8;
+        list.len = nn.len() as u8;
         if nn.len() == NEIGHBOURS_KEPT {
             self.last_list = Some(i);
         }
@@ -654,34 +731,35 @@ impl NnCache {
         let r = if nn.len() < NEIGHBOURS_KEPT {
             f64::INFINITY
         } else {
-            self.kept[base + nn.len() - 1][3]
+            nn[nn.len() - 1].0.sqrt()
         };
-        self.anchor[i] = [q[0], q[1], q[2], r];
+        (list.anchor, list.r) = (q, r);
         let runner_up = if nn.len() > 1 {
-            self.kept[base + 1][3]
+            nn[1].0.sqrt()
         } else {
             f64::INFINITY
         };
-        self.hold(i, q, base, self.kept[base][3], runner_up);
-        (self.kept_idx[base], runner_up - self.kept[base][3])
+        // (None only for a query of NaN, whose distances lie within no bound.)
+        let best = nn.first().map_or(f64::INFINITY, |&(d, _)| d.sqrt());
+        let winner = nn.first().map_or(self.lists[i].idx[0], |&(_, w)| w);
+        self.hold(i, q, winner, best, runner_up);
+        (winner, runner_up - best)
     }
 
-    /// Point `i` at `q` has the neighbour in kept slot `k` as winner, at distance `b`,
+    /// Point `i` looked up at `q` and has neighbour `idx` as winner, at distance `b`,
     /// every other point at least `other` away: the winner holds while its distance stays
     /// below `other` less the point's move.
     #[inline]
-    fn hold(&mut self, i: usize, q: [f64; 3], k: usize, b: f64, other: f64) {
-        let [x, y, z, _] = self.kept[k];
-        let idx = self.kept_idx[k];
+    fn hold(&mut self, i: usize, q: [f64; 3], idx: u32, b: f64, other: f64) {
         self.held[i] = if other > b {
             Held {
                 at: q,
                 s0: other,
-                winner: [x, y, z],
+                last: q,
                 idx,
             }
         } else {
-            Held { idx, ..Held::NONE }
+            Held::unheld(idx, q)
         };
     }
 }
@@ -695,7 +773,7 @@ fn dist2(q: &[f64; 3], a: &[f64]) -> f64 {
 impl Drop for NnCache {
     /// Gives the buffers to the thread's spares (none once the thread is ending).
     fn drop(&mut self) {
-        if self.anchor.capacity() == 0 {
+        if self.lists.capacity() == 0 {
             return;
         }
         let _ = SPARE_CACHES.try_with(|s| {
@@ -895,6 +973,11 @@ struct Workspace {
     model_weight: f64,
     lidar: Side,
     model: Side,
+    /// Σ w × model block over `model_idx`: with the symmetric term every model point has a
+    /// correspondence at every pose, so this part of the model half's sums never changes
+    /// (reading each point's block per correspondence cost a fifth of the data-cache
+    /// misses on the perf workload).
+    model_blocks: [f64; MODEL_BLOCK],
     reuse: bool,
     linearisations: usize,
 }
@@ -910,6 +993,7 @@ impl Workspace {
             model_weight: 1.0,
             lidar: Side::new(p.lidar.len()),
             model: Side::new(p.shape.points.len()),
+            model_blocks: [0.0; MODEL_BLOCK],
             reuse: true,
             linearisations: 0,
         };
@@ -938,6 +1022,25 @@ impl Workspace {
         self.model.frozen.pose = None;
         self.lidar_weight = p.lidar.len() as f64 / self.lidar_idx.len().max(1) as f64;
         self.model_weight = p.shape.points.len() as f64 / self.model_idx.len().max(1) as f64;
+        let w = self.model_half_weight(p.reduction, self.model_idx.len());
+        self.model_blocks = [0.0; MODEL_BLOCK];
+        for &k in &self.model_idx {
+            for (acc, v) in self
+                .model_blocks
+                .iter_mut()
+                .zip(&p.shape.block[k as usize].block())
+            {
+                *acc += w * v;
+            }
+        }
+    }
+
+    /// The weight of each of `n` model points' correspondences in the model → lidar half.
+    fn model_half_weight(&self, reduction: Reduction, n: usize) -> f64 {
+        match reduction {
+            Reduction::Mean => 1.0 / n.max(1) as f64,
+            Reduction::Sum => self.model_weight,
+        }
     }
 
     /// Whether this workspace uses fewer points than the whole problem.
@@ -1106,7 +1209,13 @@ impl<'a> ChamferProblem<'a> {
                 let p = rt * (Vector3::from(lidar[i as usize]) - t);
                 [p.x, p.y, p.z]
             },
-            |m, i, k| m.add(&shape.block[k as usize], &lidar_block[i as usize], w_l),
+            |m, i, k| {
+                m.add(
+                    &shape.block[k as usize].block(),
+                    &lidar_block[i as usize],
+                    w_l,
+                )
+            },
             &mut m,
         );
         // model → lidar.
@@ -1125,28 +1234,48 @@ impl<'a> ChamferProblem<'a> {
                 facing = ws.model_idx.iter().copied().filter(|&k| faces(k)).collect();
                 &facing
             };
-            let w_m = match self.reduction {
-                Reduction::Mean => 1.0 / ids.len().max(1) as f64,
-                Reduction::Sum => ws.model_weight,
-            };
+            let w_m = ws.model_half_weight(self.reduction, ids.len());
+            let symmetric = self.variant == ChamferVariant::Symmetric;
             let half = HalfQuery {
                 ids,
                 tree: &self.lidar_tree,
                 targets: lidar,
                 reuse: ws.reuse,
-                freeze: self.variant == ChamferVariant::Symmetric,
+                freeze: symmetric,
                 arm: Some(shape.arm),
             };
-            ws.model.evaluate(
-                &half,
-                pose,
-                |k| {
-                    let y = r * Vector3::from(shape.points[k as usize]) + t;
-                    [y.x, y.y, y.z]
-                },
-                |m, k, j| m.add(&shape.block[k as usize], &lidar_block[j as usize], w_m),
-                &mut m,
-            );
+            let query = |k: u32| {
+                let y = r * Vector3::from(shape.points[k as usize]) + t;
+                [y.x, y.y, y.z]
+            };
+            if symmetric {
+                // Every model point of the stage has a correspondence: their blocks' sum is
+                // the workspace's.
+                ws.model.evaluate(
+                    &half,
+                    pose,
+                    query,
+                    |m, k, j| {
+                        m.add_unblocked(&shape.points[k as usize], &lidar_block[j as usize], w_m)
+                    },
+                    &mut m,
+                );
+                m.add_blocks(&ws.model_blocks);
+            } else {
+                ws.model.evaluate(
+                    &half,
+                    pose,
+                    query,
+                    |m, k, j| {
+                        m.add(
+                            &shape.block[k as usize].block(),
+                            &lidar_block[j as usize],
+                            w_m,
+                        )
+                    },
+                    &mut m,
+                );
+            }
         }
         let (chamfer, mut g, mut h) = m.linearise(pose, &self.origin, self.point_curvature());
         ws.linearisations += 1;
