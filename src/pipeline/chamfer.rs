@@ -489,8 +489,8 @@ struct NnCache {
 /// (NaN: never, or a nearest-only query since), the radius `R` of its list, and the
 /// [`NEIGHBOURS_KEPT`] nearest points' indices, nearest first (the first `len` used).
 /// Their coordinates are read from the searched points: those are a few thousand at
-/// most, mostly in the L1 cache, while copies in the lists (32 bytes a point) took 0.7 MB
-/// an observation and missed it.
+/// most, mostly in the L1 cache, while copies in the lists (32 bytes a neighbour, with
+/// its distance) took 0.6 MB an observation and missed it.
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(64))]
 struct List {
