@@ -490,7 +490,7 @@ struct NnCache {
 /// [`NEIGHBOURS_KEPT`] nearest points' indices, nearest first (the first `len` used).
 /// Their coordinates are read from the searched points: those are a few thousand at
 /// most, mostly in the L1 cache, while copies in the lists (32 bytes a neighbour, with
-/// its distance) took 0.6 MB an observation and missed it.
+/// its distance) took 0.4 MB an observation and missed it.
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(64))]
 struct List {
