@@ -378,14 +378,6 @@ impl Moments {
         m[MODEL_BLOCK + 6] += w * (x[2] * s[2]);
     }
 
-    /// Adds summed model blocks.
-    #[inline]
-    fn add_blocks(&mut self, blocks: &[f64; MODEL_BLOCK]) {
-        for (acc, v) in self.0.iter_mut().zip(blocks) {
-            *acc += v;
-        }
-    }
-
     /// Adds another set's sums.
     #[inline]
     fn merge(&mut self, other: &Self) {
@@ -740,8 +732,11 @@ impl NnCache {
             f64::INFINITY
         };
         // (None only for a query of NaN, whose distances lie within no bound.)
-        let best = nn.first().map_or(f64::INFINITY, |&(d, _)| d.sqrt());
-        let winner = nn.first().map_or(self.lists[i].idx[0], |&(_, w)| w);
+        let (best, winner) = nn
+            .first()
+            .map_or((f64::INFINITY, self.lists[i].idx[0]), |&(d, w)| {
+                (d.sqrt(), w)
+            });
         self.hold(i, q, winner, best, runner_up);
         (winner, runner_up - best)
     }
@@ -977,7 +972,8 @@ struct Workspace {
     /// correspondence at every pose, so this part of the model half's sums never changes
     /// (reading each point's block per correspondence cost a fifth of the data-cache
     /// misses on the perf workload).
-    model_blocks: [f64; MODEL_BLOCK],
+    /// (Zero for the other terms, whose model points change with the pose.)
+    model_blocks: Moments,
     reuse: bool,
     linearisations: usize,
 }
@@ -993,7 +989,7 @@ impl Workspace {
             model_weight: 1.0,
             lidar: Side::new(p.lidar.len()),
             model: Side::new(p.shape.points.len()),
-            model_blocks: [0.0; MODEL_BLOCK],
+            model_blocks: Moments::ZERO,
             reuse: true,
             linearisations: 0,
         };
@@ -1022,15 +1018,13 @@ impl Workspace {
         self.model.frozen.pose = None;
         self.lidar_weight = p.lidar.len() as f64 / self.lidar_idx.len().max(1) as f64;
         self.model_weight = p.shape.points.len() as f64 / self.model_idx.len().max(1) as f64;
-        let w = self.model_half_weight(p.reduction, self.model_idx.len());
-        self.model_blocks = [0.0; MODEL_BLOCK];
-        for &k in &self.model_idx {
-            for (acc, v) in self
-                .model_blocks
-                .iter_mut()
-                .zip(&p.shape.block[k as usize].block())
-            {
-                *acc += w * v;
+        self.model_blocks = Moments::ZERO;
+        if p.variant == ChamferVariant::Symmetric {
+            let w = self.model_half_weight(p.reduction, self.model_idx.len());
+            for &k in &self.model_idx {
+                // The block alone: no lidar point, so the other sums stay zero.
+                self.model_blocks
+                    .add(&p.shape.block[k as usize].block(), &[0.0; 4], w);
             }
         }
     }
@@ -1260,7 +1254,7 @@ impl<'a> ChamferProblem<'a> {
                     },
                     &mut m,
                 );
-                m.add_blocks(&ws.model_blocks);
+                m.merge(&ws.model_blocks);
             } else {
                 ws.model.evaluate(
                     &half,
