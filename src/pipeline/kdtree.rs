@@ -19,6 +19,10 @@
 const LEAF: usize = 24;
 const _: () = assert!(LEAF <= 32);
 
+/// A leaf is scanned this many slots at a time (four `f64`: one AVX2 register).
+const LANES: usize = 4;
+const _: () = assert!(LEAF.is_multiple_of(LANES));
+
 /// Children per node: a node holds its children's boxes axis by axis, so that the
 /// query's distance to all of them is one vector computation (a binary tree tested two
 /// boxes per node, visiting 17 nodes for 3 leaves scanned in a typical bounded 6-nearest
@@ -213,9 +217,9 @@ impl KdTree {
                 continue;
             }
             let mut d2 = [0.0; LEAF];
-            let idx = self.leaf(c, q, &mut d2);
             // Most leaves hold nothing nearer: one vector compare, no branch per point.
-            let mut m = mask(&d2, |d| d < best.0);
+            let b0 = best.0;
+            let (idx, mut m) = self.leaf(c, q, &mut d2, |d| d < b0);
             while m != 0 {
                 let k = m.trailing_zeros() as usize;
                 m &= m - 1;
@@ -260,9 +264,8 @@ impl KdTree {
                 continue;
             }
             let mut d2 = [0.0; LEAF];
-            let idx = self.leaf(c, q, &mut d2);
             let r0 = best.r2;
-            let mut m = mask(&d2, |d| d <= r0);
+            let (idx, mut m) = self.leaf(c, q, &mut d2, |d| d <= r0);
             while m != 0 {
                 let k = m.trailing_zeros() as usize;
                 m &= m - 1;
@@ -272,15 +275,35 @@ impl KdTree {
     }
 
     /// Leaf `c`'s (a child reference) squared distances from `q` into `out`, computed
-    /// coordinate by coordinate, NaN in its unused slots; returns its slots' point indices.
+    /// coordinate by coordinate, NaN in its unused slots; returns its slots' point indices
+    /// and the mask of the slots where `keep(distance)` (never an unused slot's, where
+    /// `keep` compares). The mask is taken four slots at a time from the distances just
+    /// computed: taken from `out` afterwards, it was compiled to loads straddling the
+    /// stores of the distances, which the CPU cannot forward (a sampling profile put 7 % of
+    /// the bounded query's time on two such loads).
     #[inline]
-    fn leaf(&self, c: u32, q: &[f64; 3], out: &mut [f64; LEAF]) -> &[u32; LEAF] {
+    fn leaf(
+        &self,
+        c: u32,
+        q: &[f64; 3],
+        out: &mut [f64; LEAF],
+        keep: impl Fn(f64) -> bool,
+    ) -> (&[u32; LEAF], u32) {
         let l = &self.leaves[(c & !LEAF_BIT) as usize];
-        for (((o, x), y), z) in out.iter_mut().zip(&l.x).zip(&l.y).zip(&l.z) {
-            let (dx, dy, dz) = (x - q[0], y - q[1], z - q[2]);
-            *o = dx * dx + dy * dy + dz * dz;
+        let mut m = 0u32;
+        for (k, o) in out.chunks_exact_mut(LANES).enumerate() {
+            let mut d = [0.0; LANES];
+            for (j, d) in d.iter_mut().enumerate() {
+                let s = k * LANES + j;
+                let (dx, dy, dz) = (l.x[s] - q[0], l.y[s] - q[1], l.z[s] - q[2]);
+                *d = dx * dx + dy * dy + dz * dz;
+            }
+            o.copy_from_slice(&d);
+            for (j, &d) in d.iter().enumerate() {
+                m |= u32::from(keep(d)) << (k * LANES + j);
+            }
         }
-        &l.idx
+        (&l.idx, m)
     }
 }
 
@@ -369,16 +392,6 @@ impl<const K: usize> Best<K> {
         // Unfilled slots are infinitely far: they sort after every point found.
         self.len
     }
-}
-
-/// Bit k set where `keep(d2[k])` (never for a NaN, an unused slot, where `keep` compares).
-#[inline]
-fn mask(d2: &[f64; LEAF], keep: impl Fn(f64) -> bool) -> u32 {
-    let mut m = 0u32;
-    for (k, &d) in d2.iter().enumerate() {
-        m |= u32::from(keep(d)) << k;
-    }
-    m
 }
 
 /// The bounding box of `items` (not empty).
