@@ -279,7 +279,7 @@ impl KdTree {
     /// and the mask of the slots where `keep(distance)` (never an unused slot's, where
     /// `keep` compares). The mask is taken four slots at a time from the distances just
     /// computed: taken from `out` afterwards, it was compiled to loads straddling the
-    /// stores of the distances, which the CPU cannot forward (a sampling profile put 7 % of
+    /// stores of the distances, which the CPU cannot forward (a sampling profile put 6.5 % of
     /// the bounded query's time on two such loads).
     #[inline]
     fn leaf(
