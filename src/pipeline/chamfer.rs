@@ -701,42 +701,32 @@ impl NnCache {
         } else {
             self.last_list
         };
+        // (The farthest by a compare the compiler makes a `max`: the list is in no order,
+        // and `f64::max` was compiled to a branch, mispredicted once a query.)
         let bound = source.map_or(f64::INFINITY, |j| {
             self.lists[j]
                 .idx
                 .iter()
                 .map(|&c| d2(&points[c as usize]))
-                .fold(0.0, f64::max)
+                .fold(0.0, |m, d| if d > m { d } else { m })
         });
-        let mut out = [(0.0, 0u32); NEIGHBOURS_KEPT];
-        let len = tree.nearest_n::<NEIGHBOURS_KEPT>(&q, bound, &mut out);
-        let nn = &out[..len];
+        let nn = tree.nearest_n::<NEIGHBOURS_KEPT>(&q, bound);
         let list = &mut self.lists[i];
-        for (slot, &(_, item)) in list.idx.iter_mut().zip(nn) {
-            *slot = item;
-        }
-        list.len = nn.len() as u8;
-        if nn.len() == NEIGHBOURS_KEPT {
+        list.idx = nn.idx;
+        list.len = nn.len as u8;
+        if nn.len == NEIGHBOURS_KEPT {
             self.last_list = Some(i);
         }
-        // A tree with fewer points than that holds them all: the list is valid anywhere.
-        let r = if nn.len() < NEIGHBOURS_KEPT {
-            f64::INFINITY
+        // A tree with fewer points than that holds them all: the list is valid anywhere
+        // (the farthest is then infinite).
+        (list.anchor, list.r) = (q, nn.farthest.sqrt());
+        let runner_up = nn.second.sqrt();
+        // (None found only for a query of NaN, whose distances lie within no bound.)
+        let (best, winner) = if nn.len > 0 {
+            (nn.first.0.sqrt(), nn.first.1)
         } else {
-            nn[nn.len() - 1].0.sqrt()
+            (f64::INFINITY, list.idx[0])
         };
-        (list.anchor, list.r) = (q, r);
-        let runner_up = if nn.len() > 1 {
-            nn[1].0.sqrt()
-        } else {
-            f64::INFINITY
-        };
-        // (None only for a query of NaN, whose distances lie within no bound.)
-        let (best, winner) = nn
-            .first()
-            .map_or((f64::INFINITY, self.lists[i].idx[0]), |&(d, w)| {
-                (d.sqrt(), w)
-            });
         self.hold(i, q, winner, best, runner_up);
         (winner, runner_up - best)
     }

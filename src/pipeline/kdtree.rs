@@ -231,19 +231,14 @@ impl KdTree {
     }
 
     /// The `K` nearest points to `q` among those within squared distance `bound2`
-    /// (inclusive), sorted nearest first as `(squared distance, index)` into `out`;
-    /// returns how many (fewer than `K` only where fewer lie within the bound).
+    /// (inclusive), in no order, with the nearest and the runner-up (fewer than `K` only
+    /// where fewer lie within the bound).
     #[inline]
-    pub fn nearest_n<const K: usize>(
-        &self,
-        q: &[f64; 3],
-        bound2: f64,
-        out: &mut [(f64, u32); K],
-    ) -> usize {
+    pub fn nearest_n<const K: usize>(&self, q: &[f64; 3], bound2: f64) -> Nearest<K> {
         // Empty slots are infinitely far: an insertion needs no count.
         let mut best = Best::new(bound2);
         self.n_in::<K>(0, q, &mut best);
-        best.sorted_into(out)
+        best.found()
     }
 
     /// The children of node `n` within the radius of `best`, nearest box first, into it.
@@ -367,31 +362,49 @@ impl<const K: usize> Best<K> {
         self.r2 = self.r2.min(far);
     }
 
-    /// The points found, nearest first, as `(squared distance, index)` into `out`;
-    /// returns how many. Sorted by an odd–even transposition network of selects (a
-    /// comparison sort branched on every comparison: 270 instructions a query against
-    /// about 100), the distances by `min` and `max`: written as selects, they were
-    /// compiled to branches, mispredicted four times a query (valgrind's branch model;
-    /// with the same in [`Node::order`], 4.6 % more observations per second).
-    fn sorted_into(&self, out: &mut [(f64, u32); K]) -> usize {
-        let (mut d, mut idx) = (self.d2, self.idx);
-        for round in 0..K {
-            for a in (round % 2..K.saturating_sub(1)).step_by(2) {
-                let swap = d[a + 1] < d[a];
-                let (da, db) = (d[a], d[a + 1]);
-                let (ia, ib) = (idx[a], idx[a + 1]);
-                d[a] = da.min(db);
-                d[a + 1] = da.max(db);
-                idx[a] = if swap { ib } else { ia };
-                idx[a + 1] = if swap { ia } else { ib };
-            }
+    /// The points found, the nearest and the runner-up picked by selects in one pass
+    /// (which slot holds them is as good as random; the first of equals wins). The list
+    /// needs no order: sorted by a network of selects instead, the query took about 70
+    /// instructions more (2 % of the refinement's).
+    fn found(&self) -> Nearest<K> {
+        let (mut first, mut second) = ((f64::INFINITY, self.idx[0]), f64::INFINITY);
+        // Unfilled slots are infinitely far: never the nearest, nor a finite runner-up.
+        for (&d, &i) in self.d2.iter().zip(&self.idx) {
+            let nearer = d < first.0;
+            second = second.min(first.0.max(d));
+            first.1 = if nearer { i } else { first.1 };
+            first.0 = first.0.min(d);
         }
-        for (o, (&d, &i)) in out.iter_mut().zip(d.iter().zip(&idx)) {
-            *o = (d, i);
+        Nearest {
+            idx: self.idx,
+            len: self.len,
+            first,
+            second,
+            // Once the slots are full the farthest is known (Best::insert).
+            farthest: if self.len == K {
+                self.d2[self.worst]
+            } else {
+                f64::INFINITY
+            },
         }
-        // Unfilled slots are infinitely far: they sort after every point found.
-        self.len
     }
+}
+
+/// What [`KdTree::nearest_n`] found: up to `K` points in no order, the nearest of them
+/// and the runner-up's and the farthest's squared distances.
+#[derive(Debug, Clone, Copy)]
+pub struct Nearest<const K: usize> {
+    /// The points' indices, the first `len` of them found.
+    pub idx: [u32; K],
+    /// Points found.
+    pub len: usize,
+    /// The nearest, as `(squared distance, index)` (an infinite distance where none was
+    /// found; the index is then meaningless).
+    pub first: (f64, u32),
+    /// The runner-up's squared distance (infinite where fewer than two were found).
+    pub second: f64,
+    /// The farthest's squared distance where `K` were found, else infinite.
+    pub farthest: f64,
 }
 
 /// The bounding box of `items` (not empty).
@@ -484,13 +497,19 @@ mod tests {
                 let (i2, e2) = tree.nearest_one_from(&q, (d2(&pts[c as usize], &q), c));
                 assert_eq!(e2, d[0]);
                 assert_eq!(d2(&pts[i2 as usize], &q), e2);
-                let mut out = [(0.0, 0); 8];
-                let len = tree.nearest_n::<8>(&q, f64::INFINITY, &mut out);
+                let found = tree.nearest_n::<8>(&q, f64::INFINITY);
+                let len = found.len;
                 assert_eq!(len, n.min(8));
-                for (k, &(dk, ik)) in out[..len].iter().enumerate() {
-                    assert_eq!(dk, d[k], "n {n}, query {j}, rank {k}");
-                    assert_eq!(d2(&pts[ik as usize], &q), dk);
-                }
+                let mut got: Vec<f64> = found.idx[..len]
+                    .iter()
+                    .map(|&i| d2(&pts[i as usize], &q))
+                    .collect();
+                got.sort_by(f64::total_cmp);
+                assert_eq!(got, d[..len], "n {n}, query {j}");
+                assert_eq!(found.first.0, d[0]);
+                assert_eq!(d2(&pts[found.first.1 as usize], &q), d[0]);
+                assert_eq!(found.second, if n > 1 { d[1] } else { f64::INFINITY });
+                assert_eq!(found.farthest, if n >= 8 { d[7] } else { f64::INFINITY });
             }
         }
     }
@@ -501,16 +520,18 @@ mod tests {
         let tree = KdTree::new(&pts).unwrap();
         for q in cloud(100, 10) {
             let d = sorted(&pts, &q);
-            let mut out = [(0.0, 0); 8];
             // A bound at the 8th distance (inclusive) still gives all 8…
-            assert_eq!(tree.nearest_n::<8>(&q, d[7], &mut out), 8);
-            assert_eq!(out[7].0, d[7]);
+            let all = tree.nearest_n::<8>(&q, d[7]);
+            assert_eq!((all.len, all.farthest), (8, d[7]));
             // …one between the 3rd and 4th gives 3, and one below the nearest none.
             let b = (d[2] + d[3]) / 2.0;
             if d[2] < b && b < d[3] {
-                assert_eq!(tree.nearest_n::<8>(&q, b, &mut out), 3);
+                let three = tree.nearest_n::<8>(&q, b);
+                assert_eq!((three.len, three.first.0, three.second), (3, d[0], d[1]));
+                assert_eq!(three.farthest, f64::INFINITY);
             }
-            assert_eq!(tree.nearest_n::<8>(&q, d[0] / 2.0, &mut out), 0);
+            let none = tree.nearest_n::<8>(&q, d[0] / 2.0);
+            assert_eq!((none.len, none.first.0), (0, f64::INFINITY));
         }
     }
 
