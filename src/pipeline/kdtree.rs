@@ -101,7 +101,8 @@ struct Leaf {
 }
 
 impl KdTree {
-    /// Builds the tree (median splits along each part's widest axis, two levels a node);
+    /// Builds the tree (median splits along each part's widest axis, two levels a node, or
+    /// one at the top);
     /// `None` for an empty cloud or one of more than `u32::MAX / 2` points.
     pub fn new(points: &[[f64; 3]]) -> Option<Self> {
         if points.is_empty() || points.len() >= LEAF_BIT as usize {
@@ -129,13 +130,16 @@ impl KdTree {
             child: [0; FAN],
             len: 0,
         });
-        // Two median splits: up to four parts, each a leaf or a node of its own.
+        // Two median splits, up to four parts, each a leaf or a node of its own; one split
+        // where the parts need an odd number of them to fit a leaf, so that the nodes below
+        // have four children each (splitting two by two from the top, a cloud of 700 points
+        // had nodes of two leaves at the bottom, and a query visited more of them).
         let mut parts: Vec<&mut [([f64; 3], u32)]> = Vec::with_capacity(FAN);
-        for half in halve(items) {
-            if half.len() > LEAF {
+        if splits(items.len()) % 2 == 1 {
+            parts.extend(halve(items));
+        } else {
+            for half in halve(items) {
                 parts.extend(halve(half));
-            } else {
-                parts.push(half);
             }
         }
         for (slot, part) in parts.into_iter().filter(|p| !p.is_empty()).enumerate() {
@@ -420,6 +424,15 @@ fn bounds(items: &[([f64; 3], u32)]) -> ([f64; 3], [f64; 3]) {
     (lo, hi)
 }
 
+/// How many median splits, each halving, `n` points need until every part fits a leaf.
+fn splits(n: usize) -> u32 {
+    let mut h = 0;
+    while n.div_ceil(1 << h) > LEAF {
+        h += 1;
+    }
+    h
+}
+
 /// `items` split at the median of their widest axis (a set of at most [`LEAF`] points,
 /// or of one point, stays whole: the second half is empty).
 fn halve(items: &mut [([f64; 3], u32)]) -> [&mut [([f64; 3], u32)]; 2] {
@@ -533,6 +546,18 @@ mod tests {
             let none = tree.nearest_n::<8>(&q, d[0] / 2.0);
             assert_eq!((none.len, none.first.0), (0, f64::INFINITY));
         }
+    }
+
+    #[test]
+    fn nodes_below_the_root_have_four_children() {
+        for n in [100, 200, 700, 1500] {
+            let tree = KdTree::new(&cloud(n, 11)).unwrap();
+            assert!(tree.nodes[1..].iter().all(|node| node.len == 4), "n {n}");
+            let leaves = tree.leaves.len();
+            assert_eq!(leaves, 1 << splits(n), "n {n}");
+        }
+        // 700 points: one split at the root, then two a node down to leaves of 21–22.
+        assert_eq!(KdTree::new(&cloud(700, 11)).unwrap().nodes[0].len, 2);
     }
 
     #[test]
