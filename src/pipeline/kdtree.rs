@@ -31,18 +31,21 @@ const FAN: usize = 4;
 // Node::order's sorting network is written for four.
 const _: () = assert!(FAN == 4);
 
-/// A child reference: a node's index, or a leaf's with this bit set.
-const LEAF_BIT: u32 = 1 << 31;
-
-/// A node: up to [`FAN`] children (nodes or leaves) with their points' bounding boxes.
+/// A node: up to [`FAN`] children with their points' bounding boxes; every leaf is at the
+/// same depth, so a node's children are all leaves or all nodes.
 #[derive(Debug, Clone, Copy)]
 struct Node {
     /// Per axis, the children's lower and upper bounds (unused slots: infinite).
     lo: [[f64; FAN]; 3],
     hi: [[f64; FAN]; 3],
-    /// The children ([`LEAF_BIT`] marks a leaf), the first `len` of them used.
+    /// The children (leaves' indices where `leaves`, else nodes'), the first `len` of
+    /// them used.
     child: [u32; FAN],
     len: u32,
+    /// Whether the children are leaves. Tested once a node: tested per child (nodes and
+    /// leaves in one index space, a bit marking leaves), it was mispredicted about twice
+    /// a query.
+    leaves: bool,
 }
 
 impl Node {
@@ -102,10 +105,10 @@ struct Leaf {
 
 impl KdTree {
     /// Builds the tree (median splits along each part's widest axis, two levels a node, or
-    /// one at the top);
-    /// `None` for an empty cloud or one of more than `u32::MAX / 2` points.
+    /// one at the top, until every part fits a leaf); `None` for an empty cloud or one of
+    /// more than `u32::MAX` points.
     pub fn new(points: &[[f64; 3]]) -> Option<Self> {
-        if points.is_empty() || points.len() >= LEAF_BIT as usize {
+        if points.is_empty() || u32::try_from(points.len()).is_err() {
             return None;
         }
         let mut items: Vec<([f64; 3], u32)> =
@@ -115,13 +118,13 @@ impl KdTree {
             len: points.len(),
             nodes: Vec::with_capacity(points.len() / LEAF + 1),
         };
-        tree.node(&mut items);
+        tree.node(&mut items, splits(points.len()));
         Some(tree)
     }
 
-    /// Adds the node of `items` (more than [`LEAF`], or the whole of a small cloud) and
-    /// its subtree; returns its index.
-    fn node(&mut self, items: &mut [([f64; 3], u32)]) -> u32 {
+    /// Adds the node of `items` (the whole cloud, or a part of it) and its subtree, which
+    /// makes `levels` more median splits; returns its index.
+    fn node(&mut self, items: &mut [([f64; 3], u32)], levels: u32) -> u32 {
         let me = self.nodes.len();
         // Unused slots' boxes are infinitely far: they sort last.
         self.nodes.push(Node {
@@ -129,25 +132,25 @@ impl KdTree {
             hi: [[f64::INFINITY; FAN]; 3],
             child: [0; FAN],
             len: 0,
+            leaves: levels <= 2,
         });
         // Two median splits, up to four parts, each a leaf or a node of its own; one split
-        // where the parts need an odd number of them to fit a leaf, so that the nodes below
-        // have four children each (splitting two by two from the top, a cloud of 700 points
-        // had nodes of two leaves at the bottom, and a query visited more of them).
-        let mut parts: Vec<&mut [([f64; 3], u32)]> = Vec::with_capacity(FAN);
-        if splits(items.len()) % 2 == 1 {
-            parts.extend(halve(items));
-        } else {
-            for half in halve(items) {
-                parts.extend(halve(half));
-            }
+        // where an odd number of them is left, so that the nodes below have four children
+        // each (splitting two by two from the top, a cloud of 700 points had nodes of two
+        // leaves at the bottom, and a query visited more of them); none for a cloud that
+        // fits a leaf.
+        let here = levels.min(2 - levels % 2);
+        let mut parts: Vec<&mut [([f64; 3], u32)]> = vec![items];
+        for _ in 0..here {
+            parts = parts.into_iter().flat_map(halve).collect();
         }
+        let below = levels - here;
         for (slot, part) in parts.into_iter().filter(|p| !p.is_empty()).enumerate() {
             let (lo, hi) = bounds(part);
-            let child = if part.len() <= LEAF {
+            let child = if below == 0 {
                 self.leaf_of(part)
             } else {
-                self.node(part)
+                self.node(part, below)
             };
             let n = &mut self.nodes[me];
             for k in 0..3 {
@@ -160,7 +163,7 @@ impl KdTree {
         me as u32
     }
 
-    /// Adds a leaf of `items` (at most [`LEAF`]); returns its child reference.
+    /// Adds a leaf of `items` (at most [`LEAF`]); returns its index.
     fn leaf_of(&mut self, items: &[([f64; 3], u32)]) -> u32 {
         let mut leaf = Leaf {
             x: [f64::NAN; LEAF],
@@ -171,8 +174,8 @@ impl KdTree {
         for (k, (p, i)) in items.iter().enumerate() {
             (leaf.x[k], leaf.y[k], leaf.z[k], leaf.idx[k]) = (p[0], p[1], p[2], *i);
         }
-        // Fewer leaves than points, and those fewer than LEAF_BIT: the index fits.
-        let r = self.leaves.len() as u32 | LEAF_BIT;
+        // Fewer leaves than points, and those at most u32::MAX: the index fits.
+        let r = self.leaves.len() as u32;
         self.leaves.push(leaf);
         r
     }
@@ -206,9 +209,21 @@ impl KdTree {
     fn one_in(&self, n: usize, q: &[f64; 3], best: &mut (f64, u32)) {
         let node = &self.nodes[n];
         let d = node.box_d2(q);
-        for slot in Node::order(&d) {
-            // Nearest first: once one box is beyond the best, so are the rest (a NaN query
-            // is nowhere nearer: it visits every box and finds nothing).
+        let order = Node::order(&d);
+        if !node.leaves {
+            for slot in order {
+                // Nearest first: once one box is beyond the best, so are the rest (a NaN
+                // query is nowhere nearer: it visits every box and finds nothing).
+                if d[slot] >= best.0 {
+                    break;
+                }
+                if (slot as u32) < node.len {
+                    self.one_in(node.child[slot] as usize, q, best);
+                }
+            }
+            return;
+        }
+        for slot in order {
             if d[slot] >= best.0 {
                 break;
             }
@@ -216,10 +231,6 @@ impl KdTree {
                 continue;
             }
             let c = node.child[slot];
-            if c & LEAF_BIT == 0 {
-                self.one_in(c as usize, q, best);
-                continue;
-            }
             let mut d2 = [0.0; LEAF];
             // Most leaves hold nothing nearer: one vector compare, no branch per point.
             let b0 = best.0;
@@ -249,8 +260,20 @@ impl KdTree {
     fn n_in<const K: usize>(&self, n: usize, q: &[f64; 3], best: &mut Best<K>) {
         let node = &self.nodes[n];
         let d = node.box_d2(q);
-        for slot in Node::order(&d) {
-            // Nearest first: once one box is beyond the radius, so are the rest.
+        let order = Node::order(&d);
+        if !node.leaves {
+            for slot in order {
+                // Nearest first: once one box is beyond the radius, so are the rest.
+                if d[slot] > best.r2 {
+                    break;
+                }
+                if (slot as u32) < node.len {
+                    self.n_in::<K>(node.child[slot] as usize, q, best);
+                }
+            }
+            return;
+        }
+        for slot in order {
             if d[slot] > best.r2 {
                 break;
             }
@@ -258,10 +281,6 @@ impl KdTree {
                 continue;
             }
             let c = node.child[slot];
-            if c & LEAF_BIT == 0 {
-                self.n_in::<K>(c as usize, q, best);
-                continue;
-            }
             let mut d2 = [0.0; LEAF];
             let r0 = best.r2;
             let (idx, mut m) = self.leaf(c, q, &mut d2, |d| d <= r0);
@@ -273,7 +292,7 @@ impl KdTree {
         }
     }
 
-    /// Leaf `c`'s (a child reference) squared distances from `q` into `out`, computed
+    /// Leaf `c`'s squared distances from `q` into `out`, computed
     /// coordinate by coordinate, NaN in its unused slots; returns its slots' point indices
     /// and the mask of the slots where `keep(distance)` (never an unused slot's, where
     /// `keep` compares). The mask is taken four slots at a time from the distances just
@@ -288,7 +307,7 @@ impl KdTree {
         out: &mut [f64; LEAF],
         keep: impl Fn(f64) -> bool,
     ) -> (&[u32; LEAF], u32) {
-        let l = &self.leaves[(c & !LEAF_BIT) as usize];
+        let l = &self.leaves[c as usize];
         let mut m = 0u32;
         for (k, o) in out.chunks_exact_mut(LANES).enumerate() {
             let mut d = [0.0; LANES];
@@ -558,6 +577,32 @@ mod tests {
         }
         // 700 points: one split at the root, then two a node down to leaves of 21–22.
         assert_eq!(KdTree::new(&cloud(700, 11)).unwrap().nodes[0].len, 2);
+    }
+
+    /// The depths of the leaves below node `n` (at `depth`), and their points' indices.
+    fn walk(tree: &KdTree, n: usize, depth: usize, depths: &mut Vec<usize>, seen: &mut Vec<u32>) {
+        let node = &tree.nodes[n];
+        for &c in &node.child[..node.len as usize] {
+            if node.leaves {
+                depths.push(depth + 1);
+                let l = &tree.leaves[c as usize];
+                seen.extend(l.idx.iter().copied().filter(|&i| i != u32::MAX));
+            } else {
+                walk(tree, c as usize, depth + 1, depths, seen);
+            }
+        }
+    }
+
+    #[test]
+    fn every_point_is_in_one_leaf_and_every_leaf_at_one_depth() {
+        for n in (1..=400).chain([777, 1500, 2049]) {
+            let tree = KdTree::new(&cloud(n, 12)).unwrap();
+            let (mut depths, mut seen) = (Vec::new(), Vec::new());
+            walk(&tree, 0, 0, &mut depths, &mut seen);
+            seen.sort_unstable();
+            assert_eq!(seen, (0..n as u32).collect::<Vec<_>>(), "n {n}");
+            assert!(depths.windows(2).all(|w| w[0] == w[1]), "n {n}: {depths:?}");
+        }
     }
 
     #[test]
