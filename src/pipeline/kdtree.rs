@@ -246,11 +246,10 @@ impl KdTree {
     }
 
     /// The `K` nearest points to `q` among those within squared distance `bound2`
-    /// (inclusive), in no order, with the nearest and the runner-up (fewer than `K` only
-    /// where fewer lie within the bound).
+    /// (inclusive), in no order, with the nearest, the runner-up and the farthest (fewer
+    /// than `K` only where fewer lie within the bound).
     #[inline]
     pub fn nearest_n<const K: usize>(&self, q: &[f64; 3], bound2: f64) -> Nearest<K> {
-        // Empty slots are infinitely far: an insertion needs no count.
         let mut best = Best::new(bound2);
         self.n_in::<K>(0, q, &mut best);
         best.found()
