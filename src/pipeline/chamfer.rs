@@ -721,12 +721,9 @@ impl NnCache {
         // (the farthest is then infinite).
         (list.anchor, list.r) = (q, nn.farthest.sqrt());
         let runner_up = nn.second.sqrt();
-        // (None found only for a query of NaN, whose distances lie within no bound.)
-        let (best, winner) = if nn.len > 0 {
-            (nn.first.0.sqrt(), nn.first.1)
-        } else {
-            (f64::INFINITY, list.idx[0])
-        };
+        // (None found only for a query of NaN, whose distances lie within no bound: the
+        // nearest is then infinitely far, at the list's first slot.)
+        let (best, winner) = (nn.first.0.sqrt(), nn.first.1);
         self.hold(i, q, winner, best, runner_up);
         (winner, runner_up - best)
     }

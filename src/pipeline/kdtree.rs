@@ -420,8 +420,8 @@ pub struct Nearest<const K: usize> {
     pub idx: [u32; K],
     /// Points found.
     pub len: usize,
-    /// The nearest, as `(squared distance, index)` (an infinite distance where none was
-    /// found; the index is then meaningless).
+    /// The nearest, as `(squared distance, index)` (where none was found, an infinite
+    /// distance with the first slot's index).
     pub first: (f64, u32),
     /// The runner-up's squared distance (infinite where fewer than two were found).
     pub second: f64,
