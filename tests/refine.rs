@@ -185,7 +185,42 @@ fn refine_reports_on_a_demo_sequence() {
                 && o["propagated"].is_boolean()
         );
         assert!(o["loss_before"]["temporal"].is_f64() && o["loss_after"]["temporal"].is_f64());
+        if matches!(mode, time_to_label::pipeline::Mode::Temporal) {
+            lidar_fields_agree(&v, rc.chamfer_min_points);
+        }
     }
+}
+
+/// Every observation of a report made with lidar and masks says how many points it had and
+/// which path chose them: a detected one by the mask (or the frustum where no instance
+/// covers its box), with the Chamfer loss before and after, or, under `min_points`, flagged
+/// `lidar_fallback` without one; a propagated one has none.
+fn lidar_fields_agree(report: &serde_json::Value, min_points: usize) {
+    let mut paths = std::collections::BTreeMap::new();
+    for o in report["tracks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|t| t["observations"].as_array().unwrap())
+    {
+        let n = o["points"].as_u64().unwrap() as usize;
+        let fallback = o["lidar_fallback"].as_bool().unwrap();
+        let chamfer = [&o["loss_before"]["chamfer"], &o["loss_after"]["chamfer"]];
+        if o["propagated"].as_bool().unwrap() {
+            assert!(o["point_path"].is_null() && n == 0 && !fallback, "{o}");
+            continue;
+        }
+        let path = o["point_path"].as_str().unwrap();
+        assert!(["mask", "frustum"].contains(&path), "{o}");
+        *paths.entry((path, fallback)).or_insert(0) += 1;
+        assert_eq!(fallback, n < min_points, "{o}");
+        assert!(chamfer.iter().all(|c| c.is_f64() != fallback), "{o}");
+    }
+    println!("demo seed 2, temporal: observations by point path and fallback {paths:?}");
+    // The demo writes masks: most detections take their points from them, most with enough.
+    let by = |k| paths.get(&k).copied().unwrap_or(0);
+    assert!(by(("mask", false)) > by(("frustum", false)) + by(("frustum", true)));
+    assert!(by(("mask", false)) > by(("mask", true)), "{paths:?}");
 }
 
 #[test]

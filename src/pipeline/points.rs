@@ -731,4 +731,44 @@ mod tests {
         let c = largest_cluster(&pts, 0.6);
         assert_eq!(c.len(), 50);
     }
+
+    #[test]
+    fn the_ground_plane_is_found_under_clutter() {
+        // Ground sloping 2° up to the left, 1.73 m below the sensor, 2 cm noise; a third
+        // of the low points are not ground: a car's lower body, a wall, a kerb step.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let slope = 2f64.to_radians().tan();
+        let ground_z = |y: f64| -1.73 + slope * y;
+        let p = |x: f64, y: f64, z: f64| VeloPoint {
+            x: x as f32,
+            y: y as f32,
+            z: z as f32,
+            reflectance: 0.3,
+        };
+        let mut scan: Vec<VeloPoint> = (0..4000)
+            .map(|_| {
+                let (x, y) = (rng.random_range(-35.0..35.0), rng.random_range(-20.0..20.0));
+                p(x, y, ground_z(y) + rng.random_range(-0.02..0.02))
+            })
+            .collect();
+        for _ in 0..700 {
+            let (x, y) = (rng.random_range(8.0..12.5), rng.random_range(2.0..3.8));
+            scan.push(p(x, y, ground_z(y) + rng.random_range(0.3..0.8)));
+            let (x, z) = (rng.random_range(-30.0..30.0), rng.random_range(-1.7..-1.0));
+            scan.push(p(x, -9.0, z));
+            let (x, y) = (rng.random_range(-30.0..30.0), rng.random_range(6.0..7.0));
+            scan.push(p(x, y, ground_z(y) + 0.15));
+        }
+        // Points above −1 m (the car's roof, trees) are never candidates.
+        scan.extend((0..3000).map(|k| p(f64::from(k % 60), 5.0, 0.5)));
+        let plane = fit_ground(&scan, 1).expect("a plane");
+        let truth = Vector3::new(0.0, -slope, 1.0).normalize();
+        assert!(plane.n.angle(&truth).to_degrees() < 0.5, "{:?}", plane.n);
+        for (x, y) in [(0.0, 0.0), (20.0, -10.0), (-15.0, 12.0)] {
+            let h = plane.height(&Point3::new(x, y, ground_z(y)));
+            assert!(h.abs() < 0.05, "height {h} at ({x}, {y})");
+        }
+        // Too few low points: no plane rather than a guess.
+        assert!(fit_ground(&scan[..100], 1).is_none());
+    }
 }
