@@ -158,6 +158,9 @@ pub enum Error {
     /// A request the input cannot satisfy (an unknown sequence, a bad option value).
     #[error("{0}")]
     Usage(String),
+    /// A broken invariant of the tool itself (a bug, not bad input).
+    #[error("internal error: {0}; a bug: please report it")]
+    Internal(String),
 }
 
 impl Error {
@@ -197,7 +200,7 @@ impl Error {
             | Self::Image { path, .. }
             | Self::Json { path, .. }
             | Self::Dataset { path, .. } => Some(path),
-            Self::Usage(_) => None,
+            Self::Usage(_) | Self::Internal(_) => None,
         }
     }
 }

@@ -10,6 +10,7 @@ pub mod error;
 pub mod eval;
 pub mod fsutil;
 pub mod geometry;
+pub mod guard;
 pub mod info;
 pub mod kitti;
 pub mod pipeline;

@@ -78,6 +78,8 @@ enum Command {
         /// A noise-model JSON for the detections (defaults for missing fields).
         #[arg(long)]
         noise: Option<PathBuf>,
+        #[command(flatten)]
+        output: OutputArgs,
     },
     /// Turn ground truth (a label_02 file or a folder of them, real KITTI too) into noisy
     /// monocular-like detections with the noise model.
@@ -94,6 +96,8 @@ enum Command {
         /// A noise-model JSON (defaults for missing fields).
         #[arg(long)]
         noise: Option<PathBuf>,
+        #[command(flatten)]
+        output: OutputArgs,
     },
     /// Refine detections into pseudo-labels: track them in the world frame, classify each
     /// track's motion, apply the temporal term, propagate static cars. Writes
@@ -316,6 +320,28 @@ struct EvalArgs {
     table_setting: SettingArg,
 }
 
+/// What a writer may write into beyond the output guard's rules (see `ttl --help`).
+#[derive(clap::Args, Clone, Copy)]
+struct OutputArgs {
+    /// Write into an existing folder that time-to-label did not make (files of the same
+    /// names in it are replaced).
+    #[arg(long)]
+    allow_existing: bool,
+    /// Write into a dataset's folders (label_02, calib, …) or over this run's inputs. Their
+    /// ground truth is replaced: only for a copy you mean to change.
+    #[arg(long)]
+    overwrite_inputs: bool,
+}
+
+impl OutputArgs {
+    fn allow(self) -> time_to_label::guard::Allow {
+        time_to_label::guard::Allow {
+            existing: self.allow_existing,
+            ground_truth: self.overwrite_inputs,
+        }
+    }
+}
+
 /// Options of `ttl refine`.
 #[derive(clap::Args)]
 struct RefineArgs {
@@ -354,9 +380,12 @@ struct RefineArgs {
     /// Take a deterministic 1/N of the sequences: I/N, I from 0 (a job array's index).
     #[arg(long)]
     shard: Option<String>,
-    /// Refine sequences that are already finished in OUT too (default: skip them).
+    /// Refine sequences that are already finished in OUT too (default: skip those finished
+    /// from the same inputs; one finished from other inputs is an error).
     #[arg(long)]
     force: bool,
+    #[command(flatten)]
+    output: OutputArgs,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -741,8 +770,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
             moving,
             seq,
             noise,
+            output,
         } => {
             use time_to_label::scene::{DemoConfig, NoiseModel, write_demo};
+            time_to_label::guard::claim(
+                &out,
+                time_to_label::guard::OutputKind::Demo,
+                &[],
+                output.allow(),
+            )?;
             let noise = match noise {
                 Some(p) => NoiseModel::read(&p)?,
                 None => NoiseModel::default(),
@@ -775,13 +811,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
             out,
             seed,
             noise,
+            output,
         } => {
             use time_to_label::scene::NoiseModel;
             let noise = match noise {
                 Some(p) => NoiseModel::read(&p)?,
                 None => NoiseModel::default(),
             };
-            for (p, n) in time_to_label::scene::noise::perturb_path(&gt, &out, seed, &noise)? {
+            for (p, n) in
+                time_to_label::scene::noise::perturb_path(&gt, &out, seed, &noise, output.allow())?
+            {
                 println!("{}: {n} detections", p.display());
             }
             Ok(ExitCode::SUCCESS)
@@ -822,7 +861,32 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         "lidar" => PosesChoice::Lidar,
         dir => PosesChoice::Dir(PathBuf::from(dir)),
     };
+    use time_to_label::guard as fsguard;
+    for (what, p) in [
+        ("dataset", &a.root),
+        ("--detections", &a.detections),
+        ("--out", &a.out),
+    ] {
+        if p.to_str().is_none() {
+            return Err(Error::dataset(
+                p,
+                format!(
+                    "the {what} path is not UTF-8 text, so the run record (JSON) cannot name it; rename the folder"
+                ),
+            ));
+        }
+    }
     let ds = Dataset::open(&a.root)?;
+    let mut inputs: Vec<&std::path::Path> = vec![&a.root, &a.detections];
+    if let PosesChoice::Dir(d) = &poses {
+        inputs.push(d);
+    }
+    fsguard::claim(
+        &a.out,
+        fsguard::OutputKind::Refine,
+        &inputs,
+        a.output.allow(),
+    )?;
     if ds.layout == time_to_label::kitti::Layout::Object {
         let t0 = std::time::Instant::now();
         let s =
@@ -839,7 +903,8 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     use time_to_label::pipeline::batch::{
-        RUN_SCHEMA, RunRecord, is_finished, parse_shard, shard, write_run_record,
+        RUN_SCHEMA, RunRecord, check_detections_for, fingerprints, parse_shard, plan_resume, shard,
+        write_run_record,
     };
     let all = select_sequences(&ds, &a.seq)?;
     let (si, sn) = match &a.shard {
@@ -847,20 +912,18 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         None => (0, 1),
     };
     let assigned = shard(&all, si, sn);
-    let (skipped, seqs): (Vec<String>, Vec<String>) = assigned
-        .iter()
-        .cloned()
-        .partition(|s| !a.force && is_finished(&a.out, s));
-    if !skipped.is_empty() {
+    check_detections_for(&a.detections, &assigned)?;
+    let inputs = fingerprints(&ds, &assigned, &a.detections, &poses, &cfg)?;
+    let plan = plan_resume(&a.out, &assigned, &inputs, a.force)?;
+    if !plan.skip.is_empty() {
         println!(
-            "{} sequences already finished in {} (skipped; --force redoes them): {}",
-            skipped.len(),
+            "{} sequences already finished in {} from the same inputs (skipped; --force redoes them): {}",
+            plan.skip.len(),
             a.out.display(),
-            skipped.join(", ")
+            plan.skip.join(", ")
         );
     }
-    let t0 = std::time::Instant::now();
-    let done = refine_dataset(&ds, &seqs, &a.detections, &poses, &cfg, &a.out, true)?;
+    // The record first, so that a run cut short still says what it was.
     write_run_record(
         &a.out,
         &RunRecord {
@@ -869,7 +932,22 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
             sequences: assigned,
             dataset: std::fs::canonicalize(&a.root).unwrap_or_else(|_| a.root.clone()),
             config: cfg.clone(),
+            detections: a.detections.clone(),
+            poses: a.poses.clone(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            inputs: inputs.clone(),
         },
+    )?;
+    let t0 = std::time::Instant::now();
+    let done = refine_dataset(
+        &ds,
+        &plan.refine,
+        &a.detections,
+        &poses,
+        &cfg,
+        &a.out,
+        true,
+        Some(&inputs),
     )?;
     for s in &done {
         println!(
@@ -1026,79 +1104,142 @@ fn run_eval(args: EvalArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn parse_action(a: &str) -> Result<Option<time_to_label::review::Action>> {
+/// One `ttl decide` action, parsed strictly: `undo`, `redo`, `accept:ID`, `reject:ID`,
+/// `static:ID`, `moving:ID`, `undecided:ID`, `reject-box:ID:FRAME`, `restore-box:ID:FRAME`.
+#[derive(Debug, Clone)]
+enum DecideStep {
+    Undo,
+    Redo,
+    Act(time_to_label::review::Action),
+}
+
+fn parse_action(a: &str) -> Result<DecideStep> {
     use time_to_label::kitti::{FrameIdx, TrackId};
     use time_to_label::pipeline::motion::MotionState;
     use time_to_label::review::Action;
     let parts: Vec<&str> = a.split(':').collect();
+    let arity = |n: usize, form: &str| -> Result<()> {
+        if parts.len() == n {
+            Ok(())
+        } else {
+            Err(Error::Usage(format!(
+                "action {a:?}: expected {form} ({} part{}, found {})",
+                n,
+                if n == 1 { "" } else { "s" },
+                parts.len()
+            )))
+        }
+    };
     let num = |i: usize| -> Result<u32> {
-        parts.get(i).and_then(|p| p.parse().ok()).ok_or_else(|| {
-            Error::Usage(format!("action {a:?}: expected a number in part {}", i + 1))
+        let p = parts.get(i).copied().unwrap_or("");
+        p.parse().map_err(|_| {
+            Error::Usage(format!(
+                "action {a:?}: part {} ({p:?}) is not a track id or frame (a whole number ≥ 0)",
+                i + 1
+            ))
         })
     };
-    Ok(Some(match parts[0] {
-        "undo" | "redo" => return Ok(None),
-        "accept" => Action::Accept {
-            track: TrackId(num(1)?),
-        },
-        "reject" => Action::Reject {
-            track: TrackId(num(1)?),
-        },
-        "static" | "moving" | "undecided" => Action::SetState {
-            track: TrackId(num(1)?),
+    let track = |form: &str| -> Result<TrackId> {
+        arity(2, form)?;
+        Ok(TrackId(num(1)?))
+    };
+    let boxed = |form: &str| -> Result<(TrackId, FrameIdx)> {
+        arity(3, form)?;
+        Ok((TrackId(num(1)?), FrameIdx(num(2)?)))
+    };
+    Ok(match parts[0] {
+        "undo" => {
+            arity(1, "undo")?;
+            DecideStep::Undo
+        }
+        "redo" => {
+            arity(1, "redo")?;
+            DecideStep::Redo
+        }
+        "accept" => DecideStep::Act(Action::Accept {
+            track: track("accept:ID")?,
+        }),
+        "reject" => DecideStep::Act(Action::Reject {
+            track: track("reject:ID")?,
+        }),
+        "static" | "moving" | "undecided" => DecideStep::Act(Action::SetState {
+            track: track("STATE:ID")?,
             state: match parts[0] {
                 "static" => MotionState::Static,
                 "moving" => MotionState::Moving,
                 _ => MotionState::Undecided,
             },
-        },
-        "reject-box" => Action::RejectBox {
-            track: TrackId(num(1)?),
-            frame: FrameIdx(num(2)?),
-        },
-        "restore-box" => Action::RestoreBox {
-            track: TrackId(num(1)?),
-            frame: FrameIdx(num(2)?),
-        },
+        }),
+        "reject-box" => {
+            let (track, frame) = boxed("reject-box:ID:FRAME")?;
+            DecideStep::Act(Action::RejectBox { track, frame })
+        }
+        "restore-box" => {
+            let (track, frame) = boxed("restore-box:ID:FRAME")?;
+            DecideStep::Act(Action::RestoreBox { track, frame })
+        }
         other => {
             return Err(Error::Usage(format!(
                 "unknown action {other:?}: accept, reject, static, moving, undecided, reject-box, restore-box, undo, redo"
             )));
         }
-    }))
+    })
 }
 
 fn run_decide(path: &std::path::Path, actions: &[String], repeat: usize) -> Result<ExitCode> {
-    use time_to_label::review::Session;
     use time_to_label::review::decision::now_ms;
-    let mut s = Session::load(path)?;
-    let parsed: Vec<(String, Option<time_to_label::review::Action>)> = actions
+    use time_to_label::review::session::SessionLock;
+    use time_to_label::review::{Action, Session};
+    let parsed: Vec<(String, DecideStep)> = actions
         .iter()
         .map(|a| Ok((a.clone(), parse_action(a)?)))
         .collect::<Result<_>>()?;
-    for (_, a) in &parsed {
-        if let Some(a) = a
-            && s.track(a.track()).is_none()
-        {
+    // One writer at a time: the lock is held until every action is saved.
+    let lock = SessionLock::acquire(path, "ttl decide")?;
+    let mut s = Session::load(path)?;
+    for (name, step) in &parsed {
+        let DecideStep::Act(a) = step else { continue };
+        let Some(t) = s.track(a.track()) else {
             return Err(Error::Usage(format!(
-                "{}: no track {} in this session",
+                "{}: {name}: no track {} in this session",
                 path.display(),
                 a.track().0
             )));
+        };
+        if let Action::RejectBox { frame, .. } | Action::RestoreBox { frame, .. } = a {
+            let boxes = t.parsed_labels(path)?;
+            if !boxes.iter().any(|l| l.frame == Some(*frame)) {
+                return Err(Error::Usage(format!(
+                    "{}: {name}: track {} has no box on frame {} (its boxes are on frames {}–{})",
+                    path.display(),
+                    a.track().0,
+                    frame.0,
+                    boxes
+                        .iter()
+                        .filter_map(|l| l.frame)
+                        .min()
+                        .map_or(0, |f| f.0),
+                    boxes
+                        .iter()
+                        .filter_map(|l| l.frame)
+                        .max()
+                        .map_or(0, |f| f.0),
+                )));
+            }
         }
     }
     let mut applied = 0usize;
     for _ in 0..repeat {
-        for (name, a) in &parsed {
+        for (name, step) in &parsed {
             let t = now_ms();
-            let changed = match a {
-                Some(a) => s.decisions.apply(a.clone(), t),
-                None if name == "undo" => s.decisions.undo(t).is_some(),
-                None => s.decisions.redo(t).is_some(),
+            let changed = match step {
+                DecideStep::Act(a) => s.decisions.apply(a.clone(), t),
+                DecideStep::Undo => s.decisions.undo(t).is_some(),
+                DecideStep::Redo => s.decisions.redo(t).is_some(),
             };
             if changed {
                 s.modified_ms = t;
-                s.save(path)?;
+                s.save(path, &lock)?;
                 applied += 1;
                 // Printed only once the save is complete (renamed into place and read back).
                 println!("saved {applied}: {name}");

@@ -160,6 +160,7 @@ fn running_the_refinement_changes_the_refined_layer() {
         &cfg,
         out.path(),
         false,
+        None,
     )
     .unwrap();
     let sessions = tempfile::tempdir().unwrap();
@@ -191,4 +192,44 @@ fn running_the_refinement_changes_the_refined_layer() {
         .filter(|b| b.initial.is_some_and(|i| i != b.refined))
         .count();
     assert!(moved > 100, "only {moved} boxes changed");
+}
+
+/// `ttl render` of a dataset under a path in a script the built-in fonts lack (CJK): the
+/// names are drawn with the fallback glyph, never a panic, and the PNG is written.
+#[test]
+fn render_under_a_cjk_path_draws_the_fallback_glyph() {
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path().join("数据集 ドライブ");
+    let bin = env!("CARGO_BIN_EXE_ttl");
+    let demo = std::process::Command::new(bin)
+        .arg("demo")
+        .arg(&root)
+        .args([
+            "--frames", "12", "--parked", "3", "--moving", "1", "--seed", "61",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        demo.status.success(),
+        "{}",
+        String::from_utf8_lossy(&demo.stderr)
+    );
+    let png = t.path().join("shot.png");
+    let o = std::process::Command::new(bin)
+        .arg("render")
+        .arg(&root)
+        .arg("--out")
+        .arg(&png)
+        .args(["--size", "800x600", "--timeout", "120"])
+        .env("TTL_SESSIONS_DIR", t.path().join("sessions"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (800, 600));
 }

@@ -8,7 +8,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use time_to_label::kitti::labels::{read_label_02, read_label_2};
 
-use common::{CALIB, LINE};
+use common::{CALIB, LINE, refinable_root};
 const OBJ: &str =
     "Car 0.00 0 -1.79 296.74 161.75 455.22 292.37 2.00 1.82 4.43 -4.55 1.85 13.41 -2.11";
 const OXTS: &str = "49.011 8.4228 112.8 0.02 0.00001 -1.22 -3.3 1.1 3.5 0.03 -0.03 -0.29 0.03 9.99 -0.30 -0.19 9.99 -0.01 0.02 0.14 -0.01 0.02 0.14 0.49 0.06 4 10 4 4 0";
@@ -55,6 +55,136 @@ fn tracking_root(d: &Path, frames: usize) -> PathBuf {
     write(&r, "training/oxts/0000.txt", ox.as_bytes());
     r
 }
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap_or("(not UTF-8)")
+}
+
+fn ttl_ok(args: &[&str]) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// A valid session of [`refinable_root`]'s sequence (one track, boxes on frames 0–5),
+/// changed by `edit` and written to `DIR/s.json`.
+fn session_fixture(d: &Path, edit: impl Fn(&mut serde_json::Value)) -> PathBuf {
+    use time_to_label::pipeline::{Mode, RefineConfig, refine::refine_sequence};
+    use time_to_label::review::Session;
+    use time_to_label::review::source::ReviewSource;
+    let (r, det) = refinable_root(d, 6);
+    let src = ReviewSource::open(&r, Some("0000"), Some(&det)).unwrap();
+    let cfg = RefineConfig {
+        mode: Mode::None,
+        ..Default::default()
+    };
+    let refined = refine_sequence(&src.refine_input(&cfg).unwrap(), &cfg).unwrap();
+    let session = Session::new(src.key(), cfg, src.frames, &refined);
+    assert_eq!(session.tracks.len(), 1, "the fixture has one track");
+    let mut v = serde_json::to_value(&session).unwrap();
+    edit(&mut v);
+    let p = d.join("s.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+    p
+}
+
+/// A shard folder whose run record says `shard`.
+fn shard_record(d: &Path, shard: &str) -> PathBuf {
+    let out = d.join("shard");
+    let rec = format!(
+        r#"{{"schema": "time-to-label/refine-run", "shard": {shard}, "sequences": [], "dataset": "/d", "config": {{}}}}"#
+    );
+    write(&out, "run.json", rec.as_bytes());
+    out
+}
+
+/// Hand-written oracles: what each row's message must say (rows added with the output
+/// guard; the older rows' messages are the table itself).
+const EXPECT: &[(&str, &str)] = &[
+    (
+        "ttl refine: --out the dataset's own split",
+        "refusing to write into the input",
+    ),
+    (
+        "ttl refine: --out a link to the dataset's label_02",
+        "refusing to write into the input",
+    ),
+    (
+        "ttl refine, object layout",
+        "refusing to write into the input",
+    ),
+    (
+        "ttl refine: --out an existing folder",
+        "was not made by ttl refine",
+    ),
+    (
+        "ttl perturb: --out the very label_02",
+        "refusing to write into the input",
+    ),
+    (
+        "ttl perturb: --out a file inside",
+        "holds ground truth or dataset folders",
+    ),
+    (
+        "ttl demo: into an existing dataset",
+        "was not made by ttl demo",
+    ),
+    (
+        "resumed with another configuration",
+        "0000 (configuration differ)",
+    ),
+    ("resumed on another dataset", "0000 (dataset differ)"),
+    (
+        "one detections file for two sequences",
+        "2 sequences are selected (0000, 0001)",
+    ),
+    ("shard [5, 2]", "shard [5, 2] is not a shard"),
+    ("shard [0, 0]", "shard [0, 0] is not a shard"),
+    ("P2 of twelve zeros", "the camera cannot project"),
+    ("a score of 1e308", "column 18: 1e308 is too large"),
+    ("a longitude of 1e308", "column 2: 1e308 is too large"),
+    ("a longitude of 200", "longitude 200 is outside"),
+    (
+        "a negative frame on line 1",
+        "column 1: frame -1 is negative",
+    ),
+    ("not UTF-8", "is not UTF-8 text"),
+    ("`../../x`", "\"../../x\" is not a sequence name"),
+    ("an absolute path", "\"/tmp/x\" is not a sequence name"),
+    (
+        "fewer frames than its boxes",
+        "a box on frame 3, but the sequence has 3 frames",
+    ),
+    (
+        "frames 4294967295",
+        "frames 4294967295 is not a frame count",
+    ),
+    ("a track listed twice", "track 0 is listed twice"),
+    ("version 0", "session version 0 is not one this build knows"),
+    ("a decision about a track", "a decision about track 77"),
+    (
+        "frames that do not match",
+        "says sequence 0000 has 7 frames, the dataset",
+    ),
+    (
+        "another process has the session open",
+        "open in another process (pid PID, ttl review)",
+    ),
+    ("`undo:2`", "expected undo (1 part, found 2)"),
+    ("`undo:x`", "expected undo (1 part, found 2)"),
+    ("`accept:1:2:3`", "expected accept:ID (2 parts, found 4)"),
+    ("`reject-box:0:9999`", "track 0 has no box on frame 9999"),
+    (
+        "holds a user's file",
+        "holds 1 file(s) an export does not write (my-notes.txt)",
+    ),
+];
 
 fn cases() -> Vec<Case> {
     use time_to_label::ego::read_poses_file;
@@ -421,6 +551,350 @@ fn cases() -> Vec<Case> {
                 ])
             }),
         ),
+        (
+            "ttl refine: --out the dataset's own split (its label_02 would be replaced)",
+            Box::new(|d| {
+                let (r, det) = refinable_root(d, 6);
+                ttl_err(&[
+                    "refine",
+                    s(&r),
+                    "--detections",
+                    s(&det),
+                    "--out",
+                    s(&r.join("training")),
+                ])
+            }),
+        ),
+        (
+            "ttl refine: --out a link to the dataset's label_02",
+            Box::new(|d| {
+                let (r, det) = refinable_root(d, 6);
+                let link = d.join("link");
+                std::os::unix::fs::symlink(r.join("training/label_02"), &link).unwrap();
+                ttl_err(&["refine", s(&r), "--detections", s(&det), "--out", s(&link)])
+            }),
+        ),
+        (
+            "ttl refine, object layout: --out OBJECT_ROOT/training (its label_2 would be replaced)",
+            Box::new(|d| {
+                let r = d.join("obj");
+                write(&r, "training/calib/000000.txt", CALIB.as_bytes());
+                write(
+                    &r,
+                    "training/label_2/000000.txt",
+                    format!("{OBJ}\n").as_bytes(),
+                );
+                ttl_err(&[
+                    "refine",
+                    s(&r),
+                    "--mode",
+                    "chamfer",
+                    "--detections",
+                    s(&r.join("training/label_2")),
+                    "--out",
+                    s(&r.join("training")),
+                ])
+            }),
+        ),
+        (
+            "ttl refine: --out an existing folder time-to-label did not make",
+            Box::new(|d| {
+                let (r, det) = refinable_root(d, 6);
+                write(d, "mine/notes.txt", b"my notes");
+                ttl_err(&[
+                    "refine",
+                    s(&r),
+                    "--detections",
+                    s(&det),
+                    "--out",
+                    s(&d.join("mine")),
+                ])
+            }),
+        ),
+        (
+            "ttl perturb: --out the very label_02 folder it reads",
+            Box::new(|d| {
+                let r = tracking_root(d, 3);
+                let gt = r.join("training/label_02");
+                ttl_err(&["perturb", "--gt", s(&gt), "--out", s(&gt)])
+            }),
+        ),
+        (
+            "ttl perturb: --out a file inside a dataset's label_02",
+            Box::new(|d| {
+                let r = tracking_root(d, 3);
+                let gt = r.join("training/label_02/0000.txt");
+                ttl_err(&[
+                    "perturb",
+                    "--gt",
+                    s(&gt),
+                    "--out",
+                    s(&r.join("training/label_02/0001.txt")),
+                ])
+            }),
+        ),
+        (
+            "ttl demo: into an existing dataset",
+            Box::new(|d| {
+                let r = tracking_root(d, 3);
+                ttl_err(&["demo", s(&r), "--frames", "3"])
+            }),
+        ),
+        (
+            "ttl refine: a finished sequence, resumed with another configuration",
+            Box::new(|d| {
+                let (r, det) = refinable_root(d, 6);
+                let out = d.join("o");
+                let base = ["refine", s(&r), "--detections", s(&det), "--out", s(&out)];
+                let mut first = base.to_vec();
+                first.extend(["--mode", "none"]);
+                ttl_ok(&first);
+                ttl_err(&base)
+            }),
+        ),
+        (
+            "ttl refine: a finished sequence, resumed on another dataset",
+            Box::new(|d| {
+                let (r, det) = refinable_root(d, 6);
+                let other = d.join("other");
+                let (r2, _) = refinable_root(&other, 6);
+                let out = d.join("o");
+                ttl_ok(&[
+                    "refine",
+                    s(&r),
+                    "--detections",
+                    s(&det),
+                    "--out",
+                    s(&out),
+                    "--mode",
+                    "none",
+                ]);
+                ttl_err(&[
+                    "refine",
+                    s(&r2),
+                    "--detections",
+                    s(&det),
+                    "--out",
+                    s(&out),
+                    "--mode",
+                    "none",
+                ])
+            }),
+        ),
+        (
+            "ttl refine: one detections file for two sequences",
+            Box::new(|d| {
+                let (r, det) = refinable_root(d, 6);
+                write(&r, "training/calib/0001.txt", CALIB.as_bytes());
+                let ox: String = (0..6).map(|_| format!("{OXTS}\n")).collect();
+                write(&r, "training/oxts/0001.txt", ox.as_bytes());
+                write(
+                    &r,
+                    "training/label_02/0001.txt",
+                    format!("{LINE}\n").as_bytes(),
+                );
+                ttl_err(&[
+                    "refine",
+                    s(&r),
+                    "--seq",
+                    "0000,0001",
+                    "--detections",
+                    s(&det.join("0000.txt")),
+                    "--out",
+                    s(&d.join("o")),
+                ])
+            }),
+        ),
+        (
+            "ttl merge: a run record saying shard [5, 2]",
+            Box::new(|d| {
+                let out = shard_record(d, "[5, 2]");
+                ttl_err(&["merge", s(&out), "--out", s(&d.join("m"))])
+            }),
+        ),
+        (
+            "ttl merge: a run record saying shard [0, 0]",
+            Box::new(|d| {
+                let out = shard_record(d, "[0, 0]");
+                ttl_err(&["merge", s(&out), "--out", s(&d.join("m"))])
+            }),
+        ),
+        (
+            "calibration: P2 of twelve zeros (the camera cannot project)",
+            Box::new(|d| {
+                let bad = CALIB.replace(
+                    "P2: 721.5 0 609.5 44.8 0 721.5 172.8 0.21 0 0 1 0.0027",
+                    "P2: 0 0 0 0 0 0 0 0 0 0 0 0",
+                );
+                err(Calib::read(&write(d, "calib.txt", bad.as_bytes())))
+            }),
+        ),
+        (
+            "label_02: a score of 1e308 (finite, but no sum of it is)",
+            Box::new(|d| {
+                err(read_label_02(
+                    &write(d, "l.txt", format!("{LINE} 1e308\n").as_bytes()),
+                    None,
+                ))
+            }),
+        ),
+        (
+            "oxts: a longitude of 1e308",
+            Box::new(|d| {
+                err(read_oxts_file(&write(
+                    d,
+                    "oxts.txt",
+                    OXTS.replacen("8.4228", "1e308", 1).as_bytes(),
+                )))
+            }),
+        ),
+        (
+            "oxts: a longitude of 200°",
+            Box::new(|d| {
+                err(read_oxts_file(&write(
+                    d,
+                    "oxts.txt",
+                    OXTS.replacen("8.4228", "200", 1).as_bytes(),
+                )))
+            }),
+        ),
+        (
+            "detections: a negative frame on line 1",
+            Box::new(|d| {
+                let t = format!("{} 0.9\n", LINE.replacen("0 0 Car", "-1 0 Car", 1));
+                err(read_detections(&write(d, "0000.txt", t.as_bytes())).map(|_| ()))
+            }),
+        ),
+        (
+            "ttl refine: a dataset path that is not UTF-8",
+            Box::new(|d| {
+                use std::os::unix::ffi::OsStrExt;
+                let odd = d.join(std::ffi::OsStr::from_bytes(b"caf\xe9"));
+                let (r, det) = refinable_root(&odd, 6);
+                let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+                    .arg("refine")
+                    .arg(&r)
+                    .arg("--detections")
+                    .arg(&det)
+                    .arg("--out")
+                    .arg(d.join("o"))
+                    .output()
+                    .unwrap();
+                assert_eq!(o.status.code(), Some(2));
+                assert!(!d.join("o").exists(), "nothing may be written");
+                String::from_utf8_lossy(&o.stderr)
+                    .trim()
+                    .trim_start_matches("error: ")
+                    .replace('\u{fffd}', "?")
+            }),
+        ),
+        (
+            "review session: the sequence is a path out of the export (`../../x`)",
+            Box::new(|d| {
+                let p = session_fixture(d, |v| v["sequence"] = "../../x".into());
+                err(Session::load(&p))
+            }),
+        ),
+        (
+            "review session: the sequence is an absolute path",
+            Box::new(|d| {
+                let p = session_fixture(d, |v| v["sequence"] = "/tmp/x".into());
+                err(Session::load(&p))
+            }),
+        ),
+        (
+            "review session: fewer frames than its boxes are on (frames 3, boxes on frames 0–5)",
+            Box::new(|d| {
+                let p = session_fixture(d, |v| v["frames"] = 3.into());
+                err(Session::load(&p))
+            }),
+        ),
+        (
+            "review session: frames 4294967295",
+            Box::new(|d| {
+                let p = session_fixture(d, |v| v["frames"] = 4_294_967_295u64.into());
+                err(Session::load(&p))
+            }),
+        ),
+        (
+            "review session: a track listed twice",
+            Box::new(|d| {
+                let p = session_fixture(d, |v| {
+                    let t = v["tracks"][0].clone();
+                    v["tracks"].as_array_mut().unwrap().push(t);
+                });
+                err(Session::load(&p))
+            }),
+        ),
+        (
+            "review session: version 0",
+            Box::new(|d| {
+                let p = session_fixture(d, |v| v["version"] = 0.into());
+                err(Session::load(&p))
+            }),
+        ),
+        (
+            "review session: a decision about a track it does not have",
+            Box::new(|d| {
+                let p = session_fixture(d, |v| {
+                    v["decisions"]["tracks"] = serde_json::json!([
+                        {"track": 77, "state": null, "verdict": "accepted", "rejected_frames": [], "time_ms": 1}
+                    ]);
+                });
+                err(Session::load(&p))
+            }),
+        ),
+        (
+            "review session: frames that do not match the dataset's (6 frames, the session says 7)",
+            Box::new(|d| {
+                let p = session_fixture(d, |v| v["frames"] = 7.into());
+                ttl_err(&["export", s(&p), "--out", s(&d.join("e"))])
+            }),
+        ),
+        (
+            "ttl decide: another process has the session open",
+            Box::new(|d| {
+                let p = session_fixture(d, |_| {});
+                let _held =
+                    time_to_label::review::session::SessionLock::acquire(&p, "ttl review").unwrap();
+                let msg = ttl_err(&["decide", s(&p), "accept:0"]);
+                msg.replace(&std::process::id().to_string(), "PID")
+            }),
+        ),
+        (
+            "ttl decide: `undo:2`",
+            Box::new(|d| ttl_err(&["decide", s(&session_fixture(d, |_| {})), "undo:2"])),
+        ),
+        (
+            "ttl decide: `undo:x`",
+            Box::new(|d| ttl_err(&["decide", s(&session_fixture(d, |_| {})), "undo:x"])),
+        ),
+        (
+            "ttl decide: `accept:1:2:3`",
+            Box::new(|d| ttl_err(&["decide", s(&session_fixture(d, |_| {})), "accept:1:2:3"])),
+        ),
+        (
+            "ttl decide: `reject-box:0:9999` (no box there)",
+            Box::new(|d| {
+                ttl_err(&[
+                    "decide",
+                    s(&session_fixture(d, |_| {})),
+                    "reject-box:0:9999",
+                ])
+            }),
+        ),
+        (
+            "ttl export --force: over an old export that holds a user's file",
+            Box::new(|d| {
+                let p = session_fixture(d, |_| {});
+                let e = d.join("e");
+                ttl_ok(&["export", s(&p), "--out", s(&e)]);
+                write(&e, "my-notes.txt", b"mine");
+                let msg = ttl_err(&["export", s(&p), "--out", s(&e), "--force"]);
+                assert!(e.join("my-notes.txt").is_file(), "the user's file is kept");
+                msg
+            }),
+        ),
     ]
 }
 
@@ -444,7 +918,18 @@ fn every_bad_input_gives_its_error() {
             !msg.is_empty() && !msg.contains("panicked"),
             "{what}: {msg}"
         );
+        for (key, want) in EXPECT {
+            if what.contains(key) && !what.starts_with("label file") {
+                assert!(msg.contains(want), "{what}: expected {want:?} in {msg:?}");
+            }
+        }
         rows.push((what, msg));
+    }
+    for (key, _) in EXPECT {
+        assert!(
+            rows.iter().any(|(w, _)| w.contains(key)),
+            "no catalogue row for {key:?}"
+        );
     }
     assert!(rows.len() >= 20);
     let mut doc = String::from(

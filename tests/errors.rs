@@ -8,7 +8,7 @@ use time_to_label::error::{Error, ParseKind};
 use time_to_label::kitti::labels::{read_label_02, read_label_2};
 use time_to_label::kitti::{Calib, Dataset, FrameIdx};
 
-use common::{CALIB, LINE};
+use common::{CALIB, LINE, refinable_root as refinable};
 
 fn write(dir: &Path, rel: &str, text: &str) -> std::path::PathBuf {
     let p = dir.join(rel);
@@ -278,4 +278,199 @@ fn a_closed_stdout_ends_quietly() {
         "{:?}: {err}",
         out.status
     );
+}
+
+/// A UTF-8 byte-order mark (Windows editors write one) is not part of the first line: the
+/// label_02, oxts and detection readers take the file as without it.
+#[test]
+fn a_byte_order_mark_is_accepted() {
+    use time_to_label::kitti::detections::{Detections, read_detections};
+    use time_to_label::kitti::oxts::read_oxts_file;
+    let t = tempfile::tempdir().unwrap();
+    let bom = "\u{feff}";
+    let plain = read_label_02(&write(t.path(), "a.txt", &format!("{LINE}\n")), None).unwrap();
+    let marked = read_label_02(&write(t.path(), "b.txt", &format!("{bom}{LINE}\n")), None).unwrap();
+    assert_eq!(plain, marked);
+    let ox = read_oxts_file(&write(
+        t.path(),
+        "o.txt",
+        &format!("{bom}{}", oxts_lines(2)),
+    ))
+    .unwrap();
+    assert_eq!(ox.len(), 2);
+    let det = format!("{bom}{LINE} 0.9\n");
+    match read_detections(&write(t.path(), "d.txt", &det)).unwrap().1 {
+        Detections::Boxes3d(v) => {
+            assert_eq!(v.len(), 1);
+            assert_eq!(v[0].score, Some(0.9));
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+fn ttl(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn os(p: &Path) -> &std::ffi::OsStr {
+    p.as_os_str()
+}
+
+/// `--force` redoes a finished sequence with the report as the commit point: the old
+/// report is gone before the new labels are written, so a redo that fails leaves the
+/// sequence unfinished (never new labels beside an old report counted as finished).
+#[test]
+fn a_forced_redo_that_fails_leaves_the_sequence_unfinished() {
+    use time_to_label::pipeline::batch::{
+        PosesChoice, fingerprints, finished_inputs, is_finished, refine_dataset,
+    };
+    use time_to_label::pipeline::{Mode, RefineConfig};
+    let t = tempfile::tempdir().unwrap();
+    let (root, det) = refinable(t.path(), 6);
+    let ds = Dataset::open(&root).unwrap();
+    let seqs = vec!["0000".to_string()];
+    let cfg = RefineConfig {
+        mode: Mode::None,
+        ..Default::default()
+    };
+    let out = t.path().join("out");
+    let inputs = fingerprints(&ds, &seqs, &det, &PosesChoice::Auto, &cfg).unwrap();
+    refine_dataset(
+        &ds,
+        &seqs,
+        &det,
+        &PosesChoice::Auto,
+        &cfg,
+        &out,
+        false,
+        Some(&inputs),
+    )
+    .unwrap();
+    assert_eq!(
+        finished_inputs(&out, "0000"),
+        Some(inputs.get("0000").cloned())
+    );
+    // The new report cannot be written (a folder in the way of its temporary file), while
+    // the old one is still there and would say "finished".
+    let blocker = out
+        .join("report")
+        .join(format!(".0000.json.tmp-{}", std::process::id()));
+    std::fs::create_dir_all(&blocker).unwrap();
+    let r = refine_dataset(
+        &ds,
+        &seqs,
+        &det,
+        &PosesChoice::Auto,
+        &cfg,
+        &out,
+        false,
+        Some(&inputs),
+    );
+    assert!(r.is_err());
+    assert!(!is_finished(&out, "0000"), "a failed redo is not finished");
+}
+
+/// A resume compares the inputs: the same inputs skip, other inputs are refused (naming what
+/// differs) and `--force` redoes; the run record says what the folder holds.
+#[test]
+fn a_resume_skips_only_what_the_same_inputs_made() {
+    let t = tempfile::tempdir().unwrap();
+    let (root, det) = refinable(t.path(), 6);
+    let out = t.path().join("out");
+    let base = [
+        os(Path::new("refine")),
+        os(&root),
+        "--detections".as_ref(),
+        os(&det),
+        "--out".as_ref(),
+        os(&out),
+    ];
+    let with = |extra: &[&str]| {
+        let mut a: Vec<&std::ffi::OsStr> = base.to_vec();
+        a.extend(extra.iter().map(|s| std::ffi::OsStr::new(*s)));
+        ttl(&a)
+    };
+    assert!(with(&["--mode", "none"]).status.success());
+    let again = with(&["--mode", "none"]);
+    assert!(String::from_utf8_lossy(&again.stdout).contains("1 sequences already finished"));
+    let other = with(&[]);
+    assert_eq!(other.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&other.stderr).contains("configuration differ"));
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(
+        run["config"]["mode"], "none",
+        "a refused resume leaves the record alone"
+    );
+    assert!(with(&["--force"]).status.success());
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["config"]["mode"], "temporal");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report/0000.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["config"]["mode"], "temporal");
+    assert_eq!(report["inputs"]["sequence"], "0000");
+}
+
+/// `ttl merge` refuses shards made from other detections, and leaves no temporary folder.
+#[test]
+fn merge_checks_the_inputs_and_leaves_nothing_behind() {
+    let t = tempfile::tempdir().unwrap();
+    let (root, det) = refinable(t.path(), 6);
+    let det2 = t.path().join("det2");
+    std::fs::create_dir_all(&det2).unwrap();
+    std::fs::copy(det.join("0000.txt"), det2.join("0000.txt")).unwrap();
+    let shard = |d: &Path, i: &str, out: &Path| {
+        let o = ttl(&[
+            os(Path::new("refine")),
+            os(&root),
+            "--detections".as_ref(),
+            os(d),
+            "--out".as_ref(),
+            os(out),
+            "--mode".as_ref(),
+            "none".as_ref(),
+            "--shard".as_ref(),
+            i.as_ref(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let (a, b) = (t.path().join("a"), t.path().join("b"));
+    shard(&det, "0/2", &a);
+    shard(&det2, "1/2", &b);
+    let merged = t.path().join("m");
+    let o = ttl(&[
+        "merge".as_ref(),
+        os(&a),
+        os(&b),
+        "--out".as_ref(),
+        os(&merged),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("detections differ"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // The same detections: merged, with nothing else left beside it.
+    let b2 = t.path().join("b2");
+    shard(&det, "1/2", &b2);
+    let o = ttl(&[
+        "merge".as_ref(),
+        os(&a),
+        os(&b2),
+        "--out".as_ref(),
+        os(&merged),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let left: Vec<String> = std::fs::read_dir(t.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("merge-tmp"))
+        .collect();
+    assert!(left.is_empty(), "temporary folders left: {left:?}");
 }

@@ -30,9 +30,16 @@ fn a_panicking_refinement_is_reported_and_the_app_keeps_working() {
         l.model.errors
     );
     assert!(l.model.session.is_none());
+    // The app's lock of the session (a hidden `.NAME.lock`) is there; no session is.
     assert_eq!(
         std::fs::read_dir(sessions.path())
-            .map(|r| r.count())
+            .map(|r| {
+                r.filter(|e| {
+                    let e = e.as_ref().unwrap();
+                    !e.file_name().to_string_lossy().ends_with(".lock")
+                })
+                .count()
+            })
             .unwrap_or(0),
         0,
         "no session written"
@@ -108,7 +115,11 @@ fn a_killed_export_is_complete_or_absent() {
     }
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("s.json");
-    s.save(&path).unwrap();
+    s.save(
+        &path,
+        &time_to_label::review::session::SessionLock::acquire(&path, "a test").unwrap(),
+    )
+    .unwrap();
     let mut rng: u64 = 0x1234_5678_9abc_def1;
     let (mut complete, mut absent) = (0, 0);
     for i in 0..100 {

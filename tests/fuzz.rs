@@ -105,7 +105,14 @@ fn no_reader_panics_or_hangs_on_mutated_input() {
     let dir = tempfile::tempdir().unwrap();
     let mut total = 0usize;
     let t_all = Instant::now();
+    // `TTL_FUZZ_TARGETS=session,run_record` runs only those (long runs of a few readers).
+    let only: Option<Vec<String>> = std::env::var("TTL_FUZZ_TARGETS")
+        .ok()
+        .map(|v| v.split(',').map(str::to_string).collect());
     for t in targets() {
+        if only.as_ref().is_some_and(|o| !o.iter().any(|x| x == t.id)) {
+            continue;
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(0x5eed ^ t.name.len() as u64);
         let t0 = Instant::now();
         let mut slowest = Duration::ZERO;
@@ -149,4 +156,30 @@ fn no_reader_panics_or_hangs_on_mutated_input() {
         "{total} executions in {:.1} s",
         t_all.elapsed().as_secs_f64()
     );
+}
+
+/// The seeds of the session and run-record targets are valid inputs (a reader that refused
+/// everything would pass the fuzzer; it must not pass this).
+#[test]
+fn the_session_and_run_record_seeds_parse() {
+    let dir = tempfile::tempdir().unwrap();
+    for t in targets() {
+        for (i, seed) in t.seeds.iter().enumerate() {
+            let p = dir.path().join(format!("{}-{i}.json", t.id));
+            std::fs::write(&p, seed).unwrap();
+            match t.id {
+                "session" => {
+                    let s = time_to_label::review::Session::load(&p).unwrap();
+                    assert_eq!(s.tracks.len(), 1);
+                    assert!(!s.decisions.history().is_empty() && s.decisions.can_redo());
+                }
+                "run_record" => {
+                    let r = time_to_label::pipeline::batch::read_run_record(&p).unwrap();
+                    assert_eq!(r.shard, (1, 2));
+                    assert_eq!(r.inputs.len(), 1);
+                }
+                _ => {}
+            }
+        }
+    }
 }

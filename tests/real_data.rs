@@ -252,7 +252,8 @@ fn every_shared_label_file_round_trips() {
         "byte-identical"
     );
     println!("{files} label files round-trip field-identical");
-    assert_eq!(files, 21 + 3 + 3 + 3);
+    // 21 tracking sequences, 3 + 3 detection sets, object samples 000000–000005.
+    assert_eq!(files, 21 + 3 + 3 + 6);
 }
 
 #[test]

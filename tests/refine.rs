@@ -25,7 +25,14 @@ fn temporal_refinement_on_real_tracks_default_noise() {
     let root = k.join("tracking");
     let gt = root.join("training/label_02");
     let t = tempfile::tempdir().unwrap();
-    perturb_path(&gt, &t.path().join("det"), 1, &NoiseModel::default()).unwrap();
+    perturb_path(
+        &gt,
+        &t.path().join("det"),
+        1,
+        &NoiseModel::default(),
+        Default::default(),
+    )
+    .unwrap();
     let ds = Dataset::open(&root).unwrap();
     let seqs = select_sequences(&ds, "all").unwrap();
     let truth = eval::tracking_truth(&gt, &[]).unwrap();
@@ -39,6 +46,7 @@ fn temporal_refinement_on_real_tracks_default_noise() {
         &RefineConfig::default(),
         &out,
         false,
+        None,
     )
     .unwrap();
     let refined = bev_mod(&gt, &out.join("label_02"));
@@ -72,7 +80,7 @@ fn temporal_refinement_on_real_tracks() {
         depth_bias_sigma: 0.0,
         ..NoiseModel::default()
     };
-    perturb_path(&gt, &t.path().join("det"), 1, &noise).unwrap();
+    perturb_path(&gt, &t.path().join("det"), 1, &noise, Default::default()).unwrap();
     let ds = Dataset::open(&root).unwrap();
     let seqs = select_sequences(&ds, "all").unwrap();
     assert_eq!(seqs.len(), 21);
@@ -93,6 +101,7 @@ fn temporal_refinement_on_real_tracks() {
             &cfg,
             &out,
             false,
+            None,
         )
         .unwrap();
         let refined = bev_mod(&gt, &out.join("label_02"));
@@ -149,7 +158,7 @@ fn refine_reports_on_a_demo_sequence() {
             ..RefineConfig::default()
         };
         let out = t.path().join(format!("{mode:?}"));
-        refine_dataset(&ds, &seqs, &det, &PosesChoice::Oxts, &rc, &out, false).unwrap();
+        refine_dataset(&ds, &seqs, &det, &PosesChoice::Oxts, &rc, &out, false, None).unwrap();
         let table =
             eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
         println!(

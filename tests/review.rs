@@ -238,7 +238,11 @@ fn saved_session(dir: &Path) -> (Session, PathBuf) {
         5_000,
     );
     let path = dir.join(s.key.file_name());
-    s.save(&path).unwrap();
+    s.save(
+        &path,
+        &time_to_label::review::session::SessionLock::acquire(&path, "a test").unwrap(),
+    )
+    .unwrap();
     (s, path)
 }
 
@@ -506,4 +510,71 @@ fn killing_ttl_during_autosave_keeps_the_last_good_session() {
         text.contains("tracks decided") && text.contains("0000"),
         "{text}"
     );
+}
+
+/// Two `ttl decide` on one session at once: each either saves all its changes or is
+/// refused at once, naming the other, and saves nothing; no change is lost silently.
+#[test]
+fn two_writers_on_one_session_never_lose_decisions() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, path) = saved_session(dir.path());
+    let before = s.decisions.history().len();
+    let (a, b) = (s.tracks[1].id().0, s.tracks[2].id().0);
+    let spawn = |t: u32| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+            .arg("decide")
+            .arg(&path)
+            .args([format!("static:{t}"), format!("moving:{t}")])
+            .args(["--repeat", "50"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (p1, p2) = (spawn(a), spawn(b));
+    let mut saved = 0;
+    for p in [p1, p2] {
+        let o = p.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        if o.status.success() {
+            assert!(String::from_utf8_lossy(&o.stdout).contains("100 changes saved"));
+            saved += 100;
+        } else {
+            assert_eq!(o.status.code(), Some(2), "{err}");
+            assert!(err.contains("open in another process (pid"), "{err}");
+            assert!(err.contains("ttl decide"), "{err}");
+        }
+    }
+    assert!(saved > 0, "at least one writer gets the session");
+    let back = Session::load(&path).unwrap();
+    assert_eq!(
+        back.decisions.history().len(),
+        before + saved,
+        "every saved change is in the file"
+    );
+}
+
+/// A session file that is a symlink stays one: the decision goes to the link's target.
+#[test]
+fn a_symlinked_session_is_saved_through_the_link() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, real) = saved_session(dir.path());
+    let link = dir.path().join("link.json");
+    std::os::unix::fs::symlink(&real, &link).unwrap();
+    let t = s.tracks[0].id();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .arg("decide")
+        .arg(&link)
+        .arg(format!("moving:{}", t.0))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
+    let back = Session::load(&real).unwrap();
+    assert_eq!(back.decisions.get(t).state, Some(MotionState::Moving));
 }

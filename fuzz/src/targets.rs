@@ -16,6 +16,7 @@ const POSES: &str = "1 0 0 0 0 1 0 0 0 0 1 0\n0.9999 0.0100 0 0.05 -0.0100 0.999
 const AB3DMOT: &str = "0,2,296.7,161.8,455.2,292.4,0.9,2.0,1.8,4.4,-4.6,1.9,13.4,-2.1,-1.8\n1,2,290.7,160.8,450.2,290.4,0.8,2.0,1.8,4.4,-4.5,1.9,13.3,-2.1,-1.8\n";
 const CSV_2D: &str = "0,296.7,161.8,455.2,292.4,0.9\n1,290.7,160.8,450.2,290.4,0.8\n";
 const COCO: &str = r#"[{"size": [4, 6], "counts": "04000L0"}, {"segmentation": {"size": [4, 6], "counts": [2, 3, 19]}}]"#;
+const RUN_RECORD: &str = r#"{"schema": "time-to-label/refine-run", "shard": [1, 2], "sequences": ["0000", "training/0001"], "dataset": "/d", "config": {"mode": "none"}, "detections": "/d/det", "poses": "auto", "version": "0.1.0", "inputs": {"0000": {"version": "0.1.0", "dataset": "/d", "sequence": "0000", "detections": "ab", "poses": "oxts", "data": "cd", "config": "ef"}}}"#;
 const CONFIG: &str = r#"{"mode": "temporal", "lambda_t": 0.25, "steps": 100, "tracker": {"min_hits": 3, "min_score": null}, "robust": {"moving_speed": 1.5}}"#;
 
 /// One fuzz target: a name, its seeds, and the reader under test (given the bytes and a
@@ -51,16 +52,67 @@ pub fn targets() -> Vec<Target> {
     use time_to_label::kitti::Calib;
     use time_to_label::kitti::labels::{parse_label_02, parse_label_2};
     let session = {
-        let v = serde_json::json!({
-            "schema": "time-to-label/review-session", "version": 1, "dataset": "/d", "sequence": "0000",
-            "detections": "/d/0000.txt", "config": {}, "frames": 3, "created_ms": 1, "modified_ms": 2,
-            "tracks": [], "untracked": 0,
-            "decisions": {"tracks": [{"track": 1, "state": "moving", "verdict": "accepted", "rejected_frames": [2], "time_ms": 5}],
-                          "undo": [{"time_ms": 5, "action": {"action": "accept", "track": 1},
-                                    "before": {"state": null, "verdict": "pending", "rejected_frames": []},
-                                    "after": {"state": null, "verdict": "accepted", "rejected_frames": []}}]}
-        });
-        v.to_string().into_bytes()
+        // A real session of one refined track (6 frames), with decisions and history:
+        // every field the reader checks holds something valid to mutate.
+        use time_to_label::pipeline::refine::{SequenceInput, refine_sequence};
+        use time_to_label::pipeline::{Mode, RefineConfig};
+        use time_to_label::review::{Action, Session, session::SessionKey};
+        let line = LABEL_02.lines().next().unwrap_or_default();
+        let dets: String = (0..6)
+            .map(|f| {
+                format!(
+                    "{} 0.9\n",
+                    line.replacen("0 0 Car", &format!("{f} -1 Car"), 1)
+                )
+            })
+            .collect();
+        let detections = parse_label_02(Path::new("0000.txt"), &dets, None).unwrap();
+        let cfg = RefineConfig {
+            mode: Mode::None,
+            ..Default::default()
+        };
+        let input = SequenceInput {
+            name: "0000".into(),
+            detections,
+            poses: {
+                // One file per call: tests of one process build the targets at once.
+                static CALLS: std::sync::atomic::AtomicUsize =
+                    std::sync::atomic::AtomicUsize::new(0);
+                let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let p = std::env::temp_dir().join(format!(
+                    "ttl-fuzz-seed-poses-{}-{n}.txt",
+                    std::process::id()
+                ));
+                std::fs::write(&p, "1 0 0 0 0 1 0 0 0 0 1 0\n".repeat(6)).unwrap();
+                let poses = time_to_label::ego::read_poses_file(&p).unwrap();
+                let _ = std::fs::remove_file(&p);
+                poses
+            },
+            poses_source: "identity".into(),
+            p2: None,
+            calib: None,
+            lidar: Vec::new(),
+            shape_space: None,
+            image_size: time_to_label::geometry::ImageSize::KITTI,
+        };
+        let refined = refine_sequence(&input, &cfg).unwrap();
+        let key = SessionKey {
+            dataset: "/d".into(),
+            sequence: "0000".into(),
+            detections: "/d/0000.txt".into(),
+        };
+        let mut s = Session::new(key, cfg, 6, &refined);
+        let t = s.tracks[0].id();
+        s.decisions.apply(Action::Accept { track: t }, 5);
+        s.decisions.apply(
+            Action::RejectBox {
+                track: t,
+                frame: time_to_label::kitti::FrameIdx(2),
+            },
+            6,
+        );
+        s.decisions.undo(7);
+        serde_json::to_vec(&s).unwrap()
     };
     let png = {
         let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(8, 4, |x, y| {
@@ -196,6 +248,14 @@ pub fn targets() -> Vec<Target> {
             seeds: vec![space],
             run: |b, d| {
                 let _ = time_to_label::shape::ShapeSpace::read(&file(d, "space.json", b));
+            },
+        },
+        Target {
+            id: "run_record",
+            name: "ttl refine run record (run.json)",
+            seeds: vec![RUN_RECORD.into()],
+            run: |b, d| {
+                let _ = time_to_label::pipeline::batch::read_run_record(&file(d, "run.json", b));
             },
         },
         Target {

@@ -16,7 +16,7 @@ pub mod worker;
 use crate::error::{Error, Result};
 use crate::review::decision::Action;
 use crate::review::export::export_session;
-use crate::review::session::{Opened, open_session, sessions_dir};
+use crate::review::session::{Opened, SessionLock, open_session, sessions_dir};
 use crate::review::source::ReviewSource;
 use model::{Model, ViewEvent};
 use std::path::{Path, PathBuf};
@@ -154,6 +154,8 @@ fn open_loaded(opts: &LaunchOptions, gpu: bool, ctx: &egui::Context) -> Result<B
         .unwrap_or_else(sessions_dir)
         .join(source.key().file_name());
     let mut errors = Vec::new();
+    // One writer at a time: a second window (or `ttl decide`) on this session is refused.
+    let lock = SessionLock::acquire(&session_path, "the review app")?;
     let session = match open_session(&session_path)? {
         Opened::Fresh => None,
         Opened::Restored(s) => Some(*s),
@@ -165,7 +167,7 @@ fn open_loaded(opts: &LaunchOptions, gpu: bool, ctx: &egui::Context) -> Result<B
             None
         }
     };
-    let mut model = Model::new(source.clone(), session, session_path);
+    let mut model = Model::new(source.clone(), session, session_path, lock);
     model.errors = errors;
     if let Some(f) = opts.frame {
         model.set_frame(f);

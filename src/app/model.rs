@@ -12,7 +12,7 @@ use crate::pipeline::refine::{Overrides, RefinedSequence};
 use crate::review::decision::{Action, TrackDecision, Verdict, now_ms};
 use crate::review::profile::{TrackProfile, track_profile};
 use crate::review::queue::{QueueEntry, next_pending, review_queue};
-use crate::review::session::Session;
+use crate::review::session::{Session, SessionLock};
 use crate::review::source::ReviewSource;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::PathBuf;
@@ -83,6 +83,8 @@ pub struct Model {
     pub session: Option<Session>,
     /// Where the session is saved.
     pub session_path: PathBuf,
+    /// The session's lock, held while the app has it open (one writer at a time).
+    pub session_lock: SessionLock,
     /// The refinement configuration.
     pub config: RefineConfig,
     /// The frame cursor.
@@ -117,7 +119,12 @@ pub struct Model {
 
 impl Model {
     /// A model over a source, with an optional restored session.
-    pub fn new(source: Arc<ReviewSource>, session: Option<Session>, session_path: PathBuf) -> Self {
+    pub fn new(
+        source: Arc<ReviewSource>,
+        session: Option<Session>,
+        session_path: PathBuf,
+        session_lock: SessionLock,
+    ) -> Self {
         let config = session
             .as_ref()
             .map(|s| s.config.clone())
@@ -126,6 +133,7 @@ impl Model {
             source,
             session,
             session_path,
+            session_lock,
             config,
             frame: 0,
             selected: None,
@@ -356,7 +364,7 @@ impl Model {
     /// Saves the session now (atomically).
     pub fn save(&mut self) -> Result<()> {
         if let Some(s) = &self.session {
-            s.save(&self.session_path)?;
+            s.save(&self.session_path, &self.session_lock)?;
         }
         self.dirty_since = None;
         Ok(())

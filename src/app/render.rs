@@ -15,6 +15,9 @@ pub fn render_png(
 ) -> Result<()> {
     let mut harness = egui_kittest::Harness::builder()
         .with_size(egui::Vec2::new(size[0], size[1]))
+        // A path or name in a script the built-in fonts lack (CJK, a non-UTF-8 byte shown
+        // as U+FFFD) is drawn with the fallback glyph, as the app itself draws it.
+        .allow_missing_glyphs()
         .wgpu()
         .build_eframe(|cc| TtlApp::new(cc, opts));
     let t0 = std::time::Instant::now();

@@ -192,6 +192,18 @@ impl Calib {
         if let Some(m) = &tr_imu_velo {
             invert(path, m, "Tr_imu_velo")?;
         }
+        // A camera that cannot project (P2 of zeros, a singular camera matrix) would give no
+        // lidar point a pixel: an error here, not an empty selection later.
+        if let Some(p2) = &p[2] {
+            let k = p2.fixed_view::<3, 3>(0, 0).into_owned();
+            let det = k.determinant();
+            if !det.is_finite() || det.abs() < 1e-9 {
+                return Err(Error::NotInvertible {
+                    path: path.to_path_buf(),
+                    what: "P2 (its left 3×3, the camera matrix; the camera cannot project)",
+                });
+            }
+        }
         Ok(Self {
             source: path.to_path_buf(),
             p,

@@ -72,7 +72,9 @@ pub fn sniff_format(text: &str) -> Option<DetectionFormat> {
     let mut it = first.split_whitespace();
     let a = it.next()?;
     let b = it.next().unwrap_or("");
-    Some(if a.parse::<u32>().is_ok() && b.parse::<i64>().is_ok() {
+    // A frame column: a whole number (a negative one is then reported as a bad frame, not
+    // as the object format's class column).
+    Some(if a.parse::<i64>().is_ok() && b.parse::<i64>().is_ok() {
         DetectionFormat::KittiTracking
     } else {
         DetectionFormat::KittiObject

@@ -55,6 +55,12 @@ impl OxtsPacket {
                 what: format!("latitude {} is outside −90…90°", v[0]),
             }));
         }
+        if !(-180.0..=180.0).contains(&v[1]) {
+            return Err(f.err(ParseKind::OutOfRange {
+                column: 2,
+                what: format!("longitude {} is outside −180…180°", v[1]),
+            }));
+        }
         Ok(Self(v))
     }
 

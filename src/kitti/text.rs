@@ -89,9 +89,23 @@ impl<'a> Fields<'a> {
     }
 }
 
-/// Parses a finite f64, naming the column on failure.
+/// The largest magnitude a number of a text input may have. Far above any real value (pixels,
+/// metres, degrees, scores), far enough below f64's limit that sums, squares and means of
+/// such numbers stay finite: a number that does not fit is an error where it enters, not an
+/// infinity in the tool's own output.
+pub const MAX_MAGNITUDE: f64 = 1e9;
+
+/// Parses a finite f64 within ±[`MAX_MAGNITUDE`], naming the column on failure.
 pub(crate) fn parse_f64(path: &Path, line: usize, column: usize, token: &str) -> Result<f64> {
     match token.parse::<f64>() {
+        Ok(v) if v.is_finite() && v.abs() > MAX_MAGNITUDE => Err(Error::parse(
+            path,
+            line,
+            ParseKind::OutOfRange {
+                column,
+                what: format!("{token} is too large (numbers beyond ±1e9 are refused)"),
+            },
+        )),
         Ok(v) if v.is_finite() => Ok(v),
         Ok(_) => Err(Error::parse(
             path,
@@ -112,9 +126,12 @@ pub(crate) fn parse_f64(path: &Path, line: usize, column: usize, token: &str) ->
     }
 }
 
-/// The non-blank lines of `text` with their 1-based numbers.
+/// The non-blank lines of `text` with their 1-based numbers (a leading UTF-8 byte-order
+/// mark, as Windows editors write, is not part of the first line).
 pub(crate) fn lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
-    text.lines()
+    text.strip_prefix('\u{feff}')
+        .unwrap_or(text)
+        .lines()
         .enumerate()
         .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
         .filter(|(_, l)| !l.trim().is_empty())

@@ -2,6 +2,7 @@
 //! `OUT/label_02/SSSS.txt` and `OUT/report/SSSS.json` (atomically).
 
 use super::config::RefineConfig;
+use super::fingerprint::{InputFingerprint, fingerprint};
 use super::refine::{SequenceInput, refine_sequence};
 use crate::ego::{PoseSource, read_poses_file};
 use crate::error::{Error, Result};
@@ -12,6 +13,7 @@ use crate::kitti::detections::{Detections, read_detections};
 use crate::kitti::labels::{FrameIdx, LabelFormat, format_labels};
 use rayon::prelude::*;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Where the ego poses come from.
@@ -69,6 +71,107 @@ pub fn select_sequences(ds: &Dataset, spec: &str) -> Result<Vec<String>> {
         .collect()
 }
 
+/// The detections file of sequence `name`: `detections` itself when it is a file, else
+/// `detections/NAME.txt`.
+pub fn detections_file(detections: &Path, name: &str) -> Result<PathBuf> {
+    let det_file = if detections.is_file() {
+        detections.to_path_buf()
+    } else {
+        detections.join(format!("{name}.txt"))
+    };
+    if !det_file.is_file() {
+        return Err(Error::dataset(
+            &det_file,
+            format!("no detections for sequence {name}"),
+        ));
+    }
+    Ok(det_file)
+}
+
+/// Refuses one detections file for several sequences (one sequence's boxes would be
+/// written as every other's).
+pub fn check_detections_for(detections: &Path, sequences: &[String]) -> Result<()> {
+    if detections.is_file() && sequences.len() > 1 {
+        return Err(Error::dataset(
+            detections,
+            format!(
+                "one detections file, but {} sequences are selected ({}): pass a folder of SSSS.txt, or --seq with the one sequence this file is for",
+                sequences.len(),
+                sequences.join(", ")
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The fingerprint of each named sequence's inputs (see [`InputFingerprint`]).
+pub fn fingerprints(
+    ds: &Dataset,
+    sequences: &[String],
+    detections: &Path,
+    poses: &PosesChoice,
+    cfg: &RefineConfig,
+) -> Result<BTreeMap<String, InputFingerprint>> {
+    sequences
+        .iter()
+        .map(|name| {
+            let seq = ds
+                .sequence(name)
+                .ok_or_else(|| Error::Usage(format!("no sequence {name}")))?;
+            let det = detections_file(detections, name)?;
+            Ok((name.clone(), fingerprint(&ds.root, seq, &det, poses, cfg)?))
+        })
+        .collect()
+}
+
+/// What `ttl refine` does with each assigned sequence, given what `out` already holds.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ResumePlan {
+    /// Finished from the same inputs: skipped.
+    pub skip: Vec<String>,
+    /// To refine.
+    pub refine: Vec<String>,
+}
+
+/// Plans a resume: a sequence finished in `out` from the same inputs is skipped; one
+/// finished from other inputs is an error (naming what differs) unless `force`, which
+/// redoes every sequence.
+pub fn plan_resume(
+    out: &Path,
+    assigned: &[String],
+    inputs: &BTreeMap<String, InputFingerprint>,
+    force: bool,
+) -> Result<ResumePlan> {
+    let mut plan = ResumePlan::default();
+    let mut conflicts = Vec::new();
+    for s in assigned {
+        if force {
+            plan.refine.push(s.clone());
+            continue;
+        }
+        match finished_inputs(out, s) {
+            None => plan.refine.push(s.clone()),
+            Some(old) => match (old, inputs.get(s)) {
+                (Some(old), Some(new)) if old == *new => plan.skip.push(s.clone()),
+                (Some(old), Some(new)) => {
+                    conflicts.push(format!("{s} ({} differ)", old.differences(new).join(", ")))
+                }
+                _ => conflicts.push(format!("{s} (made by an older version, inputs unknown)")),
+            },
+        }
+    }
+    if !conflicts.is_empty() {
+        return Err(Error::dataset(
+            out,
+            format!(
+                "holds sequences refined from other inputs: {}; pass --force to redo them, or choose another --out",
+                conflicts.join("; ")
+            ),
+        ));
+    }
+    Ok(plan)
+}
+
 /// Whether and how a refinement input gets each detection's lidar points.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LidarPoints {
@@ -105,17 +208,7 @@ pub fn load_sequence(
     let seq = ds
         .sequence(name)
         .ok_or_else(|| Error::Usage(format!("no sequence {name}")))?;
-    let det_file = if detections.is_file() {
-        detections.to_path_buf()
-    } else {
-        detections.join(format!("{name}.txt"))
-    };
-    if !det_file.is_file() {
-        return Err(Error::dataset(
-            &det_file,
-            format!("no detections for sequence {name}"),
-        ));
-    }
+    let det_file = detections_file(detections, name)?;
     let dets = match read_detections(&det_file)?.1 {
         Detections::Boxes3d(v) => v,
         Detections::Boxes2d(_) => {
@@ -152,7 +245,13 @@ pub fn load_sequence(
             (read_poses_file(&p)?, p.display().to_string())
         }
     };
-    let calib = seq.calib(FrameIdx(0)).ok();
+    // A calibration that cannot be read is an error where lidar needs it, never a silent
+    // refinement without points.
+    let calib = match seq.calib(FrameIdx(0)) {
+        Ok(c) => Some(c),
+        Err(e) if lidar != LidarPoints::Off && seq.inputs().calib => return Err(e),
+        Err(_) => None,
+    };
     let image_size = seq
         .frames()?
         .iter()
@@ -279,6 +378,12 @@ fn inject_fault(name: &str) -> Result<()> {
 
 /// Refines the named sequences and writes the results under `out`; a sequence's report is
 /// written after its labels, so a sequence with a report is complete.
+///
+/// With `inputs`, each report records its sequence's fingerprint; the old report is removed
+/// before anything of a sequence is rewritten, so a run that fails half-way (even one that
+/// redoes a finished sequence) leaves that sequence unfinished, never new labels beside an
+/// old report.
+#[allow(clippy::too_many_arguments)]
 pub fn refine_dataset(
     ds: &Dataset,
     sequences: &[String],
@@ -287,6 +392,7 @@ pub fn refine_dataset(
     cfg: &RefineConfig,
     out: &Path,
     progress: bool,
+    inputs: Option<&BTreeMap<String, InputFingerprint>>,
 ) -> Result<Vec<SequenceSummary>> {
     let bar = if progress {
         let b = indicatif::ProgressBar::new(sequences.len() as u64);
@@ -321,16 +427,21 @@ pub fn refine_dataset(
                     "sequence {name}: the refinement panicked ({what}); a bug: please report it"
                 ))
             })??;
+            let report_path = out.join("report").join(format!("{name}.json"));
+            match std::fs::remove_file(&report_path) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(Error::io(&report_path, e)),
+            }
+            let mut r = r;
+            r.report.inputs = inputs.and_then(|m| m.get(name)).cloned();
             write_atomic(
                 &out.join("label_02").join(format!("{name}.txt")),
                 format_labels(&r.labels, LabelFormat::Tracking).as_bytes(),
             )?;
             let json = serde_json::to_string(&r.report)
-                .map_err(|e| Error::Usage(format!("cannot serialise the report: {e}")))?;
-            write_atomic(
-                &out.join("report").join(format!("{name}.json")),
-                json.as_bytes(),
-            )?;
+                .map_err(|e| Error::Internal(format!("cannot serialise the report: {e}")))?;
+            write_atomic(&report_path, json.as_bytes())?;
             bar.inc(1);
             bar.set_message(name.clone());
             Ok(SequenceSummary {
@@ -483,13 +594,22 @@ pub fn shard(sequences: &[String], i: usize, n: usize) -> Vec<String> {
 /// Whether a sequence's output under `out` is complete: its report (written last) reads
 /// back and its `label_02` file exists. An interrupted sequence has no report and is redone.
 pub fn is_finished(out: &Path, name: &str) -> bool {
+    finished_inputs(out, name).is_some()
+}
+
+/// `None` when sequence `name` is not finished in `out` ([`is_finished`]), else the inputs
+/// its report records (`None` inside for a report of an older version).
+pub fn finished_inputs(out: &Path, name: &str) -> Option<Option<InputFingerprint>> {
     let report = out.join("report").join(format!("{name}.json"));
     let labels = out.join("label_02").join(format!("{name}.txt"));
-    labels.is_file()
-        && crate::fsutil::read_text(&report)
-            .ok()
-            .and_then(|t| serde_json::from_str::<super::refine::RefineReport>(&t).ok())
-            .is_some_and(|r| r.sequence == name)
+    if !labels.is_file() {
+        return None;
+    }
+    crate::fsutil::read_text(&report)
+        .ok()
+        .and_then(|t| serde_json::from_str::<super::refine::RefineReport>(&t).ok())
+        .filter(|r| r.sequence == name)
+        .map(|r| r.inputs)
 }
 
 /// The run record of one `ttl refine` output folder (`OUT/run.json`), for `ttl merge`.
@@ -505,6 +625,18 @@ pub struct RunRecord {
     pub dataset: PathBuf,
     /// The configuration.
     pub config: RefineConfig,
+    /// The detections (a folder or one file), as given.
+    #[serde(default)]
+    pub detections: PathBuf,
+    /// The poses option, as given (`auto`, `oxts`, `lidar` or a folder).
+    #[serde(default)]
+    pub poses: String,
+    /// The version of time-to-label that made the run.
+    #[serde(default)]
+    pub version: String,
+    /// Each assigned sequence's input fingerprint (empty in records of older versions).
+    #[serde(default)]
+    pub inputs: BTreeMap<String, InputFingerprint>,
 }
 
 /// The run record schema name.
@@ -513,8 +645,37 @@ pub const RUN_SCHEMA: &str = "time-to-label/refine-run";
 /// Writes `OUT/run.json`.
 pub fn write_run_record(out: &Path, rec: &RunRecord) -> Result<()> {
     let text = serde_json::to_string_pretty(rec)
-        .map_err(|e| Error::Usage(format!("cannot serialise the run record: {e}")))?;
+        .map_err(|e| Error::Internal(format!("cannot serialise the run record: {e}")))?;
     write_atomic(&out.join("run.json"), text.as_bytes())
+}
+
+/// Reads and checks a run record (`OUT/run.json`): its schema, a shard `I/N` with
+/// 0 ≤ I < N, plain sequence names.
+pub fn read_run_record(p: &Path) -> Result<RunRecord> {
+    let rec: RunRecord =
+        serde_json::from_str(&crate::fsutil::read_text(p)?).map_err(|e| Error::Json {
+            path: p.to_path_buf(),
+            source: e,
+        })?;
+    if rec.schema != RUN_SCHEMA {
+        return Err(Error::dataset(p, "not a ttl refine run record"));
+    }
+    let (i, n) = rec.shard;
+    if n == 0 || i >= n {
+        return Err(Error::dataset(
+            p,
+            format!("shard [{i}, {n}] is not a shard I/N with 0 ≤ I < N"),
+        ));
+    }
+    if let Some(bad) = rec
+        .sequences
+        .iter()
+        .chain(rec.inputs.keys())
+        .find(|s| !crate::kitti::is_plain_sequence_name(s))
+    {
+        return Err(Error::dataset(p, format!("{bad:?} is not a sequence name")));
+    }
+    Ok(rec)
 }
 
 /// What `ttl merge` did.
@@ -532,16 +693,7 @@ pub struct MergeSummary {
 pub fn merge_shards(shards: &[PathBuf], out: &Path, force: bool) -> Result<MergeSummary> {
     let mut records = Vec::new();
     for d in shards {
-        let p = d.join("run.json");
-        let rec: RunRecord =
-            serde_json::from_str(&crate::fsutil::read_text(&p)?).map_err(|e| Error::Json {
-                path: p.clone(),
-                source: e,
-            })?;
-        if rec.schema != RUN_SCHEMA {
-            return Err(Error::dataset(&p, "not a ttl refine run record"));
-        }
-        records.push((d.clone(), rec));
+        records.push((d.clone(), read_run_record(&d.join("run.json"))?));
     }
     let Some((_, first)) = records.first() else {
         return Err(Error::Usage("ttl merge: no shard folders given".into()));
@@ -549,13 +701,33 @@ pub fn merge_shards(shards: &[PathBuf], out: &Path, force: bool) -> Result<Merge
     let n = first.shard.1;
     let mut seen = vec![None::<PathBuf>; n];
     for (d, r) in &records {
-        if r.shard.1 != n || r.config != first.config || r.dataset != first.dataset {
+        let mut differ = Vec::new();
+        if r.shard.1 != n {
+            differ.push("shard count");
+        }
+        if r.dataset != first.dataset {
+            differ.push("dataset");
+        }
+        if r.config != first.config {
+            differ.push("configuration");
+        }
+        if r.detections != first.detections {
+            differ.push("detections");
+        }
+        if r.poses != first.poses {
+            differ.push("poses");
+        }
+        if r.version != first.version {
+            differ.push("version");
+        }
+        if !differ.is_empty() {
             return Err(Error::dataset(
                 d,
                 format!(
-                    "shard {}/{} is from a different run (shard count, dataset or configuration differ from {})",
+                    "shard {}/{} is from a different run ({} differ from {})",
                     r.shard.0,
                     r.shard.1,
+                    differ.join(", "),
                     records[0].0.display()
                 ),
             ));
@@ -584,14 +756,23 @@ pub fn merge_shards(shards: &[PathBuf], out: &Path, force: bool) -> Result<Merge
             missing.join(", ")
         )));
     }
-    let mut from: std::collections::BTreeMap<String, PathBuf> = std::collections::BTreeMap::new();
+    let mut from: BTreeMap<String, PathBuf> = BTreeMap::new();
     for (d, r) in &records {
         for s in &r.sequences {
-            if !is_finished(d, s) {
+            let Some(done) = finished_inputs(d, s) else {
                 return Err(Error::dataset(
                     d,
                     format!(
                         "sequence {s} of shard {}/{n} is not finished: rerun that shard",
+                        r.shard.0
+                    ),
+                ));
+            };
+            if done.as_ref() != r.inputs.get(s) {
+                return Err(Error::dataset(
+                    d,
+                    format!(
+                        "sequence {s} of shard {}/{n} was refined from other inputs than its run record says: rerun that shard with --force",
                         r.shard.0
                     ),
                 ));
@@ -604,60 +785,74 @@ pub fn merge_shards(shards: &[PathBuf], out: &Path, force: bool) -> Result<Merge
             }
         }
     }
-    if out.exists() {
-        let ours = out.join("merge.json").is_file();
-        let empty = std::fs::read_dir(out)
+    let inputs: Vec<&Path> = shards.iter().map(PathBuf::as_path).collect();
+    crate::guard::check(
+        out,
+        crate::guard::OutputKind::Merge,
+        &inputs,
+        crate::guard::Allow::default(),
+    )?;
+    let abs = crate::guard::resolve(out);
+    if abs.exists() {
+        let empty = std::fs::read_dir(&abs)
             .map(|mut r| r.next().is_none())
             .unwrap_or(false);
-        if !(empty || ours && force) {
+        if !empty && !force {
             return Err(Error::dataset(
                 out,
-                if ours {
-                    "a merge is already there; pass --force to replace it"
-                } else {
-                    "the folder exists and is not a merge output; refusing to replace it"
-                },
+                "a merge is already there; pass --force to replace it",
             ));
         }
     }
-    let parent = out
+    let parent = abs
         .parent()
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-    let name = out
+    let name = abs
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = parent.join(format!(".{name}.merge-tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    let copy = |src: PathBuf, dst: PathBuf| -> Result<()> {
-        let bytes = std::fs::read(&src).map_err(|e| Error::io(&src, e))?;
-        write_atomic(&dst, &bytes)
-    };
-    for (s, d) in &from {
-        copy(
-            d.join("label_02").join(format!("{s}.txt")),
-            tmp.join("label_02").join(format!("{s}.txt")),
-        )?;
-        copy(
-            d.join("report").join(format!("{s}.json")),
-            tmp.join("report").join(format!("{s}.json")),
-        )?;
-    }
     let summary = MergeSummary {
         shards: n,
-        sequences: from.into_iter().collect(),
+        sequences: from.clone().into_iter().collect(),
     };
-    let rec = serde_json::json!({
-        "schema": "time-to-label/refine-merge",
-        "dataset": first.dataset,
-        "config": first.config,
-        "shards": n,
-        "sequences": summary.sequences.iter().map(|(s, d)| (s.clone(), d.display().to_string())).collect::<std::collections::BTreeMap<_, _>>(),
-    });
-    write_atomic(&tmp.join("merge.json"), rec.to_string().as_bytes())?;
-    if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let built = (|| -> Result<()> {
+        let copy = |src: PathBuf, dst: PathBuf| -> Result<()> {
+            let bytes = std::fs::read(&src).map_err(|e| Error::io(&src, e))?;
+            write_atomic(&dst, &bytes)
+        };
+        for (s, d) in &from {
+            copy(
+                d.join("label_02").join(format!("{s}.txt")),
+                tmp.join("label_02").join(format!("{s}.txt")),
+            )?;
+            copy(
+                d.join("report").join(format!("{s}.json")),
+                tmp.join("report").join(format!("{s}.json")),
+            )?;
+        }
+        let rec = serde_json::json!({
+            "schema": "time-to-label/refine-merge",
+            "dataset": first.dataset,
+            "config": first.config,
+            "detections": first.detections,
+            "poses": first.poses,
+            "version": first.version,
+            "shards": n,
+            "sequences": summary.sequences.iter().map(|(s, d)| (s.clone(), d.display().to_string())).collect::<BTreeMap<_, _>>(),
+        });
+        crate::guard::mark(&tmp, crate::guard::OutputKind::Merge)?;
+        write_atomic(&tmp.join("merge.json"), rec.to_string().as_bytes())?;
+        if abs.exists() {
+            std::fs::remove_dir_all(&abs).map_err(|e| Error::io(&abs, e))?;
+        }
+        std::fs::rename(&tmp, &abs).map_err(|e| Error::io(&abs, e))
+    })();
+    if built.is_err() {
+        // No half-built folder is left behind, whatever failed.
+        let _ = std::fs::remove_dir_all(&tmp);
     }
-    std::fs::rename(&tmp, out).map_err(|e| Error::io(out, e))?;
+    built?;
     Ok(summary)
 }

@@ -4,6 +4,7 @@
 pub mod batch;
 pub mod chamfer;
 pub mod config;
+pub mod fingerprint;
 pub mod kdtree;
 pub mod motion;
 pub mod points;

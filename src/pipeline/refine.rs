@@ -126,6 +126,10 @@ pub struct RefineReport {
     pub code_sigma: Option<f64>,
     /// The tracks.
     pub tracks: Vec<TrackReport>,
+    /// What the refinement was made from (set by `ttl refine`, which compares it when it
+    /// resumes; absent in the app's refinements).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<super::fingerprint::InputFingerprint>,
 }
 
 /// The result of one sequence.
@@ -322,6 +326,7 @@ pub fn refine_sequence_progress(
             tracks_per_state: per_state,
             code_sigma,
             tracks: reports,
+            inputs: None,
         },
         labels,
     })

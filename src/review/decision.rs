@@ -253,6 +253,11 @@ impl Decisions {
         &self.undo
     }
 
+    /// Actions that can be redone, the next one last.
+    pub fn redo_stack(&self) -> &[Change] {
+        &self.redo
+    }
+
     /// Whether there is something to redo.
     pub fn can_redo(&self) -> bool {
         !self.redo.is_empty()

@@ -7,6 +7,7 @@ use super::decision::{Verdict, now_ms};
 use super::session::Session;
 use crate::error::{Error, Result};
 use crate::fsutil::{read_text, write_atomic};
+use crate::guard::{self, OutputKind};
 use crate::kitti::labels::{Label, LabelFormat, format_labels, read_label_02};
 use crate::pipeline::config::RefineConfig;
 use crate::pipeline::motion::MotionState;
@@ -76,106 +77,80 @@ pub struct Manifest {
     pub tracks: Vec<ManifestTrack>,
 }
 
-/// Whether `dir` looks like a folder of ground truth or a dataset: it holds `label_02`,
-/// `label_2`, `calib`, `velodyne` or `image_02` but no export manifest.
-fn looks_like_dataset(dir: &Path) -> bool {
-    [
-        "label_02", "label_2", "calib", "velodyne", "image_02", "image_2",
-    ]
-    .iter()
-    .any(|d| dir.join(d).exists())
-        && !is_export(dir)
-}
-
 /// Whether `dir` holds an export of this tool.
 pub fn is_export(dir: &Path) -> bool {
-    read_text(&dir.join("manifest.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| {
-            v.get("schema")
-                .and_then(|s| s.as_str())
-                .map(|s| s == MANIFEST_SCHEMA)
-        })
-        .unwrap_or(false)
+    guard::output_kind(dir) == Some(OutputKind::Export)
 }
 
-fn absolute(p: &Path) -> PathBuf {
-    // The nearest existing ancestor, canonicalised, with the rest appended.
-    let mut rest = Vec::new();
-    let mut cur = p.to_path_buf();
-    loop {
-        if let Ok(c) = std::fs::canonicalize(&cur) {
-            let mut out = c;
-            for r in rest.iter().rev() {
-                out.push(r);
-            }
-            return out;
-        }
-        match (cur.file_name().map(|n| n.to_os_string()), cur.parent()) {
-            (Some(n), Some(parent)) => {
-                rest.push(n);
-                cur = if parent.as_os_str().is_empty() {
-                    PathBuf::from(".")
-                } else {
-                    parent.to_path_buf()
-                };
-            }
-            _ => return p.to_path_buf(),
-        }
-    }
-}
-
-/// Checks that an export may go to `out`.
-pub fn check_destination(session: &Session, out: &Path, force: bool) -> Result<()> {
-    let abs = absolute(out);
-    let dataset = absolute(&session.key.dataset);
-    if abs.starts_with(&dataset) {
-        return Err(Error::dataset(
-            out,
-            format!(
-                "refusing to export into the dataset {} (its ground truth must stay untouched); choose a folder outside it",
-                dataset.display()
-            ),
-        ));
-    }
-    let mut a = abs.as_path();
-    loop {
-        if looks_like_dataset(a) {
-            return Err(Error::dataset(
-                out,
-                format!(
-                    "refusing to export into {}: it holds ground truth or dataset folders (label_02, label_2, calib, …)",
-                    a.display()
-                ),
-            ));
-        }
-        match a.parent() {
-            Some(p) => a = p,
-            None => break,
-        }
-    }
-    if abs.exists() {
-        let empty = std::fs::read_dir(&abs)
-            .map(|mut r| r.next().is_none())
-            .unwrap_or(false);
-        if empty {
-            return Ok(());
-        }
-        if !is_export(&abs) {
-            return Err(Error::dataset(
-                out,
-                "the folder exists and is not an export of time-to-label; refusing to replace it",
-            ));
-        }
+/// Checks that an export may go to `out`: the shared output guard ([`guard::check`]) with
+/// the session's dataset, detections and file as inputs; an existing export only with
+/// `force`, and only when it holds nothing but what an export writes (a replace must not
+/// delete a user's files).
+pub fn check_destination(
+    session: &Session,
+    session_path: &Path,
+    out: &Path,
+    force: bool,
+) -> Result<()> {
+    guard::check(
+        out,
+        OutputKind::Export,
+        &[&session.key.dataset, &session.key.detections, session_path],
+        guard::Allow::default(),
+    )?;
+    let abs = guard::resolve(out);
+    let empty = std::fs::read_dir(&abs)
+        .map(|mut r| r.next().is_none())
+        .unwrap_or(true);
+    if abs.exists() && !empty {
         if !force {
             return Err(Error::dataset(
                 out,
                 "an export is already there; pass --force to replace it",
             ));
         }
+        let foreign = foreign_files(&abs)?;
+        if let Some(first) = foreign.first() {
+            return Err(Error::dataset(
+                out,
+                format!(
+                    "the old export holds {} file(s) an export does not write ({}{}); move them out before replacing it",
+                    foreign.len(),
+                    first.display(),
+                    if foreign.len() > 1 { ", …" } else { "" }
+                ),
+            ));
+        }
     }
     Ok(())
+}
+
+/// The files under an old export folder that an export does not write (anything but
+/// `manifest.json`, the mark, `label_02/*.txt` and `label_2/*.txt`), relative to it.
+fn foreign_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    for e in rd {
+        let e = e.map_err(|e| Error::io(dir, e))?;
+        let name = e.file_name();
+        let is_dir = e.file_type().map_err(|x| Error::io(e.path(), x))?.is_dir();
+        match name.to_str() {
+            Some("manifest.json") | Some(guard::MARK) if !is_dir => {}
+            Some("label_02") | Some("label_2") if is_dir => {
+                let sub = e.path();
+                for f in std::fs::read_dir(&sub).map_err(|x| Error::io(&sub, x))? {
+                    let f = f.map_err(|x| Error::io(&sub, x))?;
+                    let txt = f.path().extension().is_some_and(|x| x == "txt");
+                    if !txt || f.file_type().map_or(true, |t| !t.is_file()) {
+                        out.push(PathBuf::from(&name).join(f.file_name()));
+                    }
+                }
+            }
+            _ => out.push(PathBuf::from(name)),
+        }
+    }
+    out.sort();
+    Ok(out)
 }
 
 /// What an export wrote.
@@ -270,10 +245,12 @@ pub fn export_session(
     force: bool,
     iteration: u32,
 ) -> Result<ExportSummary> {
-    check_destination(session, out, force)?;
+    session.validate(session_path)?;
+    session.check_against_dataset(session_path)?;
+    check_destination(session, session_path, out, force)?;
     let labels = accepted_labels(session, session_path)?;
     let man = manifest(session, session_path, iteration)?;
-    let abs = absolute(out);
+    let abs = guard::resolve(out);
     let parent = abs
         .parent()
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
@@ -312,6 +289,7 @@ pub fn export_session(
             path: tmp.join("manifest.json"),
             source: e,
         })?;
+        guard::mark(&tmp, OutputKind::Export)?;
         // The manifest last: a folder with a manifest is complete.
         write_atomic(&tmp.join("manifest.json"), text.as_bytes())
     })();

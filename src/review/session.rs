@@ -197,8 +197,25 @@ impl Session {
             .count()
     }
 
-    /// Serialises, checks that the text reads back, and writes atomically.
-    pub fn save(&self, path: &Path) -> Result<()> {
+    /// Serialises, checks that the text reads back, and writes atomically over the file
+    /// `path` names (through a symlink, to its target). Only the holder of the session's
+    /// [`SessionLock`] may save, so two writers never lose each other's decisions.
+    pub fn save(&self, path: &Path, lock: &SessionLock) -> Result<()> {
+        let target = follow_link(path);
+        if lock.session != target {
+            return Err(Error::Internal(format!(
+                "saving {} under the lock of {}",
+                target.display(),
+                lock.session.display()
+            )));
+        }
+        // Never over (or inside) the dataset or the detections it reviews.
+        crate::guard::check_file(
+            &target,
+            crate::guard::OutputKind::Session,
+            &[&self.key.dataset, &self.key.detections],
+            crate::guard::Allow::default(),
+        )?;
         let text = serde_json::to_string_pretty(self).map_err(|e| Error::Json {
             path: path.to_path_buf(),
             source: e,
@@ -214,10 +231,11 @@ impl Session {
                 "session does not read back; not saved",
             ));
         }
-        write_atomic(path, text.as_bytes())
+        write_atomic(&target, text.as_bytes())
     }
 
-    /// Reads a session, checking its schema and version.
+    /// Reads a session, checking its schema, its version and every field that can be
+    /// checked without the dataset ([`Session::validate`]).
     pub fn load(path: &Path) -> Result<Self> {
         let text = read_text(path)?;
         let head: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Json {
@@ -243,9 +261,208 @@ impl Session {
                 ),
             ));
         }
-        serde_json::from_value(head).map_err(|e| Error::Json {
+        if version == 0 {
+            return Err(Error::dataset(
+                path,
+                format!(
+                    "session version {} is not one this build knows (it reads version {SESSION_VERSION})",
+                    head.get("version")
+                        .map_or("(none)".to_string(), |v| v.to_string())
+                ),
+            ));
+        }
+        let s: Session = serde_json::from_value(head).map_err(|e| Error::Json {
             path: path.to_path_buf(),
             source: e,
+        })?;
+        s.validate(path)?;
+        Ok(s)
+    }
+
+    /// Checks what a session file could get wrong: the sequence a plain name, the frame
+    /// count within [`MAX_FRAMES`], track ids unique, every refined box on a frame of the
+    /// sequence and of its own track, every decision about a track and a frame that exist.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        let bad = |what: String| Err(Error::dataset(path, what));
+        if !crate::kitti::is_plain_sequence_name(&self.key.sequence) {
+            return bad(format!(
+                "sequence {:?} is not a sequence name (letters, digits, '_', '-' and '.', at most split/name)",
+                self.key.sequence
+            ));
+        }
+        if self.frames == 0 || self.frames > MAX_FRAMES {
+            return bad(format!(
+                "frames {} is not a frame count (1 to {MAX_FRAMES})",
+                self.frames
+            ));
+        }
+        let mut ids = std::collections::BTreeSet::new();
+        for t in &self.tracks {
+            if !ids.insert(t.report.id) {
+                return bad(format!("track {} is listed twice", t.report.id));
+            }
+            for l in t.parsed_labels(path)? {
+                let frame = l.frame.map_or(0, |f| f.0);
+                if frame >= self.frames {
+                    return bad(format!(
+                        "track {}: a box on frame {frame}, but the sequence has {} frames",
+                        t.report.id, self.frames
+                    ));
+                }
+                if l.track_id != Some(t.id()) {
+                    return bad(format!(
+                        "track {}: a box labelled as track {}",
+                        t.report.id,
+                        l.track_id.map_or(-1, |x| i64::from(x.0))
+                    ));
+                }
+            }
+        }
+        let known = |t: TrackId| ids.contains(&t.0);
+        for (t, d) in self.decisions.touched() {
+            if !known(t) {
+                return bad(format!(
+                    "a decision about track {}, which the session does not have",
+                    t.0
+                ));
+            }
+            if let Some(f) = d.rejected_frames.iter().find(|f| f.0 >= self.frames) {
+                return bad(format!(
+                    "track {}: a rejected box on frame {}, but the sequence has {} frames",
+                    t.0, f.0, self.frames
+                ));
+            }
+        }
+        for c in self
+            .decisions
+            .history()
+            .iter()
+            .chain(self.decisions.redo_stack())
+        {
+            if !known(c.action.track()) {
+                return bad(format!(
+                    "the history holds a change of track {}, which the session does not have",
+                    c.action.track().0
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks the session against its dataset where the dataset is still there: the
+    /// sequence must exist and have the session's frame count (a session edited by hand, or
+    /// made for another copy of the data, must not export boxes onto the wrong frames).
+    pub fn check_against_dataset(&self, path: &Path) -> Result<()> {
+        if !self.key.dataset.exists() {
+            return Ok(());
+        }
+        let ds = crate::kitti::Dataset::open(&self.key.dataset)?;
+        let seq = ds.sequence(&self.key.sequence).ok_or_else(|| {
+            Error::dataset(
+                path,
+                format!(
+                    "the dataset {} has no sequence {}",
+                    self.key.dataset.display(),
+                    self.key.sequence
+                ),
+            )
+        })?;
+        let frames = seq.frame_end()?;
+        if frames != self.frames {
+            return Err(Error::dataset(
+                path,
+                format!(
+                    "the session says sequence {} has {} frames, the dataset {} has {frames}",
+                    self.key.sequence,
+                    self.frames,
+                    self.key.dataset.display()
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The most frames a session may claim (KITTI's longest sequences have about 5 000).
+pub const MAX_FRAMES: u32 = 100_000;
+
+/// The file a session path names: its target when it is a symlink.
+fn follow_link(path: &Path) -> PathBuf {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_symlink() => {
+            std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf())
+        }
+        _ => crate::guard::resolve(path),
+    }
+}
+
+/// One writer at a time on a session: an advisory lock (`.NAME.lock` beside the session
+/// file, held with the OS's file lock) that the app and `ttl decide` take before they change
+/// the session, released when dropped or when the process ends.
+#[derive(Debug)]
+pub struct SessionLock {
+    /// The session file the lock is for (symlinks followed).
+    session: PathBuf,
+    _file: std::fs::File,
+}
+
+impl SessionLock {
+    /// Takes the lock of the session at `path` for `who` (e.g. "ttl decide"); an error
+    /// naming the other process when another one holds it.
+    pub fn acquire(path: &Path, who: &str) -> Result<Self> {
+        use std::io::{Read, Seek, Write};
+        let session = follow_link(path);
+        let name = session
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "session".into());
+        let dir = session
+            .parent()
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        let lock_path = dir.join(format!(".{name}.lock"));
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&lock_path)
+            .map_err(|e| Error::io(&lock_path, e))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                // The holder writes who it is just after it takes the lock: wait for that
+                // a moment rather than name no one.
+                let mut holder = String::new();
+                for _ in 0..25 {
+                    holder.clear();
+                    let _ = file.rewind();
+                    let _ = file.read_to_string(&mut holder);
+                    if !holder.trim().is_empty() {
+                        break;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                }
+                let holder = holder.trim();
+                return Err(Error::dataset(
+                    path,
+                    format!(
+                        "the session is open in another process ({}); close it there first, so that neither loses the other's decisions",
+                        if holder.is_empty() { "unknown" } else { holder }
+                    ),
+                ));
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&lock_path, e)),
+        }
+        let me = format!("pid {}, {who}", std::process::id());
+        let written = file
+            .set_len(0)
+            .and_then(|()| file.rewind())
+            .and_then(|()| file.write_all(me.as_bytes()));
+        written.map_err(|e| Error::io(&lock_path, e))?;
+        Ok(Self {
+            session,
+            _file: file,
         })
     }
 }

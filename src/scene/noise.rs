@@ -278,8 +278,16 @@ pub fn perturb_path(
     out: &std::path::Path,
     seed: u64,
     model: &NoiseModel,
+    allow: crate::guard::Allow,
 ) -> crate::Result<Vec<(std::path::PathBuf, usize)>> {
+    use crate::guard::{OutputKind, check_file, claim};
     use crate::kitti::labels::{LabelFormat, format_labels, read_label_02};
+    // The ground truth read is never the folder (or file) written.
+    if gt.is_dir() {
+        claim(out, OutputKind::Perturb, &[gt], allow)?;
+    } else {
+        check_file(out, OutputKind::Perturb, &[gt], allow)?;
+    }
     let files: Vec<std::path::PathBuf> = if gt.is_dir() {
         let mut v: Vec<_> = std::fs::read_dir(gt)
             .map_err(|e| crate::Error::io(gt, e))?

@@ -98,3 +98,34 @@ Tr_imu_velo 0.9999 0.0007 -0.0020 -0.8086 -0.0007 0.9998 -0.0148 0.3195 0.0020 0
 /// One valid label_02 line.
 pub const LINE: &str =
     "0 0 Car 0 0 -1.79 296.74 161.75 455.22 292.37 2.00 1.82 4.43 -4.55 1.85 13.41 -2.11";
+
+/// One oxts packet line.
+pub const OXTS: &str = "49.011 8.4228 112.8 0.02 0.00001 -1.22 -3.3 1.1 3.5 0.03 -0.03 -0.29 0.03 9.99 -0.30 -0.19 9.99 -0.01 0.02 0.14 -0.01 0.02 0.14 0.49 0.06 4 10 4 4 0";
+
+/// A tracking root `DIR/ds` with `frames` frames (calibration, oxts, one ground-truth line)
+/// and a detections folder `DIR/det` holding one car seen on every frame.
+pub fn refinable_root(d: &std::path::Path, frames: usize) -> (PathBuf, PathBuf) {
+    let write = |rel: &str, text: String| {
+        let p = d.join(rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, text).unwrap();
+    };
+    write("ds/training/calib/0000.txt", CALIB.to_string());
+    write("ds/training/label_02/0000.txt", format!("{LINE}\n"));
+    write(
+        "ds/training/oxts/0000.txt",
+        (0..frames).map(|_| format!("{OXTS}\n")).collect(),
+    );
+    write(
+        "det/0000.txt",
+        (0..frames)
+            .map(|f| {
+                format!(
+                    "{} 0.9\n",
+                    LINE.replacen("0 0 Car", &format!("{f} -1 Car"), 1)
+                )
+            })
+            .collect(),
+    );
+    (d.join("ds"), d.join("det"))
+}
