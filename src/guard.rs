@@ -6,7 +6,8 @@
 //! guard resolves every path (symlinks included, so a link into a dataset counts as the
 //! dataset) and refuses, in this order:
 //! 1. an output that is an input, lies inside one, or holds one (a `--force` replace would
-//!    delete it);
+//!    delete it); inside a dataset root only a folder outside its dataset folders is allowed
+//!    ([`Input::Dataset`]);
 //! 2. an output that is or lies inside a dataset folder: one holding `label_02`, `label_2`,
 //!    `calib`, `oxts`, `velodyne`, `image_02` or `image_2` that is not an output of this tool;
 //! 3. an existing, non-empty folder without this tool's mark of the same kind.
@@ -174,14 +175,38 @@ fn is_empty_or_missing(dir: &Path) -> bool {
     }
 }
 
-/// Checks that `kind` may write into the folder `out`, given the run's `inputs` (dataset
-/// roots, input files and folders); see the module docs for the rules.
-pub fn check(out: &Path, kind: OutputKind, inputs: &[&Path], allow: Allow) -> Result<()> {
+/// What a writer reads, for the guard.
+#[derive(Debug, Clone, Copy)]
+pub enum Input<'a> {
+    /// A file or folder it reads: never written at, inside or around (detections, the
+    /// ground truth perturbed, a poses folder, a shard, a session's dataset).
+    Read(&'a Path),
+    /// A dataset root it reads: never written at or around, nor into its dataset folders
+    /// (rule 2); a new folder of the writer's own inside the root (`ROOT/refined`) is
+    /// allowed.
+    Dataset(&'a Path),
+}
+
+impl Input<'_> {
+    fn path(&self) -> &Path {
+        match self {
+            Input::Read(p) | Input::Dataset(p) => p,
+        }
+    }
+}
+
+/// Checks that `kind` may write into the folder `out`, given the run's `inputs`; see the
+/// module docs for the rules.
+pub fn check(out: &Path, kind: OutputKind, inputs: &[Input<'_>], allow: Allow) -> Result<()> {
     let abs = resolve(out);
     if !allow.ground_truth {
         for input in inputs {
-            let inp = resolve(input);
-            if abs == inp || abs.starts_with(&inp) {
+            let inp = resolve(input.path());
+            let inside = match input {
+                Input::Read(_) => abs.starts_with(&inp),
+                Input::Dataset(_) => abs == inp,
+            };
+            if inside {
                 return Err(Error::dataset(
                     out,
                     format!(
@@ -204,6 +229,11 @@ pub fn check(out: &Path, kind: OutputKind, inputs: &[&Path], allow: Allow) -> Re
         }
         if let Some(a) = dataset_at_or_above(&abs) {
             return Err(in_dataset(out, a, kind));
+        }
+        // A demo writes a whole split: `OUT/training` must not be a dataset's either.
+        let split = abs.join("training");
+        if kind == OutputKind::Demo && looks_like_dataset(&split) {
+            return Err(in_dataset(out, &split, kind));
         }
     }
     if abs.exists() && !abs.is_dir() {
@@ -269,7 +299,7 @@ fn flag_hint(kind: OutputKind, flag: &str) -> String {
 
 /// [`check`], then marks `out` as `kind`'s output (creating the folder), before anything
 /// else is written there.
-pub fn claim(out: &Path, kind: OutputKind, inputs: &[&Path], allow: Allow) -> Result<()> {
+pub fn claim(out: &Path, kind: OutputKind, inputs: &[Input<'_>], allow: Allow) -> Result<()> {
     check(out, kind, inputs, allow)?;
     mark(out, kind)
 }
@@ -331,10 +361,26 @@ mod tests {
         let ds = t.path().join("ds");
         dataset(&ds);
         let none = Allow::default();
-        for out in ["ds/training", "ds/training/label_02", "ds", "ds/refined"] {
-            let e = check(&t.path().join(out), OutputKind::Refine, &[&ds], none);
+        for out in ["ds/training", "ds/training/label_02", "ds", "."] {
+            let e = check(
+                &t.path().join(out),
+                OutputKind::Refine,
+                &[Input::Dataset(&ds)],
+                none,
+            );
             assert!(e.is_err(), "{out} was allowed");
         }
+        // A folder of its own inside the dataset root: allowed for a dataset, not for a
+        // folder read whole.
+        let beside_split = ds.join("refined");
+        check(
+            &beside_split,
+            OutputKind::Refine,
+            &[Input::Dataset(&ds)],
+            none,
+        )
+        .unwrap();
+        assert!(check(&beside_split, OutputKind::Export, &[Input::Read(&ds)], none).is_err());
         // Not an input, but a dataset all the same: refused by its folders.
         let e = check(&ds.join("training"), OutputKind::Perturb, &[], none).unwrap_err();
         assert!(e.to_string().contains("holds ground truth"), "{e}");
@@ -347,12 +393,32 @@ mod tests {
             assert!(check_file(&link.join("0000.txt"), OutputKind::Perturb, &[], none).is_err());
         }
         // A folder beside the dataset is fine; so is everything when the user says so.
-        check(&t.path().join("out"), OutputKind::Refine, &[&ds], none).unwrap();
+        check(
+            &t.path().join("out"),
+            OutputKind::Refine,
+            &[Input::Dataset(&ds)],
+            none,
+        )
+        .unwrap();
+        // A demo into a dataset's root would rewrite its split, even where existing
+        // folders are allowed.
+        let existing = Allow {
+            existing: true,
+            ..Allow::default()
+        };
+        let e = check(&ds, OutputKind::Demo, &[], existing).unwrap_err();
+        assert!(e.to_string().contains("holds ground truth"), "{e}");
         let all = Allow {
             existing: true,
             ground_truth: true,
         };
-        check(&ds.join("training"), OutputKind::Refine, &[&ds], all).unwrap();
+        check(
+            &ds.join("training"),
+            OutputKind::Refine,
+            &[Input::Dataset(&ds)],
+            all,
+        )
+        .unwrap();
     }
 
     #[test]
@@ -388,7 +454,7 @@ mod tests {
         let e = check(
             &t.path().join("a"),
             OutputKind::Merge,
-            &[&gt],
+            &[Input::Read(&gt)],
             Allow::default(),
         );
         assert!(e.unwrap_err().to_string().contains("holds the input"));

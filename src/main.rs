@@ -877,9 +877,12 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         }
     }
     let ds = Dataset::open(&a.root)?;
-    let mut inputs: Vec<&std::path::Path> = vec![&a.root, &a.detections];
+    let mut inputs = vec![
+        fsguard::Input::Dataset(&a.root),
+        fsguard::Input::Read(&a.detections),
+    ];
     if let PosesChoice::Dir(d) = &poses {
-        inputs.push(d);
+        inputs.push(fsguard::Input::Read(d));
     }
     fsguard::claim(
         &a.out,

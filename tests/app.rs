@@ -233,3 +233,44 @@ fn render_under_a_cjk_path_draws_the_fallback_glyph() {
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (800, 600));
 }
+
+/// `ttl render` on a sequence whose refinement fails (no oxts, no poses) exits at once with
+/// that error and exit code 2, not after its whole `--timeout`.
+#[test]
+fn render_exits_at_once_when_the_refinement_fails() {
+    let t = tempfile::tempdir().unwrap();
+    let (root, det) = common::refinable_root(t.path(), 6);
+    std::fs::remove_file(root.join("training/oxts/0000.txt")).unwrap();
+    let t0 = std::time::Instant::now();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .arg("render")
+        .arg(&root)
+        .arg("--detections")
+        .arg(&det)
+        .arg("--out")
+        .arg(t.path().join("shot.png"))
+        .args(["--size", "800x600", "--timeout", "600"])
+        .env("TTL_SESSIONS_DIR", t.path().join("sessions"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("the refinement failed"), "{err}");
+    assert!(err.contains("neither oxts nor a poses file"), "{err}");
+    assert!(t0.elapsed().as_secs() < 120, "took {:?}", t0.elapsed());
+    assert!(!t.path().join("shot.png").exists());
+}
+
+/// `ttl` without a display says how to work headless instead of winit's message.
+#[test]
+fn no_display_says_how_to_work_headless() {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("no display"), "{err}");
+    assert!(err.contains("ttl render"), "{err}");
+}

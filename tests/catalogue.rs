@@ -109,15 +109,15 @@ fn shard_record(d: &Path, shard: &str) -> PathBuf {
 const EXPECT: &[(&str, &str)] = &[
     (
         "ttl refine: --out the dataset's own split",
-        "refusing to write into the input",
+        "training: it holds ground truth or dataset folders",
     ),
     (
         "ttl refine: --out a link to the dataset's label_02",
-        "refusing to write into the input",
+        "training: it holds ground truth or dataset folders",
     ),
     (
         "ttl refine, object layout",
-        "refusing to write into the input",
+        "refusing to write into DIR/obj/training: it holds the input",
     ),
     (
         "ttl refine: --out an existing folder",
@@ -133,7 +133,7 @@ const EXPECT: &[(&str, &str)] = &[
     ),
     (
         "ttl demo: into an existing dataset",
-        "was not made by ttl demo",
+        "refusing to write into DIR/ds/training: it holds ground truth",
     ),
     (
         "resumed with another configuration",
@@ -155,6 +155,10 @@ const EXPECT: &[(&str, &str)] = &[
         "column 1: frame -1 is negative",
     ),
     ("not UTF-8", "is not UTF-8 text"),
+    (
+        "ttl review / ttl render: a dataset under",
+        "a review session (JSON) cannot record it",
+    ),
     ("`../../x`", "\"../../x\" is not a sequence name"),
     ("an absolute path", "\"/tmp/x\" is not a sequence name"),
     (
@@ -786,6 +790,16 @@ fn cases() -> Vec<Case> {
                     .trim()
                     .trim_start_matches("error: ")
                     .replace('\u{fffd}', "?")
+            }),
+        ),
+        (
+            "ttl review / ttl render: a dataset under a path that is not UTF-8",
+            Box::new(|d| {
+                use std::os::unix::ffi::OsStrExt;
+                let odd = d.join(std::ffi::OsStr::from_bytes(b"caf\xe9"));
+                let (r, det) = refinable_root(&odd, 6);
+                let e = time_to_label::review::source::ReviewSource::open(&r, None, Some(&det));
+                err(e.map(|_| ())).replace('\u{fffd}', "?")
             }),
         ),
         (

@@ -10,8 +10,12 @@ fn ttl() -> Command {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn info_on_the_shared_data_exits_zero() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     for sub in ["tracking", "object"] {
         let out = ttl().arg("info").arg(k.join(sub)).output().unwrap();
         let text = String::from_utf8_lossy(&out.stdout);
@@ -33,8 +37,12 @@ fn info_exits_one_on_problems() {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn poses_json_has_the_documented_shape() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let t = tempfile::tempdir().unwrap();
     for (source, seq) in [("oxts", "0000"), ("poses", "0005")] {
         let out_path = t.path().join(format!("{source}.json"));

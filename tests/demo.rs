@@ -130,13 +130,13 @@ fn demo_sequence_is_a_clean_kitti_dataset() {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn perturb_turns_real_kitti_ground_truth_into_detections() {
     let k = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../shared/data/kitti/tracking/training/label_02");
-    if !k.is_dir() {
-        eprintln!("SKIPPED: no shared KITTI data at {}", k.display());
-        return;
-    }
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("0000.txt");
     let status = Command::new(env!("CARGO_BIN_EXE_ttl"))

@@ -35,8 +35,12 @@ fn assert_json_close(a: &serde_json::Value, b: &serde_json::Value, path: &str) {
 /// place of its CUDA kernel) on the same frames, with tracking truncation mapped
 /// 0 → 0.0, 1 → 0.30, 2 → 0.50.
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn real_lidar_detections_match_the_reference_evaluator() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let opts = LoadOptions {
         sequences: vec!["0000".into(), "0001".into(), "0016".into()],
         missing_as_empty: false,
@@ -147,12 +151,16 @@ fn cli_json_shape_missing_files_and_several_sets() {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn motion_table_and_stratified_ap_on_real_tracks() {
     use time_to_label::eval::motion::{
         self, MotionReport, MotionState, ReportObservation, ReportTrack,
     };
     use time_to_label::kitti::ObjectClass;
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let gt_dir = k.join("tracking/training/label_02");
     let seqs = vec!["0000".to_string(), "0001".to_string(), "0005".to_string()];
     let truth = time_to_label::eval::tracking_truth(&gt_dir, &seqs).unwrap();

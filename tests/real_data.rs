@@ -11,8 +11,12 @@ use time_to_label::kitti::labels::{LabelFormat, read_label_02, read_label_2};
 use time_to_label::kitti::{Dataset, FrameIdx, ObjectClass};
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn projected_3d_boxes_match_labelled_2d_boxes() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let ds = Dataset::open(&k.join("tracking")).unwrap();
     let mut ious = Vec::new();
     for name in (0..21).map(|i| format!("training/{i:04}")) {
@@ -102,8 +106,12 @@ fn parked_spreads(ds: &Dataset, seq: &str, poses: &EgoPoses, judge: &EgoPoses) -
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn parked_cars_stay_put_with_oxts_and_orbslam_poses() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let ds = Dataset::open(&k.join("tracking")).unwrap();
     let s0 = ds.sequence("0000").unwrap();
     let oxts = s0.ego_poses(PoseSource::Oxts, None).unwrap();
@@ -167,8 +175,12 @@ fn parked_cars_stay_put_with_oxts_and_orbslam_poses() {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn object_cars_within_40m_hold_lidar_points() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let ds = Dataset::open(&k.join("object")).unwrap();
     let seq = &ds.sequences[0];
     let (mut near, mut hit) = (0, 0);
@@ -200,8 +212,12 @@ fn object_cars_within_40m_hold_lidar_points() {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn every_shared_label_file_round_trips() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let mut files = 0;
     let check = |path: &std::path::Path, written: &str| {
         let orig = std::fs::read_to_string(path).unwrap();
@@ -257,8 +273,12 @@ fn every_shared_label_file_round_trips() {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn all_detection_sets_read() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     use time_to_label::kitti::detections::{DetectionFormat, read_detections};
     let cases = [
         (
@@ -307,8 +327,12 @@ fn all_detection_sets_read() {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn info_finds_no_false_problems() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     for sub in ["tracking", "object", "raw"] {
         let ds = Dataset::open(&k.join(sub)).unwrap();
         let r = time_to_label::info::inspect(&ds);
@@ -326,6 +350,10 @@ fn info_finds_no_false_problems() {
 /// the noise model (many seeds), refined by the Chamfer term alone from frustum-selected
 /// points (no masks); the median BEV IoU with the ground truth before and after.
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
     use time_to_label::geometry::ImageSize;
     use time_to_label::kitti::TrackId;
@@ -334,7 +362,7 @@ fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
     use time_to_label::pipeline::points::{fit_ground, select};
     use time_to_label::pipeline::refine::chamfer_single;
     use time_to_label::scene::NoiseModel;
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let ds = Dataset::open(&k.join("object")).unwrap();
     let seq = &ds.sequences[0];
     let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
@@ -428,6 +456,10 @@ fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
 /// stand in for the truth: perturbed by the noise model and refined with lidar and time,
 /// how close do they come back (median BEV IoU with the unperturbed boxes)?
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
     use time_to_label::kitti::detections::{Detections, read_detections};
     use time_to_label::kitti::labels::write_label_02;
@@ -435,7 +467,7 @@ fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
     use time_to_label::pipeline::config::{Mode, RefineConfig};
     use time_to_label::pipeline::refine::refine_sequence;
     use time_to_label::scene::NoiseModel;
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let ds = Dataset::open(&k.join("tracking")).unwrap();
     let name = "testing/0000";
     let seq = ds.sequence(name).unwrap();

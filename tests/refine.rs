@@ -20,8 +20,12 @@ fn bev_mod(gt: &Path, det: &Path) -> f64 {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn temporal_refinement_on_real_tracks_default_noise() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let root = k.join("tracking");
     let gt = root.join("training/label_02");
     let t = tempfile::tempdir().unwrap();
@@ -69,8 +73,12 @@ fn temporal_refinement_on_real_tracks_default_noise() {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn temporal_refinement_on_real_tracks() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let root = k.join("tracking");
     let gt = root.join("training/label_02");
     let t = tempfile::tempdir().unwrap();
@@ -233,8 +241,12 @@ fn lidar_fields_agree(report: &serde_json::Value, min_points: usize) {
 }
 
 #[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
 fn chamfer_on_single_object_frames() {
-    let Some(k) = common::kitti() else { return };
+    let k = common::kitti();
     let root = k.join("object");
     let t = tempfile::tempdir().unwrap();
     let det = t.path().join("det");

@@ -310,10 +310,20 @@ impl TtlApp {
         }
     }
 
+    /// The error of the first refinement, when it failed and there is nothing to review.
+    pub fn refine_failure(&self) -> Option<&str> {
+        match &self.phase {
+            Phase::Ready(l) if l.model.session.is_none() => l.worker_error.as_deref(),
+            _ => None,
+        }
+    }
+
     /// Whether nothing is pending: opened, refined, the current frame decoded, no re-refinement
     /// running. Headless renders wait for this.
     pub fn settled(&self) -> bool {
         match &self.phase {
+            // A first refinement that failed: nothing more will come.
+            Phase::Ready(_) if self.refine_failure().is_some() => true,
             Phase::Ready(l) => {
                 !l.worker.busy()
                     && l.model.session.is_some()
@@ -1014,6 +1024,12 @@ impl eframe::App for TtlApp {
 
 /// Opens the app window.
 pub fn run(opts: LaunchOptions) -> Result<()> {
+    #[cfg(target_os = "linux")]
+    if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
+        return Err(Error::Usage(format!(
+            "no display (neither DISPLAY nor WAYLAND_DISPLAY is set): {HEADLESS}"
+        )));
+    }
     let native = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_inner_size([1600.0, 1000.0])
@@ -1027,5 +1043,8 @@ pub fn run(opts: LaunchOptions) -> Result<()> {
         native,
         Box::new(move |cc| Ok(Box::new(TtlApp::new(cc, opts)))),
     )
-    .map_err(|e| Error::Usage(format!("cannot open the window: {e}")))
+    .map_err(|e| Error::Usage(format!("cannot open the window: {e}; {HEADLESS}")))
 }
+
+/// What to do without a window.
+const HEADLESS: &str = "the review app needs a window. Without one: `ttl render [ROOT] --out shot.png` draws the app into a PNG, `ttl refine ROOT --detections DIR --out OUT` refines, `ttl decide SESSION accept:ID …` and `ttl export SESSION --out DIR` review and export";

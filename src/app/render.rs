@@ -18,6 +18,9 @@ pub fn render_png(
         // A path or name in a script the built-in fonts lack (CJK, a non-UTF-8 byte shown
         // as U+FFFD) is drawn with the fallback glyph, as the app itself draws it.
         .allow_missing_glyphs()
+        // The accessibility lint is the tests' (tests/app_harness), not a reason for a
+        // screenshot to panic on a view the tests do not open.
+        .with_accessibility_check(false)
         .wgpu()
         .build_eframe(|cc| TtlApp::new(cc, opts));
     let t0 = std::time::Instant::now();
@@ -36,6 +39,9 @@ pub fn render_png(
     }
     if let Some(e) = harness.state().failure() {
         return Err(Error::Usage(e.to_string()));
+    }
+    if let Some(e) = harness.state().refine_failure() {
+        return Err(Error::Usage(format!("the refinement failed: {e}")));
     }
     harness.run_steps(4);
     harness.state_mut().save_now()?;

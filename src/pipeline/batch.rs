@@ -785,7 +785,10 @@ pub fn merge_shards(shards: &[PathBuf], out: &Path, force: bool) -> Result<Merge
             }
         }
     }
-    let inputs: Vec<&Path> = shards.iter().map(PathBuf::as_path).collect();
+    let inputs: Vec<crate::guard::Input<'_>> = shards
+        .iter()
+        .map(|p| crate::guard::Input::Read(p))
+        .collect();
     crate::guard::check(
         out,
         crate::guard::OutputKind::Merge,

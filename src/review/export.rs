@@ -7,7 +7,7 @@ use super::decision::{Verdict, now_ms};
 use super::session::Session;
 use crate::error::{Error, Result};
 use crate::fsutil::{read_text, write_atomic};
-use crate::guard::{self, OutputKind};
+use crate::guard::{self, Input, OutputKind};
 use crate::kitti::labels::{Label, LabelFormat, format_labels, read_label_02};
 use crate::pipeline::config::RefineConfig;
 use crate::pipeline::motion::MotionState;
@@ -95,7 +95,12 @@ pub fn check_destination(
     guard::check(
         out,
         OutputKind::Export,
-        &[&session.key.dataset, &session.key.detections, session_path],
+        // The whole dataset is refused (an export is never stored inside it).
+        &[
+            Input::Read(&session.key.dataset),
+            Input::Read(&session.key.detections),
+            Input::Read(session_path),
+        ],
         guard::Allow::default(),
     )?;
     let abs = guard::resolve(out);

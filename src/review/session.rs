@@ -209,6 +209,8 @@ impl Session {
                 lock.session.display()
             )));
         }
+        check_utf8_path(&self.key.dataset)?;
+        check_utf8_path(&self.key.detections)?;
         // Never over (or inside) the dataset or the detections it reviews.
         crate::guard::check_file(
             &target,
@@ -381,6 +383,17 @@ impl Session {
         }
         Ok(())
     }
+}
+
+/// Refuses a path a session file cannot record (JSON holds UTF-8 text only).
+pub fn check_utf8_path(p: &Path) -> Result<()> {
+    if p.to_str().is_none() {
+        return Err(Error::dataset(
+            p,
+            "the path is not UTF-8 text, so a review session (JSON) cannot record it; rename the folder",
+        ));
+    }
+    Ok(())
 }
 
 /// The most frames a session may claim (KITTI's longest sequences have about 5 000).

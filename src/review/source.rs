@@ -85,6 +85,10 @@ pub fn find_detections(root: &Path, seq: &str, detections: Option<&Path>) -> Res
 impl ReviewSource {
     /// Opens `seq` (the first sequence when `None`) of the dataset at `root`.
     pub fn open(root: &Path, seq: Option<&str>, detections: Option<&Path>) -> Result<Self> {
+        // The session (JSON) records these paths: refuse what it cannot hold before any work.
+        for p in [Some(root), detections].into_iter().flatten() {
+            crate::review::session::check_utf8_path(p)?;
+        }
         let dataset = Dataset::open(root)?;
         let sequence = match seq {
             Some(s) => s.to_string(),

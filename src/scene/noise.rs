@@ -280,11 +280,11 @@ pub fn perturb_path(
     model: &NoiseModel,
     allow: crate::guard::Allow,
 ) -> crate::Result<Vec<(std::path::PathBuf, usize)>> {
-    use crate::guard::{OutputKind, check_file, claim};
+    use crate::guard::{Input, OutputKind, check_file, claim};
     use crate::kitti::labels::{LabelFormat, format_labels, read_label_02};
     // The ground truth read is never the folder (or file) written.
     if gt.is_dir() {
-        claim(out, OutputKind::Perturb, &[gt], allow)?;
+        claim(out, OutputKind::Perturb, &[Input::Read(gt)], allow)?;
     } else {
         check_file(out, OutputKind::Perturb, &[gt], allow)?;
     }

@@ -4,18 +4,12 @@
 
 use std::path::PathBuf;
 
-/// The shared KITTI data, or `None` (with a printed reason) when it is absent.
-pub fn kitti() -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/kitti");
-    if p.join("tracking").is_dir() {
-        Some(p)
-    } else {
-        eprintln!(
-            "SKIPPED: the shared KITTI data is not at {} (a fresh clone without ../shared); CI always has it",
-            p.display()
-        );
-        None
-    }
+/// The shared KITTI data. Tests that call it carry
+/// `#[cfg_attr(not(shared_kitti), ignore = "…")]`: `build.rs` sets `shared_kitti` when the
+/// data is beside the clone, so without it they show as ignored, never as passed; with it a
+/// missing file fails the test.
+pub fn kitti() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/kitti")
 }
 
 /// The q-quantile (0..1) of `v` (sorted copy, nearest rank).
