@@ -72,8 +72,16 @@ pub fn inspect(ds: &Dataset) -> InfoReport {
     }
 }
 
+/// Records `r`'s error as a problem (once: a broken file that several checks read, such as a
+/// calibration the oxts poses need too, is one problem).
 fn push_err<T>(problems: &mut Vec<String>, r: Result<T>) -> Option<T> {
-    r.map_err(|e| problems.push(e.to_string())).ok()
+    r.map_err(|e| {
+        let msg = e.to_string();
+        if !problems.contains(&msg) {
+            problems.push(msg);
+        }
+    })
+    .ok()
 }
 
 fn inspect_sequence(seq: &Sequence) -> SequenceReport {

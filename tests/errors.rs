@@ -474,3 +474,40 @@ fn merge_checks_the_inputs_and_leaves_nothing_behind() {
         .collect();
     assert!(left.is_empty(), "temporary folders left: {left:?}");
 }
+
+/// A calibration whose P2 cannot project is a problem `ttl info` lists (once, although the
+/// oxts poses read it too) with exit code 1, and `ttl refine` stops on it: never a refinement
+/// that silently gives no observation a lidar point.
+#[test]
+fn a_calibration_that_cannot_project_is_reported() {
+    let t = tempfile::tempdir().unwrap();
+    let (root, det) = refinable(t.path(), 6);
+    let calib = root.join("training/calib/0000.txt");
+    let text = std::fs::read_to_string(&calib).unwrap();
+    let zero = text
+        .lines()
+        .map(|l| {
+            if l.starts_with("P2") {
+                "P2: 0 0 0 0 0 0 0 0 0 0 0 0".to_string()
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(&calib, zero).unwrap();
+    let info = ttl(&["info".as_ref(), os(&root)]);
+    let out = String::from_utf8_lossy(&info.stdout);
+    assert_eq!(info.status.code(), Some(1), "{out}");
+    assert_eq!(out.matches("the camera cannot project").count(), 1, "{out}");
+    let refine = ttl(&[
+        "refine".as_ref(),
+        os(&root),
+        "--detections".as_ref(),
+        os(&det),
+        "--out".as_ref(),
+        os(&t.path().join("o")),
+    ]);
+    assert_eq!(refine.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refine.stderr).contains("the camera cannot project"));
+}

@@ -313,7 +313,10 @@ impl TtlApp {
     /// The error of the first refinement, when it failed and there is nothing to review.
     pub fn refine_failure(&self) -> Option<&str> {
         match &self.phase {
-            Phase::Ready(l) if l.model.session.is_none() => l.worker_error.as_deref(),
+            // Only while no new refinement runs (a retry may still succeed).
+            Phase::Ready(l) if l.model.session.is_none() && !l.worker.busy() => {
+                l.worker_error.as_deref()
+            }
             _ => None,
         }
     }
