@@ -83,7 +83,10 @@ fn clicking_a_box_selects_its_track_everywhere() {
     opts.frame = Some(12);
     let mut h = harness(opts);
     settle(&mut h);
-    assert_eq!(h.state().loaded().unwrap().model.selected, None);
+    // The queue starts selected (the requested frame kept).
+    let m = &h.state().loaded().unwrap().model;
+    assert_eq!(m.selected, m.queue.first().map(|e| e.track));
+    assert_eq!(m.frame, 12);
     let (track, pos) = clickable_box(&h).expect("a clickable box at frame 12");
     click(&mut h, pos);
     let l = h.state().loaded().unwrap();
@@ -111,7 +114,9 @@ fn clicking_a_box_selects_its_track_everywhere() {
 #[test]
 fn stepping_frames_and_toggling_layers() {
     let sessions = tempfile::tempdir().unwrap();
-    let mut h = harness(options(&demo(), sessions.path()));
+    let mut opts = options(&demo(), sessions.path());
+    opts.frame = Some(0);
+    let mut h = harness(opts);
     settle(&mut h);
     for _ in 0..3 {
         key(&mut h, Modifiers::NONE, Key::ArrowRight);

@@ -136,15 +136,14 @@ fn keyboard_accept_reject_auto_advance_undo_redo() {
     let sessions = tempfile::tempdir().unwrap();
     let mut h = harness(options(&demo(), sessions.path()));
     settle(&mut h);
-    key(&mut h, Modifiers::NONE, Key::K);
-    let first = h
-        .state()
-        .loaded()
-        .unwrap()
-        .model
+    // The queue starts selected, the cursor on the track: the first key acts on it.
+    let m = &h.state().loaded().unwrap().model;
+    let first = m
         .selected
-        .expect("K selects a track");
-    assert_eq!(first, h.state().loaded().unwrap().model.queue[0].track);
+        .expect("the first queued track is selected on open");
+    assert_eq!(first, m.queue[0].track);
+    let t = m.session.as_ref().unwrap().track(first).unwrap();
+    assert!(t.report.observations.iter().any(|o| o.frame.0 == m.frame));
     key(&mut h, Modifiers::NONE, Key::A);
     let m = &h.state().loaded().unwrap().model;
     assert_eq!(m.verdict(first), Verdict::Accepted);
@@ -577,4 +576,28 @@ fn a_symlinked_session_is_saved_through_the_link() {
     );
     let back = Session::load(&real).unwrap();
     assert_eq!(back.decisions.get(t).state, Some(MotionState::Moving));
+}
+
+/// The reviewer's first key acts at once: one A on open, with no other key, records one
+/// decided track (as `ttl sessions` lists it).
+#[test]
+fn the_first_key_on_open_decides_the_first_queued_track() {
+    let sessions = tempfile::tempdir().unwrap();
+    let mut h = harness(options(&demo(), sessions.path()));
+    settle(&mut h);
+    let first = h.state().loaded().unwrap().model.queue[0].track;
+    key(&mut h, Modifiers::NONE, Key::A);
+    assert_eq!(
+        h.state().loaded().unwrap().model.verdict(first),
+        Verdict::Accepted
+    );
+    h.state_mut().save_now().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .arg("sessions")
+        .arg("--dir")
+        .arg(sessions.path())
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("\t1/"), "{out}");
 }

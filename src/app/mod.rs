@@ -170,7 +170,9 @@ fn open_loaded(opts: &LaunchOptions, gpu: bool, ctx: &egui::Context) -> Result<B
     let mut model = Model::new(source.clone(), session, session_path, lock);
     model.errors = errors;
     if let Some(f) = opts.frame {
+        // The requested frame stays; the first queued track is still selected.
         model.set_frame(f);
+        model.select_first = model.select_first.map(|_| false);
     }
     let c1 = ctx.clone();
     let mut worker = RefineWorker::start(source.clone(), move || c1.request_repaint());
@@ -192,6 +194,7 @@ fn open_loaded(opts: &LaunchOptions, gpu: bool, ctx: &egui::Context) -> Result<B
         }
     }
     if let Some(t) = opts.select {
+        model.select_first = None;
         model.select(Some(crate::kitti::TrackId(t)), opts.frame.is_none());
     }
     loader.request(model.frame);

@@ -115,6 +115,9 @@ pub struct Model {
     pub refining_tracks: BTreeSet<TrackId>,
     /// The worker's current stage.
     pub stage: Option<&'static str>,
+    /// Until the first queue exists: select its first track (moving the cursor to it when
+    /// `true`), so that the reviewer's first key acts on what the queue shows first.
+    pub select_first: Option<bool>,
 }
 
 impl Model {
@@ -149,6 +152,7 @@ impl Model {
             dirty_since: None,
             refining_tracks: BTreeSet::new(),
             stage: None,
+            select_first: Some(true),
         };
         m.layers.ground_truth = !m.source.ground_truth.is_empty();
         m.rebuild();
@@ -188,6 +192,15 @@ impl Model {
         }
         self.gt_states = self.source.gt_states_of(s);
         self.rebuild_queue();
+        if let Some(jump) = self.select_first
+            && !self.queue.is_empty()
+        {
+            self.select_first = None;
+            if self.selected.is_none() {
+                let first = next_pending(&self.queue, None).or(self.queue.first().map(|e| e.track));
+                self.select(first, jump);
+            }
+        }
     }
 
     fn rebuild_queue(&mut self) {
