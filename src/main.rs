@@ -152,8 +152,9 @@ enum Command {
     },
     /// Apply review actions to a session from the command line, saving after each as the
     /// app's autosave does: accept:ID, reject:ID, static:ID, moving:ID, undecided:ID,
-    /// reject-box:ID:FRAME, restore-box:ID:FRAME, undo, redo. State changes are recorded;
-    /// re-refine in the app or with `ttl review`.
+    /// reject-box:ID:FRAME, restore-box:ID:FRAME, accept-confident:P (every pending track
+    /// whose automatic state is at least P sure, as one step), undo, redo (a bulk step is
+    /// undone whole). State changes are recorded; re-refine in the app or with `ttl review`.
     Decide {
         /// The session file.
         session: PathBuf,
@@ -210,6 +211,10 @@ struct ViewArgs {
     /// Select this track.
     #[arg(long)]
     select: Option<u32>,
+    /// Ego poses: auto (oxts, else the dataset's poses file, else lidar odometry from the
+    /// scans), oxts, lidar, or a folder of SSSS.txt poses files.
+    #[arg(long, default_value = "auto")]
+    poses: time_to_label::pipeline::batch::PosesChoice,
 }
 
 #[cfg(feature = "app")]
@@ -223,6 +228,9 @@ impl ViewArgs {
             frame: self.frame,
             select: self.select,
             sessions_dir: None,
+            poses: self.poses.clone(),
+            demo_dir: None,
+            demo_config: None,
         }
     }
 }
@@ -355,9 +363,9 @@ struct RefineArgs {
     /// CSV), or one file for one sequence.
     #[arg(long)]
     detections: PathBuf,
-    /// Ego poses: auto (oxts where present, else the dataset's poses folder), oxts, lidar
-    /// (odometry from the scans: scan-to-scan point-to-plane ICP), or a folder of SSSS.txt
-    /// poses files.
+    /// Ego poses: auto (oxts where present, else the dataset's poses folder, else lidar
+    /// odometry where there are scans), oxts, lidar (odometry from the scans: scan-to-scan
+    /// point-to-plane ICP), or a folder of SSSS.txt poses files.
     #[arg(long, default_value = "auto")]
     poses: String,
     /// none: pass the estimates through (tracked); temporal: the temporal term plus the
@@ -370,10 +378,14 @@ struct RefineArgs {
     /// The motion model of moving tracks.
     #[arg(long, value_enum)]
     motion_model: Option<ModelArg>,
-    /// A RefineConfig JSON (missing fields take the paper's defaults); the flags above
+    /// A RefineConfig JSON (missing fields take the preset's values); the flags above
     /// override it.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The settings to start from: default (the measured best) or paper (every setting as
+    /// the paper and AB3DMOT have it); --config and the flags above apply on top.
+    #[arg(long, value_enum)]
+    preset: Option<time_to_label::pipeline::Preset>,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -831,9 +843,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
 fn run_refine(a: RefineArgs) -> Result<ExitCode> {
     use time_to_label::pipeline::batch::{PosesChoice, refine_dataset, select_sequences};
     use time_to_label::pipeline::{Mode, MotionModel, MotionRule, RefineConfig};
+    let base = a.preset.unwrap_or_default();
     let mut cfg = match &a.config {
-        Some(p) => RefineConfig::read(p)?,
-        None => RefineConfig::default(),
+        Some(p) => RefineConfig::read_over(p, base)?,
+        None => RefineConfig::preset(base),
     };
     if let Some(m) = a.mode {
         cfg.mode = match m {
@@ -855,11 +868,9 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
             ModelArg::Spline => MotionModel::Spline,
         };
     }
-    let poses = match a.poses.as_str() {
-        "auto" => PosesChoice::Auto,
-        "oxts" => PosesChoice::Oxts,
-        "lidar" => PosesChoice::Lidar,
-        dir => PosesChoice::Dir(PathBuf::from(dir)),
+    let poses: PosesChoice = match a.poses.parse() {
+        Ok(p) => p,
+        Err(never) => match never {},
     };
     use time_to_label::guard as fsguard;
     for (what, p) in [
@@ -909,11 +920,23 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         RUN_SCHEMA, RunRecord, check_detections_for, fingerprints, parse_shard, plan_resume, shard,
         write_run_record,
     };
-    let all = select_sequences(&ds, &a.seq)?;
     let (si, sn) = match &a.shard {
         Some(s) => parse_shard(s)?,
         None => (0, 1),
     };
+    let mut all = select_sequences(&ds, &a.seq)?;
+    if a.seq == "all" && !a.detections.is_file() {
+        let (with, without) = time_to_label::pipeline::batch::with_detections(all, &a.detections)?;
+        if !without.is_empty() {
+            println!(
+                "{} sequences have no detections file in {} and are left out: {}",
+                without.len(),
+                a.detections.display(),
+                without.join(", ")
+            );
+        }
+        all = with;
+    }
     let assigned = shard(&all, si, sn);
     check_detections_for(&a.detections, &assigned)?;
     let inputs = fingerprints(&ds, &assigned, &a.detections, &poses, &cfg)?;
@@ -963,6 +986,9 @@ fn run_refine(a: RefineArgs) -> Result<ExitCode> {
             s.tracks_per_state[2],
             s.poses
         );
+        if let Some(w) = s.left_out.describe() {
+            println!("{}: {w}", s.sequence);
+        }
     }
     println!(
         "{} sequences refined in {:.2} s → {}",
@@ -1114,6 +1140,8 @@ enum DecideStep {
     Undo,
     Redo,
     Act(time_to_label::review::Action),
+    /// Accept every pending track whose automatic state is at least this sure, as one step.
+    AcceptConfident(f64),
 }
 
 fn parse_action(a: &str) -> Result<DecideStep> {
@@ -1173,6 +1201,18 @@ fn parse_action(a: &str) -> Result<DecideStep> {
                 _ => MotionState::Undecided,
             },
         }),
+        "accept-confident" => {
+            arity(2, "accept-confident:P")?;
+            let p = parts[1];
+            match p.parse::<f64>() {
+                Ok(v) if (0.0..=1.0).contains(&v) => DecideStep::AcceptConfident(v),
+                _ => {
+                    return Err(Error::Usage(format!(
+                        "action {a:?}: {p:?} is not a confidence between 0 and 1 (e.g. accept-confident:0.95)"
+                    )));
+                }
+            }
+        }
         "reject-box" => {
             let (track, frame) = boxed("reject-box:ID:FRAME")?;
             DecideStep::Act(Action::RejectBox { track, frame })
@@ -1183,7 +1223,7 @@ fn parse_action(a: &str) -> Result<DecideStep> {
         }
         other => {
             return Err(Error::Usage(format!(
-                "unknown action {other:?}: accept, reject, static, moving, undecided, reject-box, restore-box, undo, redo"
+                "unknown action {other:?}: accept, reject, static, moving, undecided, reject-box, restore-box, accept-confident, undo, redo"
             )));
         }
     })
@@ -1239,6 +1279,13 @@ fn run_decide(path: &std::path::Path, actions: &[String], repeat: usize) -> Resu
                 DecideStep::Act(a) => s.decisions.apply(a.clone(), t),
                 DecideStep::Undo => s.decisions.undo(t).is_some(),
                 DecideStep::Redo => s.decisions.redo(t).is_some(),
+                DecideStep::AcceptConfident(p) => {
+                    let n = s.accept_confident(*p, t);
+                    if n > 0 {
+                        println!("accepted {n} tracks whose state is at least {p} sure");
+                    }
+                    n > 0
+                }
             };
             if changed {
                 s.modified_ms = t;
@@ -1285,7 +1332,12 @@ fn run_bench_app(
         }
     };
     let t0 = std::time::Instant::now();
-    let source = ReviewSource::open(&root, view.seq.as_deref(), view.detections.as_deref())?;
+    let source = ReviewSource::open(
+        &root,
+        view.seq.as_deref(),
+        view.detections.as_deref(),
+        &view.poses,
+    )?;
     let opened = open_session(&sessions_dir().join(source.key().file_name()))?;
     let first = prepare_frame(&source, 0);
     let startup = t0.elapsed().as_secs_f64();

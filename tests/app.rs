@@ -261,7 +261,10 @@ fn render_exits_at_once_when_the_refinement_fails() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("the refinement failed"), "{err}");
-    assert!(err.contains("neither oxts nor a poses file"), "{err}");
+    assert!(
+        err.contains("has no ego poses (no oxts, no poses file, no scans)"),
+        "{err}"
+    );
     assert!(t0.elapsed().as_secs() < 120, "took {:?}", t0.elapsed());
     assert!(!t.path().join("shot.png").exists());
 }
@@ -278,4 +281,174 @@ fn no_display_says_how_to_work_headless() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("no display"), "{err}");
     assert!(err.contains("ttl render"), "{err}");
+}
+
+/// Real lidar without oxts (KITTI tracking testing 0000 with the PointRCNN detections, which
+/// cover more frames than the scans on disk): `ttl render` estimates the poses from the
+/// scans, leaves the detections past them out, and draws the app (exit 0, a PNG).
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn render_of_real_lidar_without_oxts_uses_lidar_poses() {
+    let k = common::kitti();
+    let t = tempfile::tempdir().unwrap();
+    let png = t.path().join("shot.png");
+    let t0 = std::time::Instant::now();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .arg("render")
+        .arg(k.join("tracking/testing"))
+        .args(["--seq", "0000", "--detections"])
+        .arg(k.join("detections/pointrcnn_ab3dmot/testing/Car"))
+        .arg("--out")
+        .arg(&png)
+        .args(["--size", "1200x800", "--timeout", "120"])
+        .env("TTL_SESSIONS_DIR", t.path().join("sessions"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(t0.elapsed().as_secs() < 60, "took {:?}", t0.elapsed());
+    let img = image::open(&png).unwrap();
+    assert!(img.width() >= 1200);
+}
+
+/// A first start (no demo yet) shows the frames as they are written, under a progress bar,
+/// long before the demo is refined; then the demo opens with its first track selected.
+#[test]
+fn first_start_shows_frames_as_they_are_generated() {
+    let t = tempfile::tempdir().unwrap();
+    let opts = time_to_label::app::LaunchOptions {
+        sessions_dir: Some(t.path().join("sessions")),
+        demo_dir: Some(t.path().join("demo")),
+        demo_config: Some(time_to_label::scene::DemoConfig {
+            seed: 4,
+            frames: 16,
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let mut h = harness(opts);
+    let t0 = std::time::Instant::now();
+    let mut seen = None;
+    while t0.elapsed() < std::time::Duration::from_secs(120) {
+        h.step();
+        if let Some((done, total)) = h.state().demo_progress()
+            && done > 0
+        {
+            seen = Some((done, total));
+            break;
+        }
+        if h.state().loaded().is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let (done, total) = seen.expect("the generation's progress was never shown");
+    assert_eq!(total, 16);
+    assert!(done >= 1);
+    h.step();
+    // The first-start view and the camera preview are on screen.
+    assert!(
+        h.query_by_label_contains("Preparing the demo sequence")
+            .is_some(),
+        "no first-start view"
+    );
+    assert!(
+        h.query_by_label_contains("camera, frame").is_some(),
+        "no frame shown"
+    );
+    settle(&mut h);
+    let l = h.state().loaded().expect("the demo opened");
+    assert!(
+        l.model.selected.is_some(),
+        "the first queued track is selected"
+    );
+    assert!(t.path().join("demo/demo.json").is_file());
+}
+
+/// The first-start view, drawn from one rendered demo frame at a fixed count.
+#[test]
+fn first_start_progress_view_snapshot() {
+    use time_to_label::app::first_start::{DemoPreview, PreviewTexture, show};
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let cfg = time_to_label::scene::DemoConfig {
+        seed: 1,
+        ..Default::default()
+    };
+    let scene = time_to_label::scene::Scene::new(&cfg, &space).unwrap();
+    let out = scene.render(36).unwrap();
+    let preview = DemoPreview::of(
+        &time_to_label::scene::FrameWritten {
+            frame: 36,
+            done: 37,
+            total: 150,
+            output: &out,
+        },
+        1,
+    );
+    let mut tex: Option<PreviewTexture> = None;
+    let mut h = egui_kittest::Harness::builder()
+        .with_size(egui::Vec2::new(SIZE[0], 560.0))
+        .wgpu()
+        .build_ui(move |ui| {
+            let tex = tex.get_or_insert_with(|| {
+                let mut t = PreviewTexture::default();
+                t.set(ui.ctx(), preview.clone());
+                t
+            });
+            show(
+                ui,
+                "writing it to ~/.cache/time-to-label/demo",
+                37,
+                150,
+                tex,
+            );
+        });
+    h.run();
+    let img = h.render().unwrap();
+    check_snapshot(&img, "first_start");
+    publish("first_start");
+}
+
+/// A real raw drive (2011_09_26_drive_0001: lidar, oxts, tracklets, no camera images here)
+/// opens in the app with monocular-like detections made from its tracklets: the bird's-eye
+/// lidar, the tracks and the ground-truth layer from `tracklet_labels.xml`.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn a_raw_drive_opens_with_lidar_tracks_and_tracklet_ground_truth() {
+    let drive = common::kitti().join("raw/2011_09_26/2011_09_26_drive_0001_sync");
+    let t = tempfile::tempdir().unwrap();
+    let det = t.path().join("det");
+    time_to_label::scene::noise::perturb_path(
+        &drive,
+        &det,
+        1,
+        &time_to_label::scene::NoiseModel::default(),
+        Default::default(),
+    )
+    .unwrap();
+    let mut opts = options(&drive, &t.path().join("sessions"));
+    opts.detections = Some(det);
+    opts.frame = Some(40);
+    let mut h = harness(opts);
+    settle(&mut h);
+    let l = h.state().loaded().expect("the drive opened");
+    let m = &l.model;
+    assert_eq!(m.source.sequence, "2011_09_26_drive_0001_sync");
+    assert!(m.layers.ground_truth, "the ground-truth layer is on");
+    assert!(m.source.ground_truth_at(40).count() >= 3);
+    let s = m.session.as_ref().expect("refined");
+    assert!(s.tracks.len() >= 6, "{} tracks", s.tracks.len());
+    assert!(m.selected.is_some());
+    let img = render(&mut h);
+    check_snapshot(&img, "app_raw_drive");
 }

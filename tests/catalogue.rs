@@ -79,7 +79,7 @@ fn session_fixture(d: &Path, edit: impl Fn(&mut serde_json::Value)) -> PathBuf {
     use time_to_label::review::Session;
     use time_to_label::review::source::ReviewSource;
     let (r, det) = refinable_root(d, 6);
-    let src = ReviewSource::open(&r, Some("0000"), Some(&det)).unwrap();
+    let src = ReviewSource::open(&r, Some("0000"), Some(&det), &Default::default()).unwrap();
     let cfg = RefineConfig {
         mode: Mode::None,
         ..Default::default()
@@ -188,7 +188,56 @@ const EXPECT: &[(&str, &str)] = &[
         "holds a user's file",
         "holds 1 file(s) an export does not write (my-notes.txt)",
     ),
+    ("a bad --shard", "--shard 3/3: expected I/N with 0 ≤ I < N"),
+    (
+        "raw tracklets: a box height",
+        "tracklet_labels.xml:9: <h>: \"tall\" is not a number",
+    ),
+    (
+        "raw tracklets: cut off",
+        "the file ends inside <item> opened on line 7",
+    ),
+    (
+        "raw tracklets: a pose count",
+        "<poses> says 3 poses but holds 1",
+    ),
+    (
+        "`accept-confident:1.5`",
+        "\"1.5\" is not a confidence between 0 and 1",
+    ),
+    (
+        "--seq all, and no sequence has detections",
+        "no detections for any selected sequence",
+    ),
 ];
+
+/// A one-object, one-pose `tracklet_labels.xml` as the raw devkit writes it.
+const TRACKLET: &str = r#"<?xml version="1.0" encoding="UTF-8" standalone="yes" ?>
+<!DOCTYPE boost_serialization>
+<boost_serialization signature="serialization::archive" version="9">
+<tracklets class_id="0" tracking_level="0" version="0">
+	<count>1</count>
+	<item_version>1</item_version>
+	<item class_id="1" tracking_level="0" version="1">
+		<objectType>Car</objectType>
+		<h>1.5</h>
+		<w>1.6</w>
+		<l>4.0</l>
+		<first_frame>0</first_frame>
+		<poses class_id="2" tracking_level="0" version="0">
+			<count>1</count>
+			<item_version>2</item_version>
+			<item class_id="3" tracking_level="0" version="2">
+				<tx>20.0</tx><ty>1.0</ty><tz>-1.7</tz>
+				<rx>0</rx><ry>0</ry><rz>0</rz>
+				<state>2</state><occlusion>0</occlusion><truncation>0</truncation>
+			</item>
+		</poses>
+		<finished>1</finished>
+	</item>
+</tracklets>
+</boost_serialization>
+"#;
 
 fn cases() -> Vec<Case> {
     use time_to_label::ego::read_poses_file;
@@ -798,7 +847,12 @@ fn cases() -> Vec<Case> {
                 use std::os::unix::ffi::OsStrExt;
                 let odd = d.join(std::ffi::OsStr::from_bytes(b"caf\xe9"));
                 let (r, det) = refinable_root(&odd, 6);
-                let e = time_to_label::review::source::ReviewSource::open(&r, None, Some(&det));
+                let e = time_to_label::review::source::ReviewSource::open(
+                    &r,
+                    None,
+                    Some(&det),
+                    &Default::default(),
+                );
                 err(e.map(|_| ())).replace('\u{fffd}', "?")
             }),
         ),
@@ -894,6 +948,67 @@ fn cases() -> Vec<Case> {
                     "decide",
                     s(&session_fixture(d, |_| {})),
                     "reject-box:0:9999",
+                ])
+            }),
+        ),
+        (
+            "raw tracklets: a box height that is not a number",
+            Box::new(|d| {
+                let p = write(
+                    d,
+                    "tracklet_labels.xml",
+                    TRACKLET.replace("<h>1.5</h>", "<h>tall</h>").as_bytes(),
+                );
+                err(time_to_label::kitti::tracklets::read_tracklets(&p))
+            }),
+        ),
+        (
+            "raw tracklets: cut off in the middle of an object",
+            Box::new(|d| {
+                let cut = &TRACKLET[..TRACKLET.find("<finished>").unwrap()];
+                let p = write(d, "tracklet_labels.xml", cut.as_bytes());
+                err(time_to_label::kitti::tracklets::read_tracklets(&p))
+            }),
+        ),
+        (
+            "raw tracklets: a pose count that does not match the poses",
+            Box::new(|d| {
+                let p = write(
+                    d,
+                    "tracklet_labels.xml",
+                    TRACKLET
+                        .replace(
+                            "<count>1</count>\n\t\t\t<item_version>2",
+                            "<count>3</count>\n\t\t\t<item_version>2",
+                        )
+                        .as_bytes(),
+                );
+                err(time_to_label::kitti::tracklets::read_tracklets(&p))
+            }),
+        ),
+        (
+            "ttl decide: `accept-confident:1.5`",
+            Box::new(|d| {
+                ttl_err(&[
+                    "decide",
+                    s(&session_fixture(d, |_| {})),
+                    "accept-confident:1.5",
+                ])
+            }),
+        ),
+        (
+            "ttl refine: --seq all, and no sequence has detections",
+            Box::new(|d| {
+                let r = tracking_root(d, 3);
+                let det = d.join("det");
+                std::fs::create_dir_all(&det).unwrap();
+                ttl_err(&[
+                    "refine",
+                    s(&r),
+                    "--detections",
+                    s(&det),
+                    "--out",
+                    s(&d.join("o")),
                 ])
             }),
         ),

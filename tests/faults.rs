@@ -102,7 +102,7 @@ fn a_killed_export_is_complete_or_absent() {
     use time_to_label::review::source::ReviewSource;
     use time_to_label::review::{Action, Session};
     let root = common::demo_sequence(5, 20);
-    let src = ReviewSource::open(&root, None, None).unwrap();
+    let src = ReviewSource::open(&root, None, None, &Default::default()).unwrap();
     let cfg = RefineConfig {
         mode: Mode::None,
         ..Default::default()
@@ -152,4 +152,9 @@ fn a_killed_export_is_complete_or_absent() {
         }
     }
     eprintln!("100 kills during export: {complete} complete, {absent} absent, 0 partial");
+    // The kill times span the export: both outcomes happen (else the test shows nothing).
+    assert!(
+        complete > 0 && absent > 0,
+        "{complete} complete, {absent} absent: the kills did not span the export"
+    );
 }

@@ -6,7 +6,9 @@ mod common;
 use std::path::Path;
 use time_to_label::eval::{self, input::LoadOptions};
 use time_to_label::kitti::Dataset;
-use time_to_label::pipeline::batch::{PosesChoice, refine_dataset, select_sequences};
+use time_to_label::pipeline::batch::{
+    PosesChoice, refine_dataset, select_sequences, with_detections,
+};
 use time_to_label::pipeline::{MotionRule, RefineConfig};
 use time_to_label::scene::{NoiseModel, noise::perturb_path};
 
@@ -38,7 +40,9 @@ fn temporal_refinement_on_real_tracks_default_noise() {
     )
     .unwrap();
     let ds = Dataset::open(&root).unwrap();
-    let seqs = select_sequences(&ds, "all").unwrap();
+    let seqs = with_detections(select_sequences(&ds, "all").unwrap(), &t.path().join("det"))
+        .unwrap()
+        .0;
     let truth = eval::tracking_truth(&gt, &[]).unwrap();
     let noisy = bev_mod(&gt, &t.path().join("det"));
     let out = t.path().join("out");
@@ -90,7 +94,9 @@ fn temporal_refinement_on_real_tracks() {
     };
     perturb_path(&gt, &t.path().join("det"), 1, &noise, Default::default()).unwrap();
     let ds = Dataset::open(&root).unwrap();
-    let seqs = select_sequences(&ds, "all").unwrap();
+    let seqs = with_detections(select_sequences(&ds, "all").unwrap(), &t.path().join("det"))
+        .unwrap()
+        .0;
     assert_eq!(seqs.len(), 21);
     let truth = eval::tracking_truth(&gt, &[]).unwrap();
     let noisy = bev_mod(&gt, &t.path().join("det"));
@@ -300,5 +306,234 @@ fn chamfer_on_single_object_frames() {
     assert!(
         text.contains("DontCare -1 -1 -10 503.89 169.71 590.61 190.13"),
         "{text}"
+    );
+}
+
+/// `--poses auto` on a sequence with scans but no oxts and no poses file falls back to lidar
+/// odometry (recorded in the report), and detections past the last scan are reported and
+/// left out instead of failing the run.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn auto_poses_fall_back_to_lidar_and_partial_detections_are_left_out() {
+    let k = common::kitti();
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("o");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .arg("refine")
+        .arg(k.join("tracking/testing"))
+        .args(["--seq", "0000", "--detections"])
+        .arg(k.join("detections/pointrcnn_ab3dmot/testing/Car"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        stdout.contains("have no ego pose and are left out"),
+        "{stdout}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report/0000.json")).unwrap())
+            .unwrap();
+    assert!(
+        r["poses"].as_str().unwrap().starts_with("lidar odometry"),
+        "{}",
+        r["poses"]
+    );
+    let frames = r["left_out"]["frames"].as_array().unwrap();
+    assert_eq!(
+        frames.first().and_then(|f| f.as_u64()),
+        Some(21),
+        "the scans end at frame 20"
+    );
+    assert!(r["left_out"]["detections"].as_u64().unwrap() > 0);
+    assert!(r["detections"].as_u64().unwrap() > 0, "the rest is refined");
+}
+
+/// In `--mode chamfer` every Car detection with enough lidar points is refined, tracked or
+/// not: one in no confirmed track used to pass through unchanged.
+#[test]
+fn chamfer_mode_refines_untracked_detections_too() {
+    use time_to_label::kitti::ObjectClass;
+    use time_to_label::pipeline::batch::{LidarPoints, load_sequence};
+    use time_to_label::pipeline::refine::refine_sequence;
+    let t = tempfile::tempdir().unwrap();
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let demo = time_to_label::scene::DemoConfig {
+        seed: 61,
+        frames: 40,
+        ..Default::default()
+    };
+    time_to_label::scene::write_demo(t.path(), &demo, &space).unwrap();
+    let ds = Dataset::open(t.path()).unwrap();
+    let cfg = RefineConfig {
+        mode: time_to_label::pipeline::Mode::Chamfer,
+        ..RefineConfig::default()
+    };
+    let mut input = load_sequence(
+        &ds,
+        "0000",
+        &t.path().join("training/detections"),
+        &PosesChoice::Oxts,
+        LidarPoints::for_config(&cfg),
+    )
+    .unwrap();
+    input.shape_space = Some(std::sync::Arc::new(space));
+    let out = refine_sequence(&input, &cfg).unwrap();
+    let (mut with_points, mut changed, mut without) = (0, 0, 0);
+    for l in out
+        .labels
+        .iter()
+        .filter(|l| l.track_id.is_none() && l.class == ObjectClass::Car)
+    {
+        let i = input
+            .detections
+            .iter()
+            .position(|d| d.frame == l.frame && d.bbox == l.bbox)
+            .unwrap();
+        let enough = input.lidar[i]
+            .as_ref()
+            .is_some_and(|(p, _)| p.len() >= cfg.chamfer_min_points);
+        if enough {
+            with_points += 1;
+            changed += usize::from(l.box3d != input.detections[i].box3d);
+        } else {
+            without += 1;
+            assert_eq!(l.box3d, input.detections[i].box3d, "no points, no change");
+        }
+    }
+    println!("untracked Cars: {with_points} with points, {without} without");
+    assert!(with_points >= 3, "{with_points} untracked Cars with points");
+    assert_eq!(changed, with_points, "every one with points is refined");
+}
+
+/// A frame with a mask file still gets a ground plane: a detection no instance covers takes
+/// the frustum path, with the road removed, exactly as without masks.
+#[test]
+fn a_detection_without_an_instance_falls_back_to_the_frustum_with_the_road_removed() {
+    use time_to_label::kitti::FrameIdx;
+    use time_to_label::pipeline::batch::select_points;
+    use time_to_label::pipeline::points::PointPath;
+    let t = tempfile::tempdir().unwrap();
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let demo = time_to_label::scene::DemoConfig {
+        seed: 62,
+        frames: 3,
+        ..Default::default()
+    };
+    time_to_label::scene::write_demo(t.path(), &demo, &space).unwrap();
+    // Frame 0's mask holds no instance at all.
+    let mask = t.path().join("training/masks/0000/000000.png");
+    let m = image::ImageReader::open(&mask).unwrap().decode().unwrap();
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(m.width(), m.height())
+        .save(&mask)
+        .unwrap();
+    let ds = Dataset::open(t.path()).unwrap();
+    let seq = ds.sequence("0000").unwrap();
+    let calib = seq.calib(FrameIdx(0)).unwrap();
+    let (_, dets) = time_to_label::kitti::detections::read_detections(
+        &t.path().join("training/detections/0000.txt"),
+    )
+    .unwrap();
+    let time_to_label::kitti::detections::Detections::Boxes3d(dets) = dets else {
+        panic!("3D detections")
+    };
+    let dets: Vec<_> = dets
+        .into_iter()
+        .filter(|d| d.frame == Some(FrameIdx(0)))
+        .collect();
+    assert!(dets.len() >= 3, "{} detections on frame 0", dets.len());
+    let with_mask = select_points(seq, &dets, Some(&calib), true).unwrap();
+    let frustum = select_points(seq, &dets, Some(&calib), false).unwrap();
+    assert_eq!(with_mask, frustum);
+    let sel: Vec<_> = with_mask.iter().flatten().collect();
+    assert!(sel.iter().all(|s| s.1 == PointPath::Frustum));
+    assert!(sel.iter().any(|s| !s.0.is_empty()));
+    // None of the chosen points is road: the demo's ground is 1.73 m below the sensor.
+    for s in &sel {
+        assert!(s.0.iter().all(|p| p[2] > -1.73 + 0.1), "road points taken");
+    }
+}
+
+/// A raw drive end to end with its tracklets as the ground truth: `ttl perturb --gt DRIVE`,
+/// `ttl refine DRIVE` with the default `--seq all` (a raw drive is a sequence like any
+/// other), `ttl eval --gt DRIVE`, `ttl info DRIVE`.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
+    let drive = common::kitti().join("raw/2011_09_26/2011_09_26_drive_0001_sync");
+    let t = tempfile::tempdir().unwrap();
+    let ttl = |args: &[&std::ffi::OsStr]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let (det, out) = (t.path().join("det"), t.path().join("out"));
+    let info = ttl(&["info".as_ref(), drive.as_os_str()]);
+    assert!(info.contains("objects: Car 338"), "{info}");
+    ttl(&[
+        "perturb".as_ref(),
+        "--gt".as_ref(),
+        drive.as_os_str(),
+        "--out".as_ref(),
+        det.as_os_str(),
+    ]);
+    let refined = ttl(&[
+        "refine".as_ref(),
+        drive.as_os_str(),
+        "--detections".as_ref(),
+        det.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert!(refined.contains("1 sequences refined"), "{refined}");
+    let chamfer = t.path().join("chamfer");
+    ttl(&[
+        "refine".as_ref(),
+        drive.as_os_str(),
+        "--detections".as_ref(),
+        det.as_os_str(),
+        "--mode".as_ref(),
+        "chamfer".as_ref(),
+        "--out".as_ref(),
+        chamfer.as_os_str(),
+    ]);
+    // AP BEV@0.5 Moderate R40 (docs/benchmarks.md: 13.40 → 23.46 → 29.89).
+    let (ap_in, ap_ch, ap_t) = (
+        bev_mod(&drive, &det),
+        bev_mod(&drive, &chamfer),
+        bev_mod(&drive, &out),
+    );
+    println!("raw drive 0001: input {ap_in:.2}, chamfer {ap_ch:.2}, temporal {ap_t:.2}");
+    assert!((ap_in - 13.40).abs() < 0.5, "input {ap_in}");
+    assert!(ap_ch >= 22.5, "chamfer {ap_ch}");
+    assert!(ap_t >= 28.5, "temporal {ap_t}");
+    let labels = out.join("label_02/2011_09_26_drive_0001_sync.txt");
+    assert!(std::fs::metadata(&labels).unwrap().len() > 0);
+    let ev = ttl(&[
+        "eval".as_ref(),
+        "--gt".as_ref(),
+        drive.as_os_str(),
+        "--det".as_ref(),
+        out.as_os_str(),
+        "--tracks".as_ref(),
+    ]);
+    assert!(
+        ev.contains("Car AP_R40@0.50") && ev.contains("12 ground-truth tracks"),
+        "{ev}"
     );
 }

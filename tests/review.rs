@@ -109,7 +109,6 @@ fn overriding_a_moving_track_to_static_re_refines_it() {
         .zip(&old.report.observations)
         .filter(|(a, b)| a.refined != b.refined)
         .count();
-    assert!(changed > 0, "the boxes were re-refined");
     let positions = world_positions(&h, t);
     let temporal_only: Vec<[f64; 2]> = tr
         .report
@@ -119,14 +118,25 @@ fn overriding_a_moving_track_to_static_re_refines_it() {
         .filter(|(o, _)| o.loss_after.chamfer.is_none())
         .map(|(_, p)| *p)
         .collect();
-    if temporal_only.len() >= 2 {
-        assert!(spread(&temporal_only) < 1e-6, "{temporal_only:?}");
-    }
+    // Measured on this demo: 35 of 40 boxes re-refined, 5 without lidar, the spread
+    // 22.4 m → 17.9 m (the lidar term keeps the others on their scans).
+    let after = spread(&positions);
     eprintln!(
-        "{changed} boxes re-refined; spread {before:.2} m → {:.2} m ({} without lidar)",
-        spread(&positions),
+        "{changed} boxes re-refined; spread {before:.2} m → {after:.2} m ({} without lidar)",
         temporal_only.len()
     );
+    assert!(
+        changed * 10 >= tr.report.observations.len() * 8,
+        "{changed} of {} boxes re-refined",
+        tr.report.observations.len()
+    );
+    assert!(
+        temporal_only.len() >= 3,
+        "{} without lidar",
+        temporal_only.len()
+    );
+    assert!(spread(&temporal_only) < 1e-6, "{temporal_only:?}");
+    assert!(after < 0.9 * before, "spread {before:.2} m → {after:.2} m");
     let secs = l.refine_seconds.unwrap();
     eprintln!("re-refinement of one track: {secs:.3} s (debug build)");
 }
@@ -200,6 +210,10 @@ fn quitting_and_reopening_restores_every_decision() {
     }
     let mut h = harness(options(&demo(), sessions.path()));
     settle(&mut h);
+    assert!(
+        h.state().loaded().unwrap().refine_seconds.is_none(),
+        "reopening a session runs no refinement"
+    );
     let s = session_of(&h);
     assert_eq!(
         s.decisions, decisions,
@@ -213,7 +227,7 @@ fn quitting_and_reopening_restores_every_decision() {
 fn saved_session(dir: &Path) -> (Session, PathBuf) {
     static REFINED: std::sync::OnceLock<Session> = std::sync::OnceLock::new();
     let base = REFINED.get_or_init(|| {
-        let src = ReviewSource::open(&demo(), None, None).unwrap();
+        let src = ReviewSource::open(&demo(), None, None, &Default::default()).unwrap();
         let cfg = RefineConfig::default();
         let input = src.refine_input(&cfg).unwrap();
         let r = refine_sequence(&input, &cfg).unwrap();
@@ -355,13 +369,35 @@ fn export_writes_exactly_the_accepted_boxes() {
 
 #[test]
 fn export_into_ground_truth_is_refused() {
+    // A private dataset: should the guard fail, no other test's data is overwritten.
     let sessions = tempfile::tempdir().unwrap();
-    let (s, path) = saved_session(sessions.path());
+    let own = sessions.path().join("ds");
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let demo_cfg = time_to_label::scene::DemoConfig {
+        seed: 4,
+        frames: 12,
+        ..Default::default()
+    };
+    time_to_label::scene::write_demo(&own, &demo_cfg, &space).unwrap();
+    let src = ReviewSource::open(&own, None, None, &Default::default()).unwrap();
+    let cfg = RefineConfig::default();
+    let r = refine_sequence(&src.refine_input(&cfg).unwrap(), &cfg).unwrap();
+    let mut s = Session::new(src.key(), cfg, src.frames, &r);
+    for t in s.tracks.iter().map(|t| t.id()).collect::<Vec<_>>() {
+        s.decisions.apply(Action::Accept { track: t }, 1);
+    }
+    let path = sessions.path().join(s.key.file_name());
+    s.save(
+        &path,
+        &time_to_label::review::session::SessionLock::acquire(&path, "a test").unwrap(),
+    )
+    .unwrap();
+    let before = std::fs::read(own.join("training/label_02/0000.txt")).unwrap();
     for bad in [
-        demo(),
-        demo().join("training"),
-        demo().join("training/label_02"),
-        demo().join("elsewhere"),
+        own.clone(),
+        own.join("training"),
+        own.join("training/label_02"),
+        own.join("elsewhere"),
     ] {
         let e = export_session(&s, &path, &bad, true, 1)
             .unwrap_err()
@@ -383,6 +419,11 @@ fn export_into_ground_truth_is_refused() {
     assert!(
         other.path().join("gt/label_02/0000.txt").is_file(),
         "untouched"
+    );
+    assert_eq!(
+        std::fs::read(own.join("training/label_02/0000.txt")).unwrap(),
+        before,
+        "the dataset's ground truth is untouched"
     );
 }
 
@@ -600,4 +641,111 @@ fn the_first_key_on_open_decides_the_first_queued_track() {
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("\t1/"), "{out}");
+}
+
+/// Shift+A accepts every pending track whose automatic state is at least 95 % sure, in one
+/// step: the queue then starts with a track that needs a look, and one undo takes it all
+/// back.
+#[test]
+fn shift_a_accepts_the_confident_tracks_in_one_undo_step() {
+    use time_to_label::review::queue::BULK_ACCEPT_CONFIDENCE;
+    let sessions = tempfile::tempdir().unwrap();
+    let mut h = harness(options(&demo(), sessions.path()));
+    settle(&mut h);
+    let s = session_of(&h);
+    let sure = s.confident_tracks(BULK_ACCEPT_CONFIDENCE);
+    let unsure: Vec<TrackId> = s
+        .tracks
+        .iter()
+        .map(|t| t.id())
+        .filter(|t| !sure.contains(t))
+        .collect();
+    println!(
+        "{} tracks: {} sure, {} not",
+        s.tracks.len(),
+        sure.len(),
+        unsure.len()
+    );
+    // docs/benchmarks.md: 8 of the 24 tracks are sure.
+    assert!(sure.len() >= 7 && !unsure.is_empty(), "{} sure", sure.len());
+    for t in &sure {
+        let ev = &s.track(*t).unwrap().report.evidence;
+        assert!(ev.state != MotionState::Undecided && ev.confidence() >= BULK_ACCEPT_CONFIDENCE);
+    }
+    key(&mut h, Modifiers::SHIFT, Key::A);
+    let m = &h.state().loaded().unwrap().model;
+    for t in &sure {
+        assert_eq!(m.verdict(*t), Verdict::Accepted, "track {}", t.0);
+    }
+    for t in &unsure {
+        assert_eq!(m.verdict(*t), Verdict::Pending, "track {}", t.0);
+    }
+    let sel = m.selected.expect("a track stays selected");
+    assert!(
+        unsure.contains(&sel),
+        "the selection moved to a track that needs a look"
+    );
+    assert_eq!(m.queue[0].track, sel);
+    assert!(m.queue.iter().take(unsure.len()).all(|e| !e.decided));
+    key(&mut h, Modifiers::COMMAND, Key::Z);
+    let s = session_of(&h);
+    assert_eq!(
+        s.decisions.touched().count(),
+        0,
+        "one undo takes the bulk step back"
+    );
+    key(&mut h, Modifiers::COMMAND | Modifiers::SHIFT, Key::Z);
+    assert_eq!(
+        session_of(&h).decided(),
+        sure.len(),
+        "one redo brings it back"
+    );
+}
+
+/// `ttl decide accept-confident:P` does the same from the command line; `undo` takes the
+/// whole step back; a bad P is refused.
+#[test]
+fn decide_accept_confident_is_one_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = ReviewSource::open(&demo(), None, None, &Default::default()).unwrap();
+    let cfg = RefineConfig::default();
+    let r = refine_sequence(&src.refine_input(&cfg).unwrap(), &cfg).unwrap();
+    let s = Session::new(src.key(), cfg, src.frames, &r);
+    let path = dir.path().join(s.key.file_name());
+    s.save(
+        &path,
+        &time_to_label::review::session::SessionLock::acquire(&path, "a test").unwrap(),
+    )
+    .unwrap();
+    let want = s.confident_tracks(0.99).len();
+    assert!(want > 0);
+    let ttl = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+            .arg("decide")
+            .arg(&path)
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let o = ttl(&["accept-confident:0.99"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains(&format!("accepted {want} tracks")), "{out}");
+    assert!(out.contains("1 changes saved"), "{out}");
+    assert_eq!(Session::load(&path).unwrap().decided(), want);
+    let o = ttl(&["undo"]);
+    assert!(o.status.success());
+    assert_eq!(Session::load(&path).unwrap().decided(), 0);
+    for bad in [
+        "accept-confident:1.5",
+        "accept-confident:x",
+        "accept-confident",
+    ] {
+        let o = ttl(&[bad]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("accept-confident"),
+            "{bad}: {err}"
+        );
+    }
 }

@@ -73,6 +73,7 @@ pub fn targets() -> Vec<Target> {
         };
         let input = SequenceInput {
             name: "0000".into(),
+            left_out: Default::default(),
             detections,
             poses: {
                 // One file per call: tests of one process build the targets at once.

@@ -6,6 +6,7 @@
 pub mod bev;
 pub mod bev_gpu;
 pub mod camera;
+pub mod first_start;
 pub mod model;
 pub mod render;
 pub mod style;
@@ -41,6 +42,12 @@ pub struct LaunchOptions {
     pub select: Option<u32>,
     /// The sessions folder (default: [`sessions_dir`]).
     pub sessions_dir: Option<PathBuf>,
+    /// Where the ego poses come from (`auto`: oxts, else a poses file, else lidar odometry).
+    pub poses: crate::pipeline::batch::PosesChoice,
+    /// Where the built-in demo lives when `root` is `None` (default: [`demo_root`]).
+    pub demo_dir: Option<PathBuf>,
+    /// The demo made on a first start (default: seed 1, the default length).
+    pub demo_config: Option<crate::scene::DemoConfig>,
 }
 
 /// Where the built-in demo sequence lives: `$TTL_DEMO_DIR`, else the user's cache folder.
@@ -57,6 +64,23 @@ pub fn demo_root() -> PathBuf {
 /// Makes the demo sequence at `root` unless it is already there (written to a temporary
 /// folder and renamed, so a half-written demo is never used).
 pub fn ensure_demo(root: &Path) -> Result<()> {
+    ensure_demo_with(root, &default_demo(), None)
+}
+
+/// The built-in demo: seed 1, the default length.
+pub fn default_demo() -> crate::scene::DemoConfig {
+    crate::scene::DemoConfig {
+        seed: 1,
+        ..Default::default()
+    }
+}
+
+/// [`ensure_demo`] of `cfg`, reporting each frame written to `progress`.
+pub fn ensure_demo_with(
+    root: &Path,
+    cfg: &crate::scene::DemoConfig,
+    progress: Option<&first_start::DemoProgress>,
+) -> Result<()> {
     if root.join("demo.json").is_file() {
         return Ok(());
     }
@@ -65,11 +89,15 @@ pub fn ensure_demo(root: &Path) -> Result<()> {
     let tmp = parent.join(format!(".demo-tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     let space = crate::shape::ShapeSpace::builtin()?;
-    let cfg = crate::scene::DemoConfig {
-        seed: 1,
-        ..Default::default()
-    };
-    crate::scene::write_demo(&tmp, &cfg, &space)?;
+    let written = crate::scene::write_demo_with(&tmp, cfg, &space, &|w| {
+        if let Some(p) = progress {
+            p.frame_written(&w);
+        }
+    });
+    if let Err(e) = written {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
     if root.exists() {
         std::fs::remove_dir_all(root).map_err(|e| Error::io(root, e))?;
     }
@@ -114,6 +142,9 @@ enum Phase {
     Preparing {
         what: String,
         rx: Receiver<Result<Box<Loaded>>>,
+        /// The demo's generation, on a first start.
+        demo: Option<Arc<first_start::DemoProgress>>,
+        preview: Box<first_start::PreviewTexture>,
     },
     Ready(Box<Loaded>),
     Failed(String),
@@ -134,12 +165,18 @@ pub struct TtlApp {
 /// Storage key of the recent datasets.
 const RECENT_KEY: &str = "ttl-recent";
 
-fn open_loaded(opts: &LaunchOptions, gpu: bool, ctx: &egui::Context) -> Result<Box<Loaded>> {
+fn open_loaded(
+    opts: &LaunchOptions,
+    gpu: bool,
+    ctx: &egui::Context,
+    demo: Option<&first_start::DemoProgress>,
+) -> Result<Box<Loaded>> {
     let root = match &opts.root {
         Some(r) => r.clone(),
         None => {
-            let r = demo_root();
-            ensure_demo(&r)?;
+            let r = opts.demo_dir.clone().unwrap_or_else(demo_root);
+            let cfg = opts.demo_config.clone().unwrap_or_else(default_demo);
+            ensure_demo_with(&r, &cfg, demo)?;
             r
         }
     };
@@ -147,6 +184,7 @@ fn open_loaded(opts: &LaunchOptions, gpu: bool, ctx: &egui::Context) -> Result<B
         &root,
         opts.sequence.as_deref(),
         opts.detections.as_deref(),
+        &opts.poses,
     )?);
     let session_path = opts
         .sessions_dir
@@ -261,13 +299,15 @@ impl TtlApp {
         if let Phase::Ready(l) = &mut self.phase {
             let _ = l.model.save();
         }
+        let demo_dir = opts.demo_dir.clone().unwrap_or_else(demo_root);
+        let first_start = opts.root.is_none() && !demo_dir.join("demo.json").is_file();
         let what = match &opts.root {
             Some(r) => format!("opening {}", r.display()),
-            None => format!(
-                "preparing the demo sequence in {} (first start only)",
-                demo_root().display()
-            ),
+            None if first_start => format!("writing it to {}", demo_dir.display()),
+            None => format!("opening the demo sequence in {}", demo_dir.display()),
         };
+        let demo = first_start.then(|| Arc::new(first_start::DemoProgress::default()));
+        let demo_writer = demo.clone();
         if let Some(r) = &opts.root {
             self.recent.retain(|x| x != r);
             self.recent.insert(0, r.clone());
@@ -280,11 +320,16 @@ impl TtlApp {
         let spawned = std::thread::Builder::new()
             .name("ttl-open".into())
             .spawn(move || {
-                let _ = tx.send(open_loaded(&opts, gpu, &ctx));
+                let _ = tx.send(open_loaded(&opts, gpu, &ctx, demo_writer.as_deref()));
                 ctx.request_repaint();
             });
         self.phase = match spawned {
-            Ok(_) => Phase::Preparing { what, rx },
+            Ok(_) => Phase::Preparing {
+                what,
+                rx,
+                demo,
+                preview: Box::default(),
+            },
             Err(e) => Phase::Failed(format!("cannot start loading: {e}")),
         };
     }
@@ -301,6 +346,17 @@ impl TtlApp {
     pub fn loaded_mut(&mut self) -> Option<&mut Loaded> {
         match &mut self.phase {
             Phase::Ready(l) => Some(l),
+            _ => None,
+        }
+    }
+
+    /// The first start's demo generation, while it runs: (frames written, frames in all).
+    pub fn demo_progress(&self) -> Option<(usize, usize)> {
+        match &self.phase {
+            Phase::Preparing { demo: Some(p), .. } => {
+                let (done, total, _) = p.counts();
+                Some((done, total))
+            }
             _ => None,
         }
     }
@@ -418,6 +474,18 @@ impl TtlApp {
                 None
             }
             ViewEvent::Act(a) => l.model.act(a),
+            ViewEvent::AcceptConfident(p) => {
+                let n = l.model.accept_confident(p);
+                self.notice = Some(if n == 0 {
+                    format!("no pending track is at least {:.0} % sure", 100.0 * p)
+                } else {
+                    format!(
+                        "accepted {n} tracks whose state is at least {:.0} % sure (Ctrl+Z undoes all)",
+                        100.0 * p
+                    )
+                });
+                None
+            }
         };
         if let Some(j) = job
             && let Err(e) = l.worker.submit(j)
@@ -535,6 +603,9 @@ impl TtlApp {
                             acts.push(ViewEvent::Select(None));
                         }
                         _ if *modifiers != Modifiers::NONE && *modifiers != Modifiers::SHIFT => {}
+                        Key::A if modifiers.shift => acts.push(ViewEvent::AcceptConfident(
+                            crate::review::queue::BULK_ACCEPT_CONFIDENCE,
+                        )),
                         Key::A | Key::R | Key::S | Key::M | Key::U | Key::X => {
                             if let Some(t) = sel {
                                 let a = match key {
@@ -595,6 +666,7 @@ impl TtlApp {
         let mut open: Option<LaunchOptions> = None;
         let mut export = false;
         let mut refine = false;
+        let mut bulk = false;
         egui::MenuBar::new().ui(ui, |ui| {
             ui.menu_button("File", |ui| {
                 if ui.button("Open dataset…").clicked()
@@ -630,6 +702,26 @@ impl TtlApp {
                 }
             });
             if let Some(l) = self.loaded_mut() {
+                ui.menu_button("Review", |ui| {
+                    let p = crate::review::queue::BULK_ACCEPT_CONFIDENCE;
+                    let n = l
+                        .model
+                        .session
+                        .as_ref()
+                        .map_or(0, |s| s.confident_tracks(p).len());
+                    if ui
+                        .add_enabled(
+                            n > 0,
+                            egui::Button::new(format!(
+                                "Accept the {n} tracks at least {:.0} % sure (Shift+A)",
+                                100.0 * p
+                            )),
+                        )
+                        .clicked()
+                    {
+                        bulk = true;
+                    }
+                });
                 ui.menu_button("View", |ui| {
                     let ly = &mut l.model.layers;
                     ui.checkbox(&mut ly.initial, "initial boxes (1)");
@@ -671,6 +763,11 @@ impl TtlApp {
         });
         if refine {
             self.refine_all();
+        }
+        if bulk {
+            self.apply(ViewEvent::AcceptConfident(
+                crate::review::queue::BULK_ACCEPT_CONFIDENCE,
+            ));
         }
         if export
             && let Some(dir) = rfd::FileDialog::new().set_title("Export to").pick_folder()
@@ -735,6 +832,7 @@ impl TtlApp {
             }
             let (done, total) = l.model.progress();
             ui.label(format!("reviewed {done} / {total} tracks"));
+            ui.label(format!("poses: {}", l.model.source.poses_source));
             ui.add(
                 egui::ProgressBar::new(if total > 0 {
                     done as f32 / total as f32
@@ -888,6 +986,21 @@ impl TtlApp {
         let notice = self.notice.clone();
         let mut events: Vec<ViewEvent> = Vec::new();
         match &mut self.phase {
+            Phase::Preparing {
+                what,
+                demo: Some(progress),
+                preview,
+                ..
+            } => {
+                preview.update(&ctx, progress);
+                let (done, total, _) = progress.counts();
+                let what = what.clone();
+                egui::CentralPanel::default().show(ui, |ui| {
+                    first_start::show(ui, &what, done, total, preview);
+                });
+                // The writer's threads do not wake the UI: look again soon.
+                ctx.request_repaint_after(std::time::Duration::from_millis(100));
+            }
             Phase::Preparing { what, .. } => {
                 let what = what.clone();
                 egui::CentralPanel::default().show(ui, |ui| {
@@ -989,6 +1102,10 @@ pub const SHORTCUTS: &[(&str, &str)] = &[
     (
         "A / R",
         "accept / reject the track (then the next that needs a look)",
+    ),
+    (
+        "Shift+A",
+        "accept every pending track whose state is at least 95 % sure (one undo step)",
     ),
     (
         "S / M / U",

@@ -30,6 +30,8 @@ pub enum ViewEvent {
     Frame(u32),
     /// A review action.
     Act(Action),
+    /// Accept every pending track whose state is at least this sure, as one step.
+    AcceptConfident(f64),
 }
 
 /// Which layers the views draw.
@@ -309,6 +311,28 @@ impl Model {
             }
         }
         state_action.then(|| self.rerefine_job(track))
+    }
+
+    /// Accepts, as one undo step, every pending track whose automatic state is at least
+    /// `threshold` sure; returns how many. The selection moves on if its track was taken.
+    pub fn accept_confident(&mut self, threshold: f64) -> usize {
+        let Some(s) = self.session.as_mut() else {
+            return 0;
+        };
+        let n = s.accept_confident(threshold, now_ms());
+        if n == 0 {
+            return 0;
+        }
+        s.modified_ms = now_ms();
+        self.dirty_since.get_or_insert_with(Instant::now);
+        self.rebuild_queue();
+        let sel = self.selected;
+        if sel.is_none_or(|t| self.verdict(t) != Verdict::Pending)
+            && let Some(t) = next_pending(&self.queue, sel)
+        {
+            self.select(Some(t), true);
+        }
+        n
     }
 
     /// The job that re-refines one track with the session's overrides.

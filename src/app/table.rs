@@ -1,5 +1,5 @@
-//! The track table: id, observations, state, distance, zero-crossing rate, loss before and
-//! after, verdict; sortable, filterable; a click selects the track everywhere and jumps to
+//! The track table: id, observations, state, how sure the automatic state is, distance,
+//! zero-crossing rate, loss before and after, verdict; sortable, filterable; a click selects the track everywhere and jumps to
 //! its nearest frame.
 
 use super::model::{Model, ViewEvent};
@@ -21,6 +21,8 @@ pub enum SortBy {
     Distance,
     /// Zero-crossing rate.
     ZeroCrossings,
+    /// How sure the automatic state is.
+    Confidence,
     /// Loss after refinement.
     LossAfter,
 }
@@ -36,6 +38,8 @@ pub struct Row {
     pub state: MotionState,
     /// Overridden by the reviewer.
     pub overridden: bool,
+    /// How sure the automatic state is (0 for undecided).
+    pub confidence: f64,
     /// Distance traversed, m.
     pub distance: f64,
     /// Zero-crossing rate.
@@ -103,6 +107,7 @@ pub fn rows(m: &Model, view: &TableView) -> Vec<Row> {
                 observations: t.report.observations.len(),
                 state: m.state_of(id),
                 overridden: m.decision(id).state.is_some(),
+                confidence: ev.confidence(),
                 distance: ev.distance,
                 zcr: ev.zero_crossing_rate,
                 loss_before: loss(false),
@@ -125,6 +130,7 @@ pub fn rows(m: &Model, view: &TableView) -> Vec<Row> {
             SortBy::Observations => a.observations.cmp(&b.observations),
             SortBy::Distance => a.distance.total_cmp(&b.distance),
             SortBy::ZeroCrossings => a.zcr.total_cmp(&b.zcr),
+            SortBy::Confidence => a.confidence.total_cmp(&b.confidence),
             SortBy::LossAfter => a.loss_after.total_cmp(&b.loss_after),
         };
         let o = o.then(a.track.cmp(&b.track));
@@ -183,13 +189,14 @@ impl TableView {
             .show(ui, |ui| {
                 egui::Grid::new("tracks")
                     .striped(true)
-                    .num_columns(7)
+                    .num_columns(8)
                     .spacing([10.0, 3.0])
                     .show(ui, |ui| {
                         self.header(ui, "#", SortBy::Queue);
                         self.header(ui, "id", SortBy::Id);
                         self.header(ui, "obs", SortBy::Observations);
                         ui.label("state");
+                        self.header(ui, "sure %", SortBy::Confidence);
                         self.header(ui, "dist m", SortBy::Distance);
                         self.header(ui, "zc %", SortBy::ZeroCrossings);
                         self.header(ui, "loss", SortBy::LossAfter);
@@ -228,6 +235,11 @@ impl TableView {
                                 ))
                                 .color(state_colour(r.state)),
                             );
+                            ui.label(if r.overridden || r.state == MotionState::Undecided {
+                                "–".to_string()
+                            } else {
+                                format!("{:.0}", 100.0 * r.confidence)
+                            });
                             ui.label(format!("{:.1}", r.distance));
                             ui.label(format!("{:.0}", 100.0 * r.zcr));
                             ui.label(format!("{:.2}→{:.2}", r.loss_before, r.loss_after));

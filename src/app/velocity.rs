@@ -91,6 +91,17 @@ impl VelocityView {
                 let vz: PlotPoints = p.velocity.iter().map(|v| [v.0, v.2]).collect();
                 pu.line(Line::new("vx", vx).color(Color32::from_rgb(240, 90, 90)));
                 pu.line(Line::new("vz", vz).color(Color32::from_rgb(90, 150, 250)));
+                let [dx, dz] = p.direction;
+                let along: PlotPoints = p
+                    .velocity
+                    .iter()
+                    .map(|v| [v.0, v.1 * dx + v.2 * dz])
+                    .collect();
+                pu.line(
+                    Line::new("v along the path", along)
+                        .color(Color32::from_rgb(230, 230, 230))
+                        .width(1.5),
+                );
                 let zc: PlotPoints = p.zero_crossings.iter().map(|&t| [t, 0.0]).collect();
                 pu.points(
                     Points::new("zero crossings", zc)

@@ -19,6 +19,8 @@ pub enum LabelDir {
     PerFrame(PathBuf),
     /// `SSSS.txt` per sequence.
     PerSequence(PathBuf),
+    /// A raw root, date folder or drive whose drives hold `tracklet_labels.xml`.
+    Raw(PathBuf),
 }
 
 /// A frame's key: sequence (empty for the object layout) and frame.
@@ -54,6 +56,9 @@ pub fn find_label_dir(path: &Path) -> Result<LabelDir> {
         }
     }
     let s = stems(path)?;
+    if s.is_empty() && is_raw(path) {
+        return Ok(LabelDir::Raw(path.to_path_buf()));
+    }
     match s.first().map(String::len) {
         Some(6) => Ok(LabelDir::PerFrame(path.to_path_buf())),
         Some(4) => Ok(LabelDir::PerSequence(path.to_path_buf())),
@@ -65,6 +70,58 @@ pub fn find_label_dir(path: &Path) -> Result<LabelDir> {
             path,
             "no label files (NNNNNN.txt or SSSS.txt) in this folder",
         )),
+    }
+}
+
+fn is_raw(path: &Path) -> bool {
+    let day_like = |p: &Path| p.join("calib_cam_to_cam.txt").is_file();
+    day_like(path)
+        || path.parent().is_some_and(day_like)
+        || std::fs::read_dir(path)
+            .is_ok_and(|rd| rd.filter_map(|e| e.ok()).any(|e| day_like(&e.path())))
+}
+
+/// Ground-truth labels by sequence name.
+pub type NamedTruth = Vec<(String, Vec<Label>)>;
+
+/// The ground truth of every drive under a raw root, date folder or drive that has
+/// tracklets, by drive name (the name its detection and label files carry).
+pub fn raw_truth(path: &Path) -> Result<NamedTruth> {
+    let ds = crate::kitti::Dataset::open(path)?;
+    let mut out = Vec::new();
+    for seq in ds.sequences.iter().filter(|s| s.has_labels()) {
+        out.push((seq.name.clone(), seq.ground_truth_all()?.as_ref().clone()));
+    }
+    if out.is_empty() {
+        return Err(Error::dataset(
+            path,
+            format!(
+                "no ground truth: no drive here has a {}",
+                crate::kitti::tracklets::TRACKLETS_FILE
+            ),
+        ));
+    }
+    Ok(out)
+}
+
+/// Every ground-truth sequence of a per-sequence label folder or a raw dataset, by name,
+/// with the labels read (`None` for other folders); only those in `wanted` unless it is
+/// empty.
+pub fn sequence_truth(dir: &LabelDir, wanted: &[String]) -> Result<Option<NamedTruth>> {
+    let keep = |s: &String| wanted.is_empty() || wanted.contains(s);
+    match dir {
+        LabelDir::PerFrame(_) => Ok(None),
+        LabelDir::Raw(r) => Ok(Some(
+            raw_truth(r)?.into_iter().filter(|(s, _)| keep(s)).collect(),
+        )),
+        LabelDir::PerSequence(g) => {
+            let mut out = Vec::new();
+            for s in stems(g)?.into_iter().filter(keep) {
+                let labels = read_label_02(&g.join(format!("{s}.txt")), None)?;
+                out.push((s, labels));
+            }
+            Ok(Some(out))
+        }
     }
 }
 
@@ -140,22 +197,21 @@ pub fn load(gt: &Path, det: &Path, opts: &LoadOptions) -> Result<Vec<(FrameKey, 
             }
             Ok(out)
         }
-        LabelDir::PerSequence(g) => {
+        dir @ (LabelDir::PerSequence(_) | LabelDir::Raw(_)) => {
             let mut out = Vec::new();
             let det_dir = match find_label_dir(det) {
                 Ok(LabelDir::PerSequence(d)) => d,
                 _ => det.to_path_buf(),
             };
-            for s in stems(&g)? {
-                if !opts.sequences.is_empty() && !opts.sequences.contains(&s) {
-                    continue;
-                }
-                let gp = g.join(format!("{s}.txt"));
+            let where_ = match &dir {
+                LabelDir::PerSequence(g) | LabelDir::Raw(g) | LabelDir::PerFrame(g) => g.clone(),
+            };
+            for (s, gt) in sequence_truth(&dir, &opts.sequences)?.unwrap_or_default() {
                 let dp = det_dir.join(format!("{s}.txt"));
-                let gt = read_label_02(&gp, None)?;
                 let dt = detections_or_empty(&dp, opts, "sequence", &s)?;
                 out.extend(pool_sequence(&s, gt, dt));
             }
+            let g = where_;
             for want in &opts.sequences {
                 if !out.iter().any(|((s, _), _)| s == want)
                     && !g.join(format!("{want}.txt")).is_file()

@@ -93,29 +93,36 @@ pub struct SequenceTruth {
 /// ground-truth folder. The poses come from the split folder around `label_02`: its oxts
 /// where present, else its first `ego_poses*` folder.
 pub fn tracking_truth(gt: &Path, sequences: &[String]) -> Result<BTreeMap<String, SequenceTruth>> {
-    let input::LabelDir::PerSequence(dir) = input::find_label_dir(gt)? else {
-        return Err(crate::Error::dataset(
-            gt,
-            "motion metrics need ground-truth tracks: a tracking label_02 folder (or its dataset root)",
-        ));
+    let (split, raw) = match input::find_label_dir(gt)? {
+        input::LabelDir::PerSequence(dir) => (dir.parent().unwrap_or(&dir).to_path_buf(), false),
+        input::LabelDir::Raw(root) => (root, true),
+        input::LabelDir::PerFrame(_) => {
+            return Err(crate::Error::dataset(
+                gt,
+                "motion metrics need ground-truth tracks: a tracking label_02 folder (or its dataset root) or a raw drive with tracklets",
+            ));
+        }
     };
-    let split = dir.parent().unwrap_or(&dir);
-    let ds = crate::kitti::Dataset::open(split)?;
+    let ds = crate::kitti::Dataset::open(&split)?;
     let mut out = BTreeMap::new();
     for seq in &ds.sequences {
         if !sequences.is_empty() && !sequences.contains(&seq.name) {
             continue;
         }
-        let Some(file) = seq.label_file() else {
-            continue;
-        };
         let source = if seq.inputs().oxts {
             PoseSource::Oxts
         } else {
             PoseSource::Poses
         };
+        let file = seq.label_file().filter(|_| !raw);
+        if !seq.has_labels() || (!raw && file.is_none()) {
+            continue;
+        }
         let poses = seq.ego_poses(source, None)?;
-        let labels = read_label_02(file, Some(poses.t_cam0_cami.len() as u32))?;
+        let labels = match file {
+            Some(f) => read_label_02(f, Some(poses.t_cam0_cami.len() as u32))?,
+            None => seq.ground_truth_all()?.as_ref().clone(),
+        };
         out.insert(seq.name.clone(), SequenceTruth { labels, poses });
     }
     Ok(out)
@@ -183,10 +190,11 @@ pub fn tracking_stats(
     class: &str,
     opts: &input::LoadOptions,
 ) -> Result<tracking::TrackingStats> {
-    let input::LabelDir::PerSequence(gdir) = input::find_label_dir(gt)? else {
+    let gdir = input::find_label_dir(gt)?;
+    let Some(truth) = input::sequence_truth(&gdir, &opts.sequences)? else {
         return Err(crate::Error::dataset(
             gt,
-            "tracking figures need per-sequence label_02 ground truth",
+            "tracking figures need per-sequence ground truth: label_02 or raw tracklets",
         ));
     };
     let ddir = match input::find_label_dir(det) {
@@ -195,27 +203,11 @@ pub fn tracking_stats(
     };
     let cls = ObjectClass::parse(class);
     let mut stats = tracking::TrackingStats::default();
-    let mut names: Vec<String> = std::fs::read_dir(&gdir)
-        .map_err(|e| crate::Error::io(&gdir, e))?
-        .filter_map(|e| e.ok())
-        .filter_map(|e| {
-            e.path()
-                .file_stem()
-                .and_then(|s| s.to_str())
-                .map(str::to_string)
-        })
-        .filter(|s| s.parse::<u32>().is_ok())
-        .collect();
-    names.sort();
-    for s in names {
-        if !opts.sequences.is_empty() && !opts.sequences.contains(&s) {
-            continue;
-        }
+    for (s, g) in truth {
         let d = ddir.join(format!("{s}.txt"));
         if !d.is_file() {
             continue;
         }
-        let g = read_label_02(&gdir.join(format!("{s}.txt")), None)?;
         let p = read_label_02(&d, None)?;
         tracking::add_sequence(&mut stats, &g, &p, &cls);
     }

@@ -92,6 +92,8 @@ enum LabelFiles {
     Sequence(PathBuf),
     /// A `label_2` folder of per-frame files.
     PerFrame(FrameFiles),
+    /// A raw drive's `tracklet_labels.xml`.
+    Tracklets(PathBuf),
 }
 
 /// A named poses file of a sequence (e.g. `ego_poses_orbslam3_stereo`).
@@ -468,12 +470,15 @@ fn raw_sequence(day: &Path, drive: &Path) -> Result<Sequence> {
         .unwrap_or_default()
         .to_string();
     let oxts = drive.join("oxts").join("data");
+    let tracklets = drive.join(super::tracklets::TRACKLETS_FILE);
     Ok(Sequence {
         split,
         name,
         layout: Layout::Raw,
         calib: Some(CalibFiles::RawDay(day.to_path_buf())),
-        labels: None,
+        labels: tracklets
+            .is_file()
+            .then_some(LabelFiles::Tracklets(tracklets)),
         velodyne: FrameFiles::scan(drive.join("velodyne_points").join("data"), 10, "bin"),
         images: FrameFiles::scan(drive.join("image_02").join("data"), 10, "png"),
         masks: None,
@@ -587,7 +592,7 @@ impl Sequence {
         if let Some(LabelFiles::PerFrame(f)) = &self.labels {
             end = end.max(f.end().unwrap_or(0));
         }
-        if let Some(LabelFiles::Sequence(_)) = &self.labels {
+        if let Some(LabelFiles::Sequence(_) | LabelFiles::Tracklets(_)) = &self.labels {
             let labels = self.ground_truth_all()?;
             end = end.max(
                 labels
@@ -630,6 +635,23 @@ impl Sequence {
             Some(LabelFiles::Sequence(p)) => cached(&self.labels_cache, || {
                 let frames = self.authoritative_frames()?;
                 read_label_02(p, frames)
+            }),
+            Some(LabelFiles::Tracklets(p)) => cached(&self.labels_cache, || {
+                let calib = self.calib(FrameIdx(0))?;
+                let size = match self.images.as_ref().and_then(|f| f.present.first()) {
+                    Some(&f) => self.frame(FrameIdx(f)).image_size()?,
+                    None => None,
+                };
+                let tracklets = super::tracklets::read_tracklets(p)?;
+                let mut labels = super::tracklets::to_labels(
+                    &tracklets,
+                    &calib,
+                    size.unwrap_or(ImageSize::KITTI),
+                );
+                if let Some(n) = self.authoritative_frames()? {
+                    labels.retain(|l| l.frame.is_some_and(|f| f.0 < n));
+                }
+                Ok(labels)
             }),
             Some(LabelFiles::PerFrame(_)) => Err(Error::Usage(
                 "object-layout labels are per frame: use Frame::ground_truth".into(),
@@ -837,7 +859,7 @@ impl Frame<'_> {
                 Some(p) => read_label_2(&p),
                 None => Ok(Vec::new()),
             },
-            Some(LabelFiles::Sequence(_)) => Ok(self
+            Some(LabelFiles::Sequence(_) | LabelFiles::Tracklets(_)) => Ok(self
                 .seq
                 .ground_truth_all()?
                 .iter()

@@ -6,6 +6,7 @@ pub mod detections;
 pub mod labels;
 pub mod oxts;
 pub(crate) mod text;
+pub mod tracklets;
 pub mod velodyne;
 
 pub use calib::Calib;

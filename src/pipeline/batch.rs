@@ -17,9 +17,11 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Where the ego poses come from.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub enum PosesChoice {
-    /// The dataset's oxts where present, else its first poses folder.
+    /// The dataset's oxts where present, else its first poses folder, else lidar odometry
+    /// from the sequence's scans.
+    #[default]
     Auto,
     /// The dataset's oxts (an error for a sequence without).
     Oxts,
@@ -42,33 +44,79 @@ pub struct SequenceSummary {
     pub tracks_per_state: [usize; 3],
     /// Where the poses came from.
     pub poses: String,
+    /// Detections left out (their frame has no ego pose).
+    pub left_out: LeftOut,
 }
 
-/// The sequences `spec` names: `all`, or a comma-separated list.
+/// The sequences `spec` names: `all`, or a comma-separated list. `all` is every sequence of
+/// every split and layout (tracking training and testing, raw drives); where two splits share
+/// a name the training one keeps it and the other is written `split/name` (its detections
+/// `DET/split/name.txt`, its output `OUT/label_02/split/name.txt`). An empty selection is an
+/// error.
 pub fn select_sequences(ds: &Dataset, spec: &str) -> Result<Vec<String>> {
     let names: Vec<String> = ds
         .sequences
         .iter()
-        .filter(|s| s.split == "training" || s.split.is_empty())
-        .map(|s| s.name.clone())
-        .collect();
-    if spec == "all" {
-        return Ok(names);
-    }
-    spec.split(',')
         .map(|s| {
-            let s = s.trim().to_string();
-            if ds.sequence(&s).is_some() {
-                Ok(s)
+            let preferred = ds.sequence(&s.name).is_some_and(|p| p.split == s.split);
+            if preferred {
+                s.name.clone()
             } else {
-                Err(Error::Usage(format!(
-                    "no sequence {s} in {}; there are: {}",
-                    ds.root.display(),
-                    names.join(", ")
-                )))
+                s.qualified_name()
             }
         })
-        .collect()
+        .collect();
+    let chosen: Vec<String> = if spec == "all" {
+        names.clone()
+    } else {
+        spec.split(',')
+            .map(|s| {
+                let s = s.trim().to_string();
+                if ds.sequence(&s).is_some() {
+                    Ok(s)
+                } else {
+                    Err(Error::Usage(format!(
+                        "no sequence {s} in {}; there are: {}",
+                        ds.root.display(),
+                        names.join(", ")
+                    )))
+                }
+            })
+            .collect::<Result<_>>()?
+    };
+    if chosen.is_empty() {
+        return Err(Error::dataset(
+            &ds.root,
+            format!("--seq {spec}: no sequence selected (the dataset has none)"),
+        ));
+    }
+    Ok(chosen)
+}
+
+/// Splits `sequences` into those with a detections file under `detections` and those
+/// without (for `--seq all`, which reports the second and leaves them out); an error when
+/// none has one.
+pub fn with_detections(
+    sequences: Vec<String>,
+    detections: &Path,
+) -> Result<(Vec<String>, Vec<String>)> {
+    let (with, without): (Vec<String>, Vec<String>) = sequences
+        .into_iter()
+        .partition(|s| detections_file(detections, s).is_ok());
+    if with.is_empty() {
+        return Err(Error::dataset(
+            detections,
+            format!(
+                "no detections for any selected sequence (looked for {})",
+                without
+                    .iter()
+                    .map(|s| format!("{s}.txt"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        ));
+    }
+    Ok((with, without))
 }
 
 /// The detections file of sequence `name`: `detections` itself when it is a file, else
@@ -172,6 +220,89 @@ pub fn plan_resume(
     Ok(plan)
 }
 
+/// The ego poses of `seq` as `choice` says, and where they came from in words. `Auto`: the
+/// oxts, else the first poses file, else (where the sequence has scans) lidar odometry.
+pub fn resolve_poses(
+    ds: &Dataset,
+    seq: &crate::kitti::Sequence,
+    dets: &[crate::kitti::Label],
+    choice: &PosesChoice,
+) -> Result<(crate::ego::EgoPoses, String)> {
+    let lidar = |why: &str| -> Result<(crate::ego::EgoPoses, String)> {
+        // The detected cars' points are left out (they may move).
+        Ok((
+            seq.lidar_odometry(&crate::ego::icp::IcpConfig::default(), dets)?
+                .poses,
+            format!("lidar odometry{why} (detected cars left out)"),
+        ))
+    };
+    Ok(match choice {
+        PosesChoice::Oxts => (seq.ego_poses(PoseSource::Oxts, None)?, "oxts".to_string()),
+        PosesChoice::Auto if seq.inputs().oxts => {
+            (seq.ego_poses(PoseSource::Oxts, None)?, "oxts".to_string())
+        }
+        PosesChoice::Auto => match seq.poses_files.first() {
+            Some(p) => (read_poses_file(&p.path)?, p.path.display().to_string()),
+            None if seq.inputs().velodyne > 0 => lidar(", as it has no oxts and no poses file")?,
+            None => {
+                return Err(Error::dataset(
+                    &ds.root,
+                    format!(
+                        "sequence {} has neither oxts nor a poses file, nor scans for lidar odometry: pass --poses DIR",
+                        seq.name
+                    ),
+                ));
+            }
+        },
+        PosesChoice::Lidar => lidar("")?,
+        PosesChoice::Dir(d) => {
+            let p = d.join(format!("{}.txt", seq.name));
+            (read_poses_file(&p)?, p.display().to_string())
+        }
+    })
+}
+
+impl std::str::FromStr for PosesChoice {
+    type Err = std::convert::Infallible;
+
+    /// `auto`, `oxts`, `lidar`, or a folder of `SSSS.txt` poses files.
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        Ok(match s {
+            "auto" => Self::Auto,
+            "oxts" => Self::Oxts,
+            "lidar" => Self::Lidar,
+            dir => Self::Dir(PathBuf::from(dir)),
+        })
+    }
+}
+
+/// Detections left out of a refinement because their frame has no ego pose (a detection
+/// file that covers more frames than the data on disk).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct LeftOut {
+    /// How many detections.
+    pub detections: usize,
+    /// Their frames, ascending.
+    pub frames: Vec<u32>,
+}
+
+impl LeftOut {
+    /// Whether nothing was left out.
+    pub fn is_empty(&self) -> bool {
+        self.detections == 0
+    }
+
+    /// "N detections on frames A–B (K frames) have no ego pose and are left out".
+    pub fn describe(&self) -> Option<String> {
+        let (first, last) = (self.frames.first()?, self.frames.last()?);
+        Some(format!(
+            "{} detections on frames {first}–{last} ({} frames) have no ego pose and are left out",
+            self.detections,
+            self.frames.len()
+        ))
+    }
+}
+
 /// Whether and how a refinement input gets each detection's lidar points.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LidarPoints {
@@ -205,6 +336,27 @@ pub fn load_sequence(
     poses: &PosesChoice,
     lidar: LidarPoints,
 ) -> Result<SequenceInput> {
+    load_sequence_posed(ds, name, detections, Posed::Choose(poses), lidar)
+}
+
+/// The ego poses of a refinement input: resolved from a choice, or already at hand (the
+/// app resolves them once when it opens a sequence).
+#[derive(Debug, Clone, Copy)]
+pub enum Posed<'a> {
+    /// Resolve them as the choice says ([`resolve_poses`]).
+    Choose(&'a PosesChoice),
+    /// These poses, from this source (in words).
+    Given(&'a crate::ego::EgoPoses, &'a str),
+}
+
+/// [`load_sequence`] with the poses resolved or given.
+pub fn load_sequence_posed(
+    ds: &Dataset,
+    name: &str,
+    detections: &Path,
+    poses: Posed<'_>,
+    lidar: LidarPoints,
+) -> Result<SequenceInput> {
     let seq = ds
         .sequence(name)
         .ok_or_else(|| Error::Usage(format!("no sequence {name}")))?;
@@ -219,32 +371,25 @@ pub fn load_sequence(
         }
     };
     let (ego, source) = match poses {
-        PosesChoice::Oxts => (seq.ego_poses(PoseSource::Oxts, None)?, "oxts".to_string()),
-        PosesChoice::Auto if seq.inputs().oxts => {
-            (seq.ego_poses(PoseSource::Oxts, None)?, "oxts".to_string())
-        }
-        PosesChoice::Auto => {
-            let p = seq.poses_files.first().ok_or_else(|| {
-                Error::dataset(
-                    &ds.root,
-                    format!("sequence {name} has neither oxts nor a poses file: pass --poses DIR"),
-                )
-            })?;
-            (read_poses_file(&p.path)?, p.path.display().to_string())
-        }
-        PosesChoice::Lidar => {
-            // The detected cars' points are left out (they may move).
-            (
-                seq.lidar_odometry(&crate::ego::icp::IcpConfig::default(), &dets)?
-                    .poses,
-                "lidar odometry (detected cars left out)".to_string(),
-            )
-        }
-        PosesChoice::Dir(d) => {
-            let p = d.join(format!("{name}.txt"));
-            (read_poses_file(&p)?, p.display().to_string())
-        }
+        Posed::Choose(c) => resolve_poses(ds, seq, &dets, c)?,
+        Posed::Given(p, s) => (p.clone(), s.to_string()),
     };
+    // Partial data: detections past the last frame with a pose are reported and left out.
+    let frames_with_poses = ego.t_cam0_cami.len() as u32;
+    let mut left_out: Vec<u32> = dets
+        .iter()
+        .filter_map(|d| d.frame.map(|f| f.0))
+        .filter(|&f| f >= frames_with_poses)
+        .collect();
+    left_out.dedup();
+    let detections_left_out = dets
+        .iter()
+        .filter(|d| d.frame.is_some_and(|f| f.0 >= frames_with_poses))
+        .count();
+    let dets: Vec<_> = dets
+        .into_iter()
+        .filter(|d| d.frame.is_none_or(|f| f.0 < frames_with_poses))
+        .collect();
     // A calibration that cannot be read is an error where lidar needs it, never a silent
     // refinement without points.
     let calib = match seq.calib(FrameIdx(0)) {
@@ -269,6 +414,10 @@ pub fn load_sequence(
     };
     Ok(SequenceInput {
         name: name.to_string(),
+        left_out: LeftOut {
+            detections: detections_left_out,
+            frames: left_out,
+        },
         detections: dets,
         poses: ego,
         poses_source: source,
@@ -324,17 +473,19 @@ pub fn select_points(
                 }
                 None => None,
             };
-            let ground = if mask.is_none() {
-                fit_ground(&points, u64::from(f))
-            } else {
-                None
-            };
-            // Only the points some detection of the frame can take are projected and kept.
-            let region = ScanRegion::of(
+            // The ground is fitted with a mask too: a detection no instance covers falls
+            // back to the frustum path, which must not take the road.
+            let ground = fit_ground(&points, u64::from(f));
+            // Only the points some detection of the frame can take are projected and kept
+            // (with a mask, at any depth: the mask path does not gate by depth).
+            let mut region = ScanRegion::of(
                 idx.iter()
                     .map(|&i| (dets[i].bbox, dets[i].box3d.location.z)),
             )
             .unwrap_or(ScanRegion::ALL);
+            if mask.is_some() {
+                region.depth = ScanRegion::ALL.depth;
+            }
             let scan = ProjectedScan::within(&points, calib, &region);
             Ok(idx
                 .iter()
@@ -450,6 +601,7 @@ pub fn refine_dataset(
                 boxes: r.labels.len(),
                 tracks_per_state: r.report.tracks_per_state,
                 poses: r.report.poses.clone(),
+                left_out: r.report.left_out.clone(),
             })
         })
         .collect();
@@ -508,11 +660,7 @@ pub fn refine_object_layout(
                     None => None,
                 };
                 let image = frame.image_size()?.unwrap_or(ImageSize::KITTI);
-                let ground = if mask.is_none() {
-                    fit_ground(&points, u64::from(f.0))
-                } else {
-                    None
-                };
+                let ground = fit_ground(&points, u64::from(f.0));
                 for (i, d) in dets.iter_mut().enumerate() {
                     if d.class != crate::kitti::ObjectClass::Car {
                         continue;

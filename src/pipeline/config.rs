@@ -38,6 +38,22 @@ pub enum MotionModel {
     Spline,
 }
 
+/// A named starting point for every setting: a config file's fields (and the command
+/// line's flags) are applied on top.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// The measured best: the robust motion rule, yaw fusion, size smoothing, shape codes
+    /// in association, tracks that survive 5 missed frames.
+    #[default]
+    Default,
+    /// Every setting as the paper and AB3DMOT have it, to reproduce the paper and compare:
+    /// the paper's motion rule, the symmetric Chamfer term, no yaw fusion, no size
+    /// smoothing, no lidar pre-pass, no shape codes in association, AB3DMOT's birth and
+    /// death counts (3 hits, 2 missed frames).
+    Paper,
+}
+
 /// Tracker settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -292,13 +308,64 @@ impl Default for RefineConfig {
 }
 
 impl RefineConfig {
-    /// Reads a config JSON.
+    /// The settings of a preset.
+    pub fn preset(p: Preset) -> Self {
+        match p {
+            Preset::Default => Self::default(),
+            Preset::Paper => {
+                let d = Self::default();
+                Self {
+                    motion_rule: MotionRule::Paper,
+                    chamfer_variant: super::chamfer::ChamferVariant::Symmetric,
+                    fuse_detected_yaw: false,
+                    smooth_size: false,
+                    lidar_prepass: false,
+                    track_score: false,
+                    tracker: TrackerConfig {
+                        min_hits: 3,
+                        max_age: 2,
+                        code_sigma: CodeSigma::Off,
+                        ..d.tracker.clone()
+                    },
+                    ..d
+                }
+            }
+        }
+    }
+
+    /// Reads a config JSON (missing fields from the default preset, or from the file's
+    /// `"preset"`).
     pub fn read(path: &std::path::Path) -> crate::Result<Self> {
+        Self::read_over(path, Preset::Default)
+    }
+
+    /// Reads a config JSON over `base`: the file's fields replace the preset's; a
+    /// `"preset": "paper"` in the file names its own base.
+    pub fn read_over(path: &std::path::Path, base: Preset) -> crate::Result<Self> {
         let text = crate::fsutil::read_text(path)?;
-        let c: Self = serde_json::from_str(&text).map_err(|e| crate::Error::Json {
+        let json = |e| crate::Error::Json {
             path: path.to_path_buf(),
             source: e,
-        })?;
+        };
+        let value: serde_json::Value = serde_json::from_str(&text).map_err(json)?;
+        let named = value.get("preset").cloned();
+        let c: Self = match (named, base) {
+            // The plain case reads the text itself, so errors name line and column.
+            (None, Preset::Default) => serde_json::from_str(&text).map_err(json)?,
+            (named, base) => {
+                let base = match named {
+                    Some(n) => serde_json::from_value(n).map_err(json)?,
+                    None => base,
+                };
+                let mut merged = serde_json::to_value(Self::preset(base)).map_err(json)?;
+                let mut fields = value;
+                if let Some(o) = fields.as_object_mut() {
+                    o.remove("preset");
+                }
+                overlay(&mut merged, fields);
+                serde_json::from_value(merged).map_err(json)?
+            }
+        };
         c.validate()
             .map_err(|what| crate::Error::dataset(path, what))?;
         Ok(c)
@@ -336,9 +403,63 @@ impl RefineConfig {
     }
 }
 
+/// Writes `top`'s fields over `base`'s, objects field by field (a nested `tracker` or
+/// `robust` object replaces only the fields it names); anything else replaces whole.
+fn overlay(base: &mut serde_json::Value, top: serde_json::Value) {
+    match (base, top) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(t)) => {
+            for (k, v) in t {
+                match b.get_mut(&k) {
+                    Some(slot) if slot.is_object() && v.is_object() => overlay(slot, v),
+                    _ => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, t) => *b = t,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_paper_preset_and_a_file_over_it() {
+        let p = RefineConfig::preset(Preset::Paper);
+        assert_eq!(p.motion_rule, MotionRule::Paper);
+        assert!(!p.fuse_detected_yaw && !p.smooth_size && !p.lidar_prepass);
+        assert_eq!((p.tracker.min_hits, p.tracker.max_age), (3, 2));
+        assert_eq!(p.tracker.code_sigma, CodeSigma::Off);
+        let d = tempfile::tempdir().unwrap();
+        let f = d.path().join("c.json");
+        std::fs::write(
+            &f,
+            r#"{"preset": "paper", "lambda_t": 0.5, "tracker": {"max_age": 4}}"#,
+        )
+        .unwrap();
+        let c = RefineConfig::read(&f).unwrap();
+        assert_eq!(c.motion_rule, MotionRule::Paper);
+        assert_eq!(c.lambda_t, 0.5);
+        assert_eq!(c.tracker.max_age, 4);
+        assert_eq!(
+            c.tracker.code_sigma,
+            CodeSigma::Off,
+            "the preset's, not the default's"
+        );
+        // Without a preset key, a base preset from the command line.
+        std::fs::write(&f, r#"{"lambda_t": 0.5}"#).unwrap();
+        let c = RefineConfig::read_over(&f, Preset::Paper).unwrap();
+        assert_eq!((c.motion_rule, c.lambda_t), (MotionRule::Paper, 0.5));
+        // Unknown fields and presets are still errors.
+        std::fs::write(&f, r#"{"preset": "paper", "lamda_t": 0.5}"#).unwrap();
+        let e = RefineConfig::read(&f).unwrap_err().to_string();
+        assert!(e.contains("unknown field `lamda_t`"), "{e}");
+        std::fs::write(&f, r#"{"preset": "fast"}"#).unwrap();
+        let e = RefineConfig::read(&f).unwrap_err().to_string();
+        assert!(e.contains("unknown variant `fast`"), "{e}");
+    }
 
     #[test]
     fn default_config_round_trips_through_json() {

@@ -12,5 +12,5 @@ pub mod refine;
 pub mod temporal;
 pub mod track;
 
-pub use config::{Mode, MotionModel, MotionRule, RefineConfig};
+pub use config::{Mode, MotionModel, MotionRule, Preset, RefineConfig};
 pub use refine::{RefineReport, RefinedSequence, SequenceInput, refine_sequence};

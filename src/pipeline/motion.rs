@@ -36,7 +36,8 @@ pub struct MotionEvidence {
     pub traversed: [f64; 2],
     /// Norm of `traversed`, metres.
     pub distance: f64,
-    /// Share of consecutive velocity samples whose x or z velocity changes sign.
+    /// Share of consecutive velocity samples whose velocity along the track's dominant
+    /// direction of motion changes sign ([`zero_crossing_rate`]).
     pub zero_crossing_rate: f64,
     /// Robust constant-velocity fit: speed, m/s.
     pub speed: f64,
@@ -57,6 +58,50 @@ pub struct MotionEvidence {
     /// so the robust rule does not call it static).
     #[serde(default)]
     pub strayed: bool,
+    /// The probability, under the fit's Gaussian errors, that the car is static: both its
+    /// speed and its net displacement are below the static bounds (0 when it strayed).
+    #[serde(default)]
+    pub p_static: f64,
+    /// The probability that it moves: its speed or its net displacement is beyond the
+    /// moving bounds.
+    #[serde(default)]
+    pub p_moving: f64,
+}
+
+impl MotionEvidence {
+    /// How sure the decided state is: `p_static` for static, `p_moving` for moving, 0 for
+    /// undecided.
+    pub fn confidence(&self) -> f64 {
+        match self.state {
+            MotionState::Static => self.p_static,
+            MotionState::Moving => self.p_moving,
+            MotionState::Undecided => 0.0,
+        }
+    }
+}
+
+/// The standard normal CDF Φ(z) (Abramowitz & Stegun 7.1.26, |error| < 1.5·10⁻⁷); NaN → ½.
+pub fn normal_cdf(z: f64) -> f64 {
+    if z.is_nan() {
+        return 0.5;
+    }
+    let x = z.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * x);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-x * x).exp();
+    if z >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    }
+}
+
+/// P(value > bound) for a Gaussian estimate `value ± sigma`.
+fn p_above(value: f64, bound: f64, sigma: f64) -> f64 {
+    normal_cdf((value - bound) / sigma)
 }
 
 /// A static car's lidar-fitted positions stay within this distance of the track's robust
@@ -79,17 +124,49 @@ pub fn velocity_profile(obs: &[GroundObs]) -> Vec<(f64, f64, f64)> {
         .collect()
 }
 
-/// Zero-crossing rate: crossings of either axis' velocity between consecutive samples,
-/// divided by (samples − 1).
-pub fn zero_crossing_rate(v: &[(f64, f64, f64)]) -> f64 {
+/// The track's dominant direction of motion in the ground plane: the principal axis of its
+/// positions, pointing the way the track went (unit; the x axis when they do not spread).
+pub fn dominant_direction(obs: &[GroundObs]) -> Vector2<f64> {
+    let n = obs.len() as f64;
+    if obs.len() < 2 {
+        return Vector2::x();
+    }
+    let mean = obs.iter().fold(Vector2::zeros(), |s, o| s + o.p.coords) / n;
+    let (mut sxx, mut sxz, mut szz) = (0.0, 0.0, 0.0);
+    for o in obs {
+        let d = o.p.coords - mean;
+        sxx += d.x * d.x;
+        sxz += d.x * d.y;
+        szz += d.y * d.y;
+    }
+    // The major axis of the 2×2 scatter matrix, pointing from the first position to the last.
+    let theta = 0.5 * (2.0 * sxz).atan2(sxx - szz);
+    let d = Vector2::new(theta.cos(), theta.sin());
+    match (obs.first(), obs.last()) {
+        (Some(a), Some(b)) if (b.p - a.p).dot(&d) < 0.0 => -d,
+        _ => d,
+    }
+}
+
+/// Mid times between consecutive velocity samples whose velocity along `dir` changes sign.
+pub fn zero_crossings(v: &[(f64, f64, f64)], dir: Vector2<f64>) -> Vec<f64> {
+    let along = |s: &(f64, f64, f64)| s.1 * dir.x + s.2 * dir.y;
+    v.windows(2)
+        .filter(|w| along(&w[0]) * along(&w[1]) < 0.0)
+        .map(|w| 0.5 * (w[0].0 + w[1].0))
+        .collect()
+}
+
+/// The paper's zero-crossing rate: sign changes of the velocity along the track's dominant
+/// direction of motion between consecutive samples, divided by (samples − 1). A parked
+/// car's velocity is noise and flips sign about two times in three; a driving car's, along
+/// its path, keeps its sign, whichever world axis it drives along (counting a flip on
+/// either axis would call a car driving along one axis static: the other axis is noise).
+pub fn zero_crossing_rate(v: &[(f64, f64, f64)], dir: Vector2<f64>) -> f64 {
     if v.len() < 2 {
         return 0.0;
     }
-    let crossings = v
-        .windows(2)
-        .filter(|w| w[0].1 * w[1].1 < 0.0 || w[0].2 * w[1].2 < 0.0)
-        .count();
-    crossings as f64 / (v.len() - 1) as f64
+    zero_crossings(v, dir).len() as f64 / (v.len() - 1) as f64
 }
 
 /// The covariance of a monocular position in the ground plane: σ_ray along the viewing ray
@@ -275,7 +352,7 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
             [acc[0] + v.1 * dt, acc[1] + v.2 * dt]
         });
     let distance = (traversed[0].powi(2) + traversed[1].powi(2)).sqrt();
-    let zcr = zero_crossing_rate(&prof);
+    let zcr = zero_crossing_rate(&prof, dominant_direction(obs));
     let duration = if n > 0 { obs[n - 1].t - obs[0].t } else { 0.0 };
     let ego_speed = if n > 1 && duration > 0.0 {
         (obs[n - 1].cam - obs[0].cam).norm() / duration
@@ -300,6 +377,30 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
         net_displacement(obs, cfg).unwrap_or((0.0, f64::INFINITY, 0.0));
     let bias_displacement = cfg.robust.depth_bias * ego_disp;
     let strayed = strays(obs, cfg);
+    // The robust rule's four tests as probabilities (whatever rule decides the state).
+    let (p_static, p_moving) = {
+        let r = &cfg.robust;
+        let moving_thr = r.moving_speed.max(bias_speed);
+        let p_fast = if speed * duration >= r.min_displacement {
+            p_above(speed, moving_thr, speed_sigma)
+        } else {
+            0.0
+        };
+        let p_far = p_above(
+            displacement,
+            r.min_displacement.max(bias_displacement + 1.0),
+            displacement_sigma,
+        );
+        let p_slow = 1.0 - p_above(speed, r.static_speed + bias_speed, speed_sigma);
+        let p_near = 1.0
+            - p_above(
+                displacement,
+                r.min_displacement + bias_displacement,
+                displacement_sigma,
+            );
+        let p_static = if strayed { 0.0 } else { p_slow.min(p_near) };
+        (p_static, p_fast.max(p_far))
+    };
     let state = if n < cfg.min_frames {
         MotionState::Undecided
     } else {
@@ -351,6 +452,8 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
         displacement_sigma,
         bias_displacement,
         strayed,
+        p_static,
+        p_moving,
     }
 }
 
@@ -358,6 +461,25 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn the_normal_cdf_matches_its_table() {
+        for (z, p) in [
+            (0.0, 0.5),
+            (1.0, 0.841_344_7),
+            (-1.96, 0.024_997_9),
+            (3.0, 0.998_650_1),
+        ] {
+            assert!(
+                (normal_cdf(z) - p).abs() < 2e-7,
+                "Φ({z}) = {}",
+                normal_cdf(z)
+            );
+        }
+        assert_eq!(normal_cdf(f64::INFINITY), 1.0);
+        assert_eq!(normal_cdf(f64::NEG_INFINITY), 0.0);
+        assert_eq!(normal_cdf(f64::NAN), 0.5);
+    }
     use rand_distr::{Distribution, Normal};
 
     fn cfg(rule: MotionRule) -> RefineConfig {
@@ -397,6 +519,45 @@ mod tests {
                 }
             })
             .collect()
+    }
+
+    #[test]
+    fn the_paper_rule_counts_crossings_along_the_direction_of_motion() {
+        let c = cfg(MotionRule::Paper);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let noise = |rng: &mut rand_chacha::ChaCha8Rng, s: f64| {
+            let n = Normal::new(0.0, s).unwrap();
+            Vector2::new(n.sample(rng), n.sample(rng))
+        };
+        for axis in [Vector2::x(), Vector2::y(), Vector2::new(0.6, 0.8)] {
+            // 10 m/s along one world axis (or a diagonal), 30 cm position noise: moving.
+            let moving: Vec<GroundObs> = (0..30)
+                .map(|i| {
+                    let t = f64::from(i) * 0.1;
+                    GroundObs {
+                        t,
+                        p: Point2::new(5.0, 20.0) + axis * 10.0 * t + noise(&mut rng, 0.3),
+                        cam: Point2::origin(),
+                        lidar_sigma: None,
+                    }
+                })
+                .collect();
+            let e = classify(&moving, &c);
+            assert_eq!(e.state, MotionState::Moving, "{axis:?}: {e:?}");
+            assert!(e.zero_crossing_rate < 0.1, "{e:?}");
+        }
+        // Parked, 1 m position noise: static.
+        let parked: Vec<GroundObs> = (0..30)
+            .map(|i| GroundObs {
+                t: f64::from(i) * 0.1,
+                p: Point2::new(5.0, 20.0) + noise(&mut rng, 1.0),
+                cam: Point2::origin(),
+                lidar_sigma: None,
+            })
+            .collect();
+        let e = classify(&parked, &c);
+        assert_eq!(e.state, MotionState::Static, "{e:?}");
+        assert!(e.zero_crossing_rate >= 0.4, "{e:?}");
     }
 
     #[test]

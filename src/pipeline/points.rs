@@ -12,6 +12,9 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
+/// The least share of a detection's 2D box a mask instance must cover to be its car.
+pub const MIN_INSTANCE_SHARE: f64 = 0.1;
+
 /// The largest instance mask read, pixels (8 M: 3840×2160 fits; KITTI's are 0.47 M).
 pub const MAX_MASK_PIXELS: u64 = 1 << 23;
 
@@ -222,9 +225,9 @@ impl Mask {
         v.into_iter().map(|x| x.0).collect()
     }
 
-    /// The instance covering most of a box (at least 20 % of it), if any.
+    /// The instance covering most of a box (at least [`MIN_INSTANCE_SHARE`] of it), if any.
     pub fn instance_in(&self, b: &Rect) -> Option<u16> {
-        self.instances_in(b, 0.2).first().copied()
+        self.instances_in(b, MIN_INSTANCE_SHARE).first().copied()
     }
 }
 
@@ -472,13 +475,16 @@ pub fn select_projected(
     ground: Option<&Plane>,
 ) -> (Vec<[f64; 3]>, PointPath) {
     let gate = depth_gate(depth);
-    // Candidate points: in front, projecting into the box, within the depth gate.
-    let cand = scan.candidates(bbox, depth, gate);
     if let Some(m) = mask {
-        // Of the instances covering at least 10 % of the box, the one whose points lie
-        // nearest the detection's depth (an occluding or occluded neighbour covers the box
-        // too, at another depth).
-        let ids = m.instances_in(bbox, 0.1);
+        // The mask, not the monocular depth, says which points are the car's: every point
+        // projecting into the box is a candidate (a depth off by more than the gate must not
+        // cut the car's own points). Of the instances covering at least
+        // [`MIN_INSTANCE_SHARE`] of the box, the one whose points lie nearest the detection's
+        // depth (an occluding or occluded neighbour covers the box too, at another depth);
+        // its points farther than a gate from their own median depth are background seen
+        // through the mask's edge.
+        let cand = scan.candidates(bbox, depth, f64::INFINITY);
+        let ids = m.instances_in(bbox, MIN_INSTANCE_SHARE);
         let mut best: Option<(f64, Vec<Point3<f64>>)> = None;
         for &id in &ids {
             let on: Vec<&(Point3<f64>, f64, (f64, f64))> =
@@ -488,9 +494,16 @@ pub fn select_projected(
             }
             let mut z: Vec<f64> = on.iter().map(|c| c.1).collect();
             z.sort_by(f64::total_cmp);
-            let dz = (z[z.len() / 2] - depth).abs();
+            let median = z[z.len() / 2];
+            let dz = (median - depth).abs();
             if best.as_ref().is_none_or(|b| dz < b.0) {
-                best = Some((dz, on.iter().map(|c| c.0).collect()));
+                let own = depth_gate(median);
+                let pts = on
+                    .iter()
+                    .filter(|c| (c.1 - median).abs() < own)
+                    .map(|c| c.0)
+                    .collect();
+                best = Some((dz, pts));
             }
         }
         if let Some((_, pts)) = best {
@@ -503,6 +516,8 @@ pub fn select_projected(
             return (Vec::new(), PointPath::Mask);
         }
     }
+    // Candidate points: in front, projecting into the box, within the depth gate.
+    let cand = scan.candidates(bbox, depth, gate);
     let above: Vec<Point3<f64>> = cand
         .iter()
         .filter(|c| ground.is_none_or(|g| g.height(&c.0) > 0.15))
@@ -720,6 +735,109 @@ mod tests {
         assert_eq!(m.instance_in(&whole), Some(3));
         let right = Rect { x1: 5.0, ..whole };
         assert_eq!(m.instances_in(&right, 0.1), vec![5, 9]);
+    }
+
+    /// A car 30 m ahead: a 1.6 m × 1.4 m patch of points, 4 cm apart, its back face at
+    /// x = 30 m (velodyne frame), with a wall 12 m behind it; a mask instance 7 covering the
+    /// car's image pixels, and the wall's pixels left as instance 0 (background).
+    fn car_behind_a_mask() -> (Calib, Vec<VeloPoint>, Mask, Rect) {
+        let calib = Calib::parse(
+            std::path::Path::new("demo calib"),
+            &crate::scene::generate::calib_text(),
+        )
+        .unwrap();
+        let mut scan = Vec::new();
+        for i in 0..40 {
+            for j in 0..35 {
+                let (y, z) = (-0.8 + 0.04 * f64::from(i), -1.5 + 0.04 * f64::from(j));
+                for x in [30.0, 42.0] {
+                    scan.push(VeloPoint {
+                        x: x as f32,
+                        y: y as f32,
+                        z: z as f32,
+                        reflectance: 0.5,
+                    });
+                }
+            }
+        }
+        let (w, h) = (1242u32, 375u32);
+        let mut ids = vec![0u16; (w * h) as usize];
+        let mut bbox = Rect {
+            x1: f64::INFINITY,
+            y1: f64::INFINITY,
+            x2: f64::NEG_INFINITY,
+            y2: f64::NEG_INFINITY,
+        };
+        for p in scan.iter().filter(|p| p.x < 35.0) {
+            let pc =
+                calib.velo_to_cam(&Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)));
+            let px = calib.project_cam(&pc).unwrap();
+            bbox = bbox.hull(&Rect {
+                x1: px.x,
+                y1: px.y,
+                x2: px.x,
+                y2: px.y,
+            });
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (x, y) = (px.x.round() as i64 + dx, px.y.round() as i64 + dy);
+                    ids[(y * i64::from(w) + x) as usize] = 7;
+                }
+            }
+        }
+        (
+            calib,
+            scan,
+            Mask {
+                width: w,
+                height: h,
+                ids,
+            },
+            bbox,
+        )
+    }
+
+    #[test]
+    fn a_mask_keeps_the_cars_points_however_far_off_the_monocular_depth_is() {
+        let (calib, scan, mask, bbox) = car_behind_a_mask();
+        let scan = ProjectedScan::new(&scan, &calib);
+        let truth = select_projected(&scan, &bbox, 30.0, Some(&mask), None);
+        assert_eq!(truth.1, PointPath::Mask);
+        assert!(truth.0.len() > 1000, "{}", truth.0.len());
+        // None of the wall 12 m behind, seen through the mask's edge.
+        assert!(truth.0.iter().all(|p| p[0] < 35.0));
+        // A monocular depth 7 m short (the gate at 23 m is 4.3 m) or 6 m long: the same
+        // points, chosen by the mask, not cut by the gate around the wrong depth.
+        for depth in [23.0, 36.0] {
+            assert_eq!(
+                select_projected(&scan, &bbox, depth, Some(&mask), None),
+                truth,
+                "{depth}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_documented_instance_share_is_the_one_used() {
+        // An instance covering 15 % of a box: over MIN_INSTANCE_SHARE, so both the ranking
+        // and `instance_in` take it.
+        let mut ids = vec![0u16; 100];
+        for v in ids.iter_mut().take(15) {
+            *v = 4;
+        }
+        let m = Mask {
+            width: 10,
+            height: 10,
+            ids,
+        };
+        let whole = Rect {
+            x1: 0.0,
+            y1: 0.0,
+            x2: 9.0,
+            y2: 9.0,
+        };
+        assert_eq!(m.instances_in(&whole, MIN_INSTANCE_SHARE), vec![4]);
+        assert_eq!(m.instance_in(&whole), Some(4));
     }
 
     #[test]

@@ -30,6 +30,8 @@ pub const REPORT_VERSION: u32 = 1;
 /// What one sequence's refinement needs.
 #[derive(Debug, Clone)]
 pub struct SequenceInput {
+    /// Detections left out before refining (past the last frame with an ego pose).
+    pub left_out: super::batch::LeftOut,
     /// The sequence name.
     pub name: String,
     /// Its detections (all frames; only Cars are refined, others pass through).
@@ -126,6 +128,9 @@ pub struct RefineReport {
     pub code_sigma: Option<f64>,
     /// The tracks.
     pub tracks: Vec<TrackReport>,
+    /// Detections left out because their frame has no ego pose (absent when none).
+    #[serde(default, skip_serializing_if = "super::batch::LeftOut::is_empty")]
+    pub left_out: super::batch::LeftOut,
     /// What the refinement was made from (set by `ttl refine`, which compares it when it
     /// resumes; absent in the app's refinements).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -300,14 +305,25 @@ pub fn refine_sequence_progress(
         reports.push(r);
         labels.extend(l);
     }
+    // Detections in no track: a Car with enough lidar points still gets the lidar term
+    // alone (Chamfer only, as in `--mode chamfer`; the pre-pass has fitted it already);
+    // the rest pass through unchanged.
     let untracked: Vec<Label> = input
         .detections
-        .iter()
+        .par_iter()
         .enumerate()
         .filter(|(i, _)| !in_track[*i] && overrides.only.is_none())
-        .map(|(_, d)| {
+        .map(|(i, d)| {
             let mut d = d.clone();
             d.track_id = None;
+            let prefitted = fitted.get(i).copied().unwrap_or(false);
+            if let Some(b) = (!prefitted)
+                .then(|| chamfer_untracked(input, &d, i, cfg))
+                .flatten()
+            {
+                d.box3d = b;
+                d.alpha = wrap_angle(b.rotation_y - b.location.x.atan2(b.location.z));
+            }
             d
         })
         .collect();
@@ -326,6 +342,7 @@ pub fn refine_sequence_progress(
             tracks_per_state: per_state,
             code_sigma,
             tracks: reports,
+            left_out: input.left_out.clone(),
             inputs: None,
         },
         labels,
@@ -732,6 +749,26 @@ fn lidar_prepass(input: &SequenceInput, cfg: &RefineConfig) -> (SequenceInput, V
         }
     }
     (out, fitted)
+}
+
+/// The lidar-only refinement of a Car detection in no track (`None` for other classes, in
+/// `--mode none`, or with fewer than `chamfer_min_points` points).
+fn chamfer_untracked(
+    input: &SequenceInput,
+    det: &Label,
+    i: usize,
+    cfg: &RefineConfig,
+) -> Option<Box3d> {
+    if cfg.mode == Mode::None || det.class != ObjectClass::Car {
+        return None;
+    }
+    let (pts, _) = input.lidar.get(i)?.as_ref()?;
+    if pts.len() < cfg.chamfer_min_points {
+        return None;
+    }
+    let space = input.shape_space.as_ref()?;
+    let calib = input.calib.as_ref()?;
+    chamfer_single(space, det, pts, calib, input.image_size, cfg, i as u32)
 }
 
 /// One detection fitted alone by the Chamfer term (its shape code, or the mean shape

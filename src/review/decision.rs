@@ -118,6 +118,10 @@ pub struct Change {
     pub before: TrackDecision,
     /// The track's decision after.
     pub after: TrackDecision,
+    /// The bulk step this change belongs to (its changes are undone and redone together);
+    /// `None` for a single action.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub group: Option<u64>,
 }
 
 /// One track's entry in the saved decisions.
@@ -219,9 +223,33 @@ impl Decisions {
             action,
             before,
             after,
+            group: None,
         });
         self.redo.clear();
         true
+    }
+
+    /// Applies `actions` as one step (undone and redone together); returns how many
+    /// changed something. Clears the redo stack when any did.
+    pub fn apply_all(&mut self, actions: impl IntoIterator<Item = Action>, time_ms: u64) -> usize {
+        let group = self
+            .undo
+            .iter()
+            .chain(&self.redo)
+            .filter_map(|c| c.group)
+            .max()
+            .map_or(1, |g| g + 1);
+        let mut n = 0;
+        for action in actions {
+            let before_len = self.undo.len();
+            if self.apply(action, time_ms) {
+                if let Some(c) = self.undo.get_mut(before_len) {
+                    c.group = Some(group);
+                }
+                n += 1;
+            }
+        }
+        n
     }
 
     fn set(&mut self, track: TrackId, d: TrackDecision, time_ms: u64) {
@@ -232,20 +260,45 @@ impl Decisions {
         }
     }
 
-    /// Undoes the last action; returns it.
+    /// Undoes the last action (or the last bulk step, whole); returns its first change.
     pub fn undo(&mut self, time_ms: u64) -> Option<Change> {
-        let c = self.undo.pop()?;
-        self.set(c.action.track(), c.before.clone(), time_ms);
-        self.redo.push(c.clone());
-        Some(c)
+        self.undo_step(time_ms).into_iter().last()
     }
 
-    /// Redoes the last undone action; returns it.
+    /// Undoes the last step: one action, or every change of a bulk step. Returns the
+    /// changes undone, last applied first.
+    pub fn undo_step(&mut self, time_ms: u64) -> Vec<Change> {
+        let mut out = Vec::new();
+        while let Some(c) = self.undo.pop() {
+            let group = c.group;
+            self.set(c.action.track(), c.before.clone(), time_ms);
+            self.redo.push(c.clone());
+            out.push(c);
+            if group.is_none() || self.undo.last().and_then(|n| n.group) != group {
+                break;
+            }
+        }
+        out
+    }
+
+    /// Redoes the last undone action (or bulk step, whole); returns its last change.
     pub fn redo(&mut self, time_ms: u64) -> Option<Change> {
-        let c = self.redo.pop()?;
-        self.set(c.action.track(), c.after.clone(), time_ms);
-        self.undo.push(c.clone());
-        Some(c)
+        self.redo_step(time_ms).into_iter().last()
+    }
+
+    /// Redoes the last undone step; returns its changes in the order applied.
+    pub fn redo_step(&mut self, time_ms: u64) -> Vec<Change> {
+        let mut out = Vec::new();
+        while let Some(c) = self.redo.pop() {
+            let group = c.group;
+            self.set(c.action.track(), c.after.clone(), time_ms);
+            self.undo.push(c.clone());
+            out.push(c);
+            if group.is_none() || self.redo.last().and_then(|n| n.group) != group {
+                break;
+            }
+        }
+        out
     }
 
     /// Actions that can be undone, oldest first (the history).
@@ -312,6 +365,40 @@ mod tests {
         d.apply(Action::Reject { track: t }, 10);
         assert!(!d.can_redo());
         assert_eq!(d.get(t).verdict, Verdict::Rejected);
+    }
+
+    #[test]
+    fn a_bulk_step_is_undone_and_redone_whole() {
+        let mut d = Decisions::default();
+        d.apply(Action::Reject { track: TrackId(9) }, 1);
+        let n = d.apply_all(
+            [1, 2, 3, 9].map(|t| Action::Accept { track: TrackId(t) }),
+            2,
+        );
+        assert_eq!(n, 4);
+        d.apply(Action::Accept { track: TrackId(4) }, 3);
+        // Undo: first the single action, then the whole bulk step, then the rejection.
+        assert_eq!(d.undo_step(4).len(), 1);
+        assert_eq!(d.get(TrackId(3)).verdict, Verdict::Accepted);
+        let undone = d.undo_step(5);
+        assert_eq!(undone.len(), 4);
+        for t in [1, 2, 3] {
+            assert!(!d.get(TrackId(t)).is_touched(), "track {t}");
+        }
+        assert_eq!(d.get(TrackId(9)).verdict, Verdict::Rejected);
+        assert_eq!(d.undo_step(6).len(), 1);
+        assert_eq!(d.touched().count(), 0);
+        // Redo in order: the rejection, then the bulk step whole.
+        assert_eq!(d.redo_step(7).len(), 1);
+        assert_eq!(d.redo_step(8).len(), 4);
+        assert_eq!(d.get(TrackId(9)).verdict, Verdict::Accepted);
+        assert_eq!(d.get(TrackId(4)).verdict, Verdict::Pending);
+        // Two bulk steps in a row stay two steps, also after a save and load.
+        d.apply_all([Action::Reject { track: TrackId(5) }], 9);
+        let back: Decisions = serde_json::from_str(&serde_json::to_string(&d).unwrap()).unwrap();
+        let mut back = back;
+        assert_eq!(back.undo_step(10).len(), 1);
+        assert_eq!(back.undo_step(11).len(), 4);
     }
 
     #[test]

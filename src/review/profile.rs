@@ -4,7 +4,7 @@
 use super::session::SessionTrack;
 use crate::ego::EgoPoses;
 use crate::pipeline::config::RefineConfig;
-use crate::pipeline::motion::{GroundObs, MotionState, velocity_profile};
+use crate::pipeline::motion::{GroundObs, MotionState, dominant_direction, velocity_profile};
 use crate::pipeline::refine::world_yaw;
 use crate::pipeline::temporal::{moving_targets, static_target};
 use nalgebra::{Point2, Point3};
@@ -18,7 +18,10 @@ pub struct TrackProfile {
     /// Per observation: (time s, distance traversed so far m), ‖Σ v·Δt‖ per axis as the rule
     /// counts it.
     pub traversed: Vec<(f64, f64)>,
-    /// Mid times of the velocity samples where vx or vz changes sign.
+    /// The track's dominant direction of motion (unit, world x–z): the zero crossings are
+    /// of the velocity along it.
+    pub direction: [f64; 2],
+    /// Mid times of the velocity samples where the velocity along `direction` changes sign.
     pub zero_crossings: Vec<f64>,
     /// World ground-plane (x, z) of the detector's boxes, per observation.
     pub observed: Vec<[f64; 2]>,
@@ -72,11 +75,8 @@ pub fn track_profile(track: &SessionTrack, poses: &EgoPoses, cfg: &RefineConfig)
         sz += v.2 * dt;
         traversed.push((w[1].t, (sx * sx + sz * sz).sqrt()));
     }
-    let zero_crossings = velocity
-        .windows(2)
-        .filter(|w| w[0].1 * w[1].1 < 0.0 || w[0].2 * w[1].2 < 0.0)
-        .map(|w| 0.5 * (w[0].0 + w[1].0))
-        .collect();
+    let dir = dominant_direction(&obs);
+    let zero_crossings = crate::pipeline::motion::zero_crossings(&velocity, dir);
     let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
     let times: Vec<f64> = obs.iter().map(|o| o.t).collect();
     let fitted = match track.report.state {
@@ -101,6 +101,7 @@ pub fn track_profile(track: &SessionTrack, poses: &EgoPoses, cfg: &RefineConfig)
         fitted,
         velocity,
         traversed,
+        direction: [dir.x, dir.y],
         zero_crossings,
         observed,
         smoothed,

@@ -2,8 +2,9 @@
 //!
 //! A track's priority adds up reasons, each scored in [0, 1] (ground-truth disagreement 2):
 //! a traversed distance near the 3 m threshold, a zero-crossing rate near 40 %, few
-//! observations, a large correction by the refinement, a high Chamfer residual, and a
-//! state that disagrees with ground truth when it is loaded. Decided tracks go last.
+//! observations, an automatic state less than [`BULK_ACCEPT_CONFIDENCE`] sure (undecided:
+//! 1), a large correction by the refinement, a high Chamfer residual, and a state that
+//! disagrees with ground truth when it is loaded. Decided tracks go last.
 
 use super::decision::Verdict;
 use super::session::Session;
@@ -12,6 +13,10 @@ use crate::pipeline::motion::MotionState;
 use crate::pipeline::temporal::median;
 use serde::Serialize;
 use std::collections::BTreeMap;
+
+/// The confidence a bulk accept asks of a track's automatic state by default (the app's
+/// Shift+A; `ttl decide accept-confident:P` names its own).
+pub const BULK_ACCEPT_CONFIDENCE: f64 = 0.95;
 
 /// The paper's traversed-distance threshold, metres.
 pub const DISTANCE_THRESHOLD_M: f64 = 3.0;
@@ -58,6 +63,15 @@ pub fn track_priority(
                 100.0 * ev.zero_crossing_rate
             ),
         ));
+    }
+    let c = ev.confidence();
+    if c < BULK_ACCEPT_CONFIDENCE {
+        let why = if ev.state == MotionState::Undecided {
+            "state undecided".to_string()
+        } else {
+            format!("state {:.0} % sure", 100.0 * c)
+        };
+        parts.push(((1.0 - c).min(1.0), why));
     }
     let n = t.report.observations.len();
     if n < 10 {

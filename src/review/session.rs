@@ -189,6 +189,34 @@ impl Session {
         Some(self.decisions.get(id).state.unwrap_or(auto))
     }
 
+    /// The pending tracks whose automatic motion state is at least `threshold` sure
+    /// ([`crate::pipeline::motion::MotionEvidence::confidence`]) and not overridden by the
+    /// reviewer: the ones a bulk accept takes.
+    pub fn confident_tracks(&self, threshold: f64) -> Vec<TrackId> {
+        self.tracks
+            .iter()
+            .filter(|t| {
+                let d = self.decisions.get(t.id());
+                d.verdict == Verdict::Pending
+                    && d.state.is_none()
+                    && t.report.evidence.confidence() >= threshold
+            })
+            .map(SessionTrack::id)
+            .collect()
+    }
+
+    /// Accepts every [`Self::confident_tracks`] in one step (one undo takes it back);
+    /// returns how many.
+    pub fn accept_confident(&mut self, threshold: f64, time_ms: u64) -> usize {
+        let tracks = self.confident_tracks(threshold);
+        self.decisions.apply_all(
+            tracks
+                .into_iter()
+                .map(|track| crate::review::Action::Accept { track }),
+            time_ms,
+        )
+    }
+
     /// Tracks with a verdict (accepted or rejected).
     pub fn decided(&self) -> usize {
         self.tracks

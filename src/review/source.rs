@@ -2,7 +2,7 @@
 //! ground truth (when there is any), and frame by frame its image, scan and mask.
 
 use super::session::{Session, SessionKey};
-use crate::ego::{EgoPoses, PoseSource, read_poses_file};
+use crate::ego::EgoPoses;
 use crate::error::{Error, Result};
 use crate::eval::motion::{gt_states, match_boxes};
 use crate::fsutil::read_text;
@@ -10,7 +10,7 @@ use crate::kitti::detections::{Detections, read_detections};
 use crate::kitti::labels::{FrameIdx, Label, ObjectClass, TrackId, read_label_02};
 use crate::kitti::velodyne::VeloPoint;
 use crate::kitti::{Calib, Dataset};
-use crate::pipeline::batch::{LidarPoints, PosesChoice, load_sequence};
+use crate::pipeline::batch::{LidarPoints, Posed, PosesChoice, load_sequence_posed, resolve_poses};
 use crate::pipeline::config::RefineConfig;
 use crate::pipeline::motion::MotionState;
 use crate::pipeline::points::Mask;
@@ -32,8 +32,11 @@ pub struct ReviewSource {
     pub frames: u32,
     /// Calibration (frame 0).
     pub calib: Option<Arc<Calib>>,
-    /// Ego poses (oxts, else the first poses file).
+    /// Ego poses (as `--poses` says; `auto`: oxts, else the first poses file, else lidar
+    /// odometry from the scans).
     pub poses: Option<EgoPoses>,
+    /// Where the poses came from, in words (for the status bar and the report).
+    pub poses_source: String,
     /// The detections.
     pub detections: Vec<Label>,
     /// Ground-truth labels (empty without).
@@ -84,7 +87,12 @@ pub fn find_detections(root: &Path, seq: &str, detections: Option<&Path>) -> Res
 
 impl ReviewSource {
     /// Opens `seq` (the first sequence when `None`) of the dataset at `root`.
-    pub fn open(root: &Path, seq: Option<&str>, detections: Option<&Path>) -> Result<Self> {
+    pub fn open(
+        root: &Path,
+        seq: Option<&str>,
+        detections: Option<&Path>,
+        poses_choice: &PosesChoice,
+    ) -> Result<Self> {
         // The session (JSON) records these paths: refuse what it cannot hold before any work.
         for p in [Some(root), detections].into_iter().flatten() {
             crate::review::session::check_utf8_path(p)?;
@@ -125,22 +133,16 @@ impl ReviewSource {
                 None
             }
         };
-        let poses = if inputs.oxts {
-            match s.ego_poses(PoseSource::Oxts, None) {
-                Ok(p) => Some(p),
-                Err(e) => {
-                    missing.push(format!("no ego poses: {e}"));
-                    None
-                }
+        let (poses, poses_source) = match resolve_poses(&dataset, s, &dets, poses_choice) {
+            Ok((p, source)) => (Some(p), source),
+            // Without a choice of the user's, the views open all the same and say why.
+            Err(e) if *poses_choice == PosesChoice::Auto => {
+                missing.push(format!(
+                    "no ego poses ({e}): trajectories and motion states need them"
+                ));
+                (None, "none".to_string())
             }
-        } else if let Some(p) = s.poses_files.first() {
-            Some(read_poses_file(&p.path)?)
-        } else {
-            missing.push(
-                "no ego poses (no oxts, no poses file): trajectories and motion states need them"
-                    .into(),
-            );
-            None
+            Err(e) => return Err(e),
         };
         if inputs.images == 0 {
             missing.push("no camera images".into());
@@ -159,6 +161,7 @@ impl ReviewSource {
             frames,
             calib,
             poses,
+            poses_source,
             detections: dets,
             ground_truth,
             missing,
@@ -219,11 +222,20 @@ impl ReviewSource {
 
     /// The refinement input (with lidar points when the config uses them).
     pub fn refine_input(&self, cfg: &RefineConfig) -> Result<SequenceInput> {
-        let mut input = load_sequence(
+        let poses = self.poses.as_ref().ok_or_else(|| {
+            Error::dataset(
+                &self.dataset.root,
+                format!(
+                    "sequence {} has no ego poses (no oxts, no poses file, no scans): pass --poses DIR",
+                    self.sequence
+                ),
+            )
+        })?;
+        let mut input = load_sequence_posed(
             &self.dataset,
             &self.sequence,
             &self.detections_path,
-            &PosesChoice::Auto,
+            Posed::Given(poses, &self.poses_source),
             LidarPoints::for_config(cfg),
         )?;
         input.shape_space = Some(Arc::new(crate::shape::ShapeSpace::builtin()?));

@@ -1106,6 +1106,31 @@ fn png_u16(path: &FsPath, w: u32, h: u32, v: &[u16]) -> Result<()> {
 
 /// Generates and writes a sequence under `out/training/`.
 pub fn write_demo(out: &FsPath, config: &DemoConfig, space: &ShapeSpace) -> Result<DemoSummary> {
+    write_demo_with(out, config, space, &|_| {})
+}
+
+/// One frame of a demo being written, as [`write_demo_with`] reports it.
+pub struct FrameWritten<'a> {
+    /// Its index.
+    pub frame: usize,
+    /// Frames written so far, this one included (frames are written in parallel, so not in
+    /// order).
+    pub done: usize,
+    /// Frames in all.
+    pub total: usize,
+    /// What was rendered.
+    pub output: &'a FrameOutput,
+}
+
+/// [`write_demo`], calling `on_frame` (from the worker threads) after each frame's files are
+/// written: a caller shows progress and the frames as they appear.
+pub fn write_demo_with(
+    out: &FsPath,
+    config: &DemoConfig,
+    space: &ShapeSpace,
+    on_frame: &(dyn Fn(FrameWritten<'_>) + Sync),
+) -> Result<DemoSummary> {
+    let done = std::sync::atomic::AtomicUsize::new(0);
     let scene = Scene::new(config, space)?;
     let split = out.join("training");
     let seq = &config.sequence;
@@ -1122,33 +1147,45 @@ pub fn write_demo(out: &FsPath, config: &DemoConfig, space: &ShapeSpace) -> Resu
         let p = split.join(d).join(seq);
         std::fs::create_dir_all(&p).map_err(|e| Error::io(&p, e))?;
     }
-    let results: Vec<Result<(Vec<Label>, usize)>> = (0..config.frames)
-        .into_par_iter()
-        .map(|f| {
-            let fr = scene.render(f)?;
-            let name = format!("{f:06}");
-            write_atomic(
-                &split.join("velodyne").join(seq).join(format!("{name}.bin")),
-                &encode_velodyne(&fr.points),
-            )?;
-            png_rgb(
-                &split.join("image_02").join(seq).join(format!("{name}.png")),
-                fr.size.width,
-                fr.size.height,
-                &fr.rgb,
-            )?;
-            png_u16(
-                &split.join("masks").join(seq).join(format!("{name}.png")),
-                fr.size.width,
-                fr.size.height,
-                &fr.mask,
-            )?;
-            Ok((fr.labels, fr.points.len()))
-        })
+    // Frames are taken in order by whichever thread is free (`par_bridge`), so they are
+    // written about in order and a caller's preview plays forward; results are put back in
+    // frame order below.
+    type Written = Result<(Vec<Label>, usize)>;
+    let write_frame = |f: usize| -> Written {
+        let fr = scene.render(f)?;
+        let name = format!("{f:06}");
+        write_atomic(
+            &split.join("velodyne").join(seq).join(format!("{name}.bin")),
+            &encode_velodyne(&fr.points),
+        )?;
+        png_rgb(
+            &split.join("image_02").join(seq).join(format!("{name}.png")),
+            fr.size.width,
+            fr.size.height,
+            &fr.rgb,
+        )?;
+        png_u16(
+            &split.join("masks").join(seq).join(format!("{name}.png")),
+            fr.size.width,
+            fr.size.height,
+            &fr.mask,
+        )?;
+        on_frame(FrameWritten {
+            frame: f,
+            done: done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
+            total: config.frames,
+            output: &fr,
+        });
+        Ok((fr.labels, fr.points.len()))
+    };
+    let mut results: Vec<(usize, Written)> = (0..config.frames)
+        .par_bridge()
+        .map(|f| (f, write_frame(f)))
         .collect();
+    results.sort_by_key(|r| r.0);
     let mut labels = Vec::new();
     let mut npoints = 0;
-    for r in results {
+    for (_, r) in results {
         let (l, n) = r?;
         labels.extend(l);
         npoints += n;

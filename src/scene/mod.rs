@@ -6,5 +6,5 @@ pub mod noise;
 pub mod raster;
 pub mod road;
 
-pub use generate::{DemoConfig, DemoSummary, Scene, write_demo};
+pub use generate::{DemoConfig, DemoSummary, FrameWritten, Scene, write_demo, write_demo_with};
 pub use noise::{NoiseModel, perturb};

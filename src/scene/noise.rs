@@ -270,9 +270,21 @@ pub fn perturb(
     out
 }
 
-/// `ttl perturb`: turns a `label_02` file (or a folder of them) into detections. A
-/// sequence's calibration, when found at `../calib/SSSS.txt` beside the labels' folder,
-/// projects the false positives. Returns the number of detections written per file.
+/// The per-sequence seed: the run's seed mixed with the sequence number (or, for a drive
+/// name, its bytes).
+fn sequence_seed(seed: u64, name: &str) -> u64 {
+    let n = name.parse::<u64>().unwrap_or_else(|_| {
+        name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+        })
+    });
+    seed.wrapping_mul(0x9E37_79B9).wrapping_add(n)
+}
+
+/// `ttl perturb`: turns a `label_02` file (or a folder of them, or a raw drive's tracklets)
+/// into detections. A sequence's calibration, when found at `../calib/SSSS.txt` beside the
+/// labels' folder (or the raw day's), projects the false positives. Returns the number of
+/// detections written per file.
 pub fn perturb_path(
     gt: &std::path::Path,
     out: &std::path::Path,
@@ -287,6 +299,30 @@ pub fn perturb_path(
         claim(out, OutputKind::Perturb, &[Input::Read(gt)], allow)?;
     } else {
         check_file(out, OutputKind::Perturb, &[gt], allow)?;
+    }
+    if let Ok(crate::eval::input::LabelDir::Raw(root)) = crate::eval::input::find_label_dir(gt) {
+        let ds = crate::kitti::Dataset::open(&root)?;
+        let mut written = Vec::new();
+        for (name, labels) in crate::eval::input::raw_truth(&root)? {
+            let calib = match ds.sequence(&name) {
+                Some(seq) => Some(seq.calib(crate::kitti::FrameIdx(0))?),
+                None => None,
+            };
+            let dets = perturb(
+                &labels,
+                model,
+                sequence_seed(seed, &name),
+                None,
+                calib.as_deref().map(|c| c.p2()),
+            );
+            let target = out.join(format!("{name}.txt"));
+            crate::fsutil::write_atomic(
+                &target,
+                format_labels(&dets, LabelFormat::Tracking).as_bytes(),
+            )?;
+            written.push((target, dets.len()));
+        }
+        return Ok(written);
     }
     let files: Vec<std::path::PathBuf> = if gt.is_dir() {
         let mut v: Vec<_> = std::fs::read_dir(gt)
@@ -318,9 +354,10 @@ pub fn perturb_path(
             Some(p) if p.is_file() => Some(crate::kitti::Calib::read(&p)?),
             _ => None,
         };
-        let seq_seed = seed
-            .wrapping_mul(0x9E37_79B9)
-            .wrapping_add(stem.parse::<u64>().unwrap_or(0));
+        let seq_seed = match stem.parse::<u64>() {
+            Ok(n) => seed.wrapping_mul(0x9E37_79B9).wrapping_add(n),
+            Err(_) => sequence_seed(seed, stem),
+        };
         let dets = perturb(
             &labels,
             model,

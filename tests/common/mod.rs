@@ -19,8 +19,36 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     s[((s.len() - 1) as f64 * q).round() as usize]
 }
 
-/// A small demo sequence (seed, frames) written once per test process under a temporary
-/// folder; returns its root.
+/// This test process's folder for datasets shared by its tests:
+/// `target/tmp/shared-PID`. The folders of test processes that are gone are removed on
+/// first use, so nothing is left behind beyond the processes still running.
+pub fn process_dir() -> PathBuf {
+    use std::sync::OnceLock;
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let base = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+        // Only where /proc tells which processes live (elsewhere stale folders stay).
+        let proc_known = std::path::Path::new("/proc/self").exists();
+        if let Some(rd) = std::fs::read_dir(&base).ok().filter(|_| proc_known) {
+            for e in rd.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if let Some(pid) = name.strip_prefix("shared-")
+                    && !std::path::Path::new("/proc").join(pid).exists()
+                {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
+        }
+        let d = base.join(format!("shared-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    })
+    .clone()
+}
+
+/// A small demo sequence (seed, frames) written once per test process under
+/// [`process_dir`]; returns its root. Tests only read it.
 pub fn demo_sequence(seed: u64, frames: usize) -> PathBuf {
     use std::sync::Mutex;
     static MADE: Mutex<Vec<(u64, usize, PathBuf)>> = Mutex::new(Vec::new());
@@ -28,10 +56,7 @@ pub fn demo_sequence(seed: u64, frames: usize) -> PathBuf {
     if let Some((_, _, p)) = made.iter().find(|(s, f, _)| *s == seed && *f == frames) {
         return p.clone();
     }
-    let dir = tempfile::tempdir()
-        .unwrap()
-        .keep()
-        .join(format!("demo-{seed}-{frames}"));
+    let dir = process_dir().join(format!("demo-{seed}-{frames}"));
     let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
     let cfg = time_to_label::scene::DemoConfig {
         seed,
@@ -44,7 +69,7 @@ pub fn demo_sequence(seed: u64, frames: usize) -> PathBuf {
 }
 
 /// A dataset of `n` short demo sequences `0000`, `0001`, … (seed k + 100, `frames` each),
-/// written once per test process.
+/// written once per test process under [`process_dir`].
 pub fn multi_sequence_dataset(n: usize, frames: usize) -> PathBuf {
     use std::sync::Mutex;
     static MADE: Mutex<Vec<(usize, usize, PathBuf)>> = Mutex::new(Vec::new());
@@ -52,10 +77,7 @@ pub fn multi_sequence_dataset(n: usize, frames: usize) -> PathBuf {
     if let Some((_, _, p)) = made.iter().find(|(a, b, _)| *a == n && *b == frames) {
         return p.clone();
     }
-    let dir = tempfile::tempdir()
-        .unwrap()
-        .keep()
-        .join(format!("multi-{n}-{frames}"));
+    let dir = process_dir().join(format!("multi-{n}-{frames}"));
     let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
     for k in 0..n {
         let cfg = time_to_label::scene::DemoConfig {
