@@ -129,8 +129,8 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// The shared perf workload: one shape, observations with initial, reference and true
-/// poses (`../shared/perf/workload.json`).
+/// A perf workload: one shape, observations with initial, reference and true
+/// poses (a perf workload JSON, `ttl bench chamfer --workload FILE`).
 pub struct ChamferWorkload {
     w: Workload,
     shape: ShapeCloud,
@@ -172,7 +172,7 @@ impl ChamferWorkload {
     }
 }
 
-/// Refines every observation of `../shared/perf/workload.json` (100 steps, λ_t 0.25,
+/// Refines every observation of a perf workload (100 steps, λ_t 0.25,
 /// λ_r 2, the loss as a sum over points, the sensor at (0, 0, 1.73)) `runs` times (at
 /// least once) and reports the median run's speed, and the accuracy.
 pub fn chamfer_workload(
@@ -320,12 +320,12 @@ mod tests {
     use super::*;
 
     #[test]
+    #[cfg_attr(
+        not(shared_perf),
+        ignore = "needs ../shared/perf/workload.json, absent beside this clone"
+    )]
     fn every_pose_is_reported_in_workload_order_and_the_errors_follow_from_them() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/perf/workload.json");
-        if !path.is_file() {
-            eprintln!("skipping: {} is absent", path.display());
-            return;
-        }
         let mut w = ChamferWorkload::read(&path).unwrap();
         w.w.observations.truncate(7);
         let r = run_workload(&w, Method::Gn, ChamferVariant::Symmetric, 2).unwrap();

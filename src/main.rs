@@ -103,8 +103,8 @@ enum Command {
     /// track's motion, apply the temporal term, propagate static cars. Writes
     /// OUT/label_02/SSSS.txt and OUT/report/SSSS.json.
     Refine(RefineArgs),
-    /// Measure the Chamfer pose refinement on a fixed workload (the Python references'
-    /// workload in ../shared/perf): speed and final pose error.
+    /// Measure the Chamfer pose refinement on a fixed workload (a perf workload JSON, as the
+    /// Python references read it): speed and final pose error.
     /// Benchmarks of the refinement kernels.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -237,11 +237,12 @@ impl ViewArgs {
 
 #[derive(Subcommand)]
 enum BenchCommand {
-    /// The Chamfer pose refinement on a fixed workload (the Python references' workload in
-    /// ../shared/perf): speed and final pose error.
+    /// The Chamfer pose refinement on a fixed workload (a perf workload JSON, as the Python
+    /// references read it): speed and final pose error.
     Chamfer {
-        /// The workload JSON.
-        #[arg(long, default_value = "../shared/perf/workload.json")]
+        /// The workload JSON: observations with lidar points, model points, initial and
+        /// true poses.
+        #[arg(long)]
         workload: PathBuf,
         /// Optimiser: gn (damped Gauss–Newton) or adam.
         #[arg(long, default_value = "gn")]

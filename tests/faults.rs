@@ -120,6 +120,16 @@ fn a_killed_export_is_complete_or_absent() {
         &time_to_label::review::session::SessionLock::acquire(&path, "a test").unwrap(),
     )
     .unwrap();
+    // One export uninterrupted, timed: the kills are drawn over 1.5 times its length, so
+    // some land before it is done and some after, however loaded the machine is.
+    let t0 = std::time::Instant::now();
+    let timed = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(["export", path.to_str().unwrap(), "--out"])
+        .arg(dir.path().join("timed"))
+        .output()
+        .unwrap();
+    assert!(timed.status.success());
+    let span_us = (t0.elapsed().as_micros() as u64 * 3 / 2).max(1);
     let mut rng: u64 = 0x1234_5678_9abc_def1;
     let (mut complete, mut absent) = (0, 0);
     for i in 0..100 {
@@ -135,7 +145,7 @@ fn a_killed_export_is_complete_or_absent() {
             .spawn()
             .unwrap();
         common::xorshift(&mut rng);
-        std::thread::sleep(std::time::Duration::from_micros(rng % 40_000));
+        std::thread::sleep(std::time::Duration::from_micros(rng % span_us));
         let _ = child.kill();
         child.wait().unwrap();
         if out.exists() {

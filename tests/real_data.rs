@@ -346,109 +346,176 @@ fn info_finds_no_false_problems() {
     assert_eq!(r.sequences[0].frames, 154);
 }
 
-/// Issue 6, point 5a: each ground-truth Car of object samples 000000–000002 perturbed by
-/// the noise model (many seeds), refined by the Chamfer term alone from frustum-selected
-/// points (no masks); the median BEV IoU with the ground truth before and after.
+/// Every ground-truth Car within 60 m of object samples 000000–000005, perturbed by the
+/// default noise model with `seeds` seeds, with its frustum-selected points (no masks, ≥ 10):
+/// (sample, detection, its ground truth, points, calibration).
+type ObjectCase = (
+    u32,
+    time_to_label::kitti::Label,
+    time_to_label::kitti::Label,
+    Vec<[f64; 3]>,
+    time_to_label::kitti::Calib,
+);
+
+fn object_cases(seeds: u64) -> Vec<ObjectCase> {
+    use time_to_label::kitti::TrackId;
+    use time_to_label::pipeline::points::{fit_ground, select};
+    use time_to_label::scene::NoiseModel;
+    let k = common::kitti();
+    let ds = Dataset::open(&k.join("object")).unwrap();
+    let seq = &ds.sequences[0];
+    let mut cases = Vec::new();
+    for f in seq.frames().unwrap() {
+        let frame = seq.frame(f);
+        let calib = frame.calib().unwrap();
+        let points = frame.points().unwrap().unwrap();
+        let ground = fit_ground(&points, u64::from(f.0));
+        let mut gt: Vec<_> = frame
+            .ground_truth()
+            .unwrap()
+            .into_iter()
+            .filter(|l| l.class == ObjectClass::Car && l.box3d.location.z < 60.0)
+            .collect();
+        for (i, g) in gt.iter_mut().enumerate() {
+            g.frame = Some(FrameIdx(0));
+            g.track_id = Some(TrackId(i as u32));
+        }
+        for seed in 0..seeds {
+            let noisy = time_to_label::scene::noise::perturb(
+                &gt,
+                &NoiseModel::default(),
+                seed * 7 + u64::from(f.0),
+                None,
+                Some(calib.p2()),
+            );
+            for n in noisy.into_iter().filter(|n| n.class == ObjectClass::Car) {
+                // Its ground truth: the nearest Car within 5 m (else a false positive).
+                let dist = |g: &time_to_label::kitti::Label| {
+                    (g.box3d.location.x - n.box3d.location.x)
+                        .hypot(g.box3d.location.z - n.box3d.location.z)
+                };
+                let Some(g) = gt
+                    .iter()
+                    .filter(|g| dist(g) < 5.0)
+                    .min_by(|a, b| dist(a).total_cmp(&dist(b)))
+                    .cloned()
+                else {
+                    continue;
+                };
+                let (pts, _) = select(
+                    &points,
+                    &calib,
+                    &n.bbox,
+                    n.box3d.location.z,
+                    None,
+                    ground.as_ref(),
+                );
+                if pts.len() >= 10 {
+                    cases.push((f.0, n, g, pts, (*calib).clone()));
+                }
+            }
+        }
+    }
+    cases
+}
+
+/// Median BEV IoU, centre error (m) and yaw error (°, up to the box's π symmetry) of the
+/// detections and of their Chamfer-only fits under `cfg`: ((before), (after)).
+fn chamfer_only_medians(
+    cases: &[&ObjectCase],
+    cfg: &time_to_label::pipeline::config::RefineConfig,
+) -> ([f64; 3], [f64; 3]) {
+    use time_to_label::geometry::angle_diff;
+    use time_to_label::pipeline::refine::chamfer_single;
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let mut m: [[Vec<f64>; 3]; 2] = Default::default();
+    for (_, n, g, pts, calib) in cases.iter().copied() {
+        let r = chamfer_single(&space, n, pts, calib, ImageSize::KITTI, cfg, 0).unwrap();
+        for (k, b) in [n.box3d, r].iter().enumerate() {
+            m[k][0].push(b.bev_iou(&g.box3d));
+            m[k][1]
+                .push((b.location.x - g.box3d.location.x).hypot(b.location.z - g.box3d.location.z));
+            let d = angle_diff(b.rotation_y, g.box3d.rotation_y).abs();
+            m[k][2].push(d.min(std::f64::consts::PI - d).to_degrees());
+        }
+    }
+    let q = |v: &Vec<f64>| common::quantile(v, 0.5);
+    (
+        [q(&m[0][0]), q(&m[0][1]), q(&m[0][2])],
+        [q(&m[1][0]), q(&m[1][1]), q(&m[1][2])],
+    )
+}
+
+/// Chamfer only on real lidar, default settings (the visibility-aware term with the
+/// detector prior, chosen on samples 000000–000002) against the paper's symmetric term:
+/// docs/benchmarks.md's table, each default figure with a bound near it.
 #[test]
 #[cfg_attr(
     not(shared_kitti),
     ignore = "needs ../shared/data/kitti, absent beside this clone"
 )]
 fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
-    use time_to_label::geometry::ImageSize;
-    use time_to_label::kitti::TrackId;
-    use time_to_label::pipeline::chamfer::ChamferVariant;
-    use time_to_label::pipeline::config::{Mode, RefineConfig};
-    use time_to_label::pipeline::points::{fit_ground, select};
-    use time_to_label::pipeline::refine::chamfer_single;
-    use time_to_label::scene::NoiseModel;
-    let k = common::kitti();
-    let ds = Dataset::open(&k.join("object")).unwrap();
-    let seq = &ds.sequences[0];
-    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
-    let seeds = 60u64;
-    for variant in [ChamferVariant::Symmetric, ChamferVariant::Visible] {
-        let cfg = RefineConfig {
-            mode: Mode::Chamfer,
-            chamfer_variant: variant,
-            ..Default::default()
-        };
-        let (mut before, mut after) = (Vec::new(), Vec::new());
-        let mut few = 0;
-        for f in seq.frames().unwrap() {
-            let frame = seq.frame(f);
-            let calib = frame.calib().unwrap();
-            let image = frame.image_size().unwrap().unwrap_or(ImageSize::KITTI);
-            let points = frame.points().unwrap().unwrap();
-            let ground = fit_ground(&points, u64::from(f.0));
-            let mut gt: Vec<_> = frame
-                .ground_truth()
-                .unwrap()
-                .into_iter()
-                .filter(|l| l.class == ObjectClass::Car)
-                .collect();
-            for (i, g) in gt.iter_mut().enumerate() {
-                g.frame = Some(FrameIdx(0));
-                g.track_id = Some(TrackId(i as u32));
-            }
-            println!("sample {f}: {} ground-truth Cars", gt.len());
-            for seed in 0..seeds {
-                let noisy = time_to_label::scene::noise::perturb(
-                    &gt,
-                    &NoiseModel::default(),
-                    seed * 7 + u64::from(f.0),
-                    None,
-                    Some(calib.p2()),
-                );
-                for n in noisy.iter().filter(|n| n.class == ObjectClass::Car) {
-                    // Its ground truth: the nearest Car within 5 m (else a false positive).
-                    let dist = |g: &time_to_label::kitti::Label| {
-                        (g.box3d.location.x - n.box3d.location.x)
-                            .hypot(g.box3d.location.z - n.box3d.location.z)
-                    };
-                    let Some(g) = gt
-                        .iter()
-                        .filter(|g| dist(g) < 5.0)
-                        .min_by(|a, b| dist(a).total_cmp(&dist(b)))
-                    else {
-                        continue;
-                    };
-                    let (pts, _) = select(
-                        &points,
-                        &calib,
-                        &n.bbox,
-                        n.box3d.location.z,
-                        None,
-                        ground.as_ref(),
-                    );
-                    if pts.len() < cfg.chamfer_min_points {
-                        few += 1;
-                        continue;
-                    }
-                    let r =
-                        chamfer_single(&space, n, &pts, &calib, image, &cfg, seed as u32).unwrap();
-                    before.push(n.box3d.bev_iou(&g.box3d));
-                    after.push(r.bev_iou(&g.box3d));
-                }
-            }
-        }
-        assert!(
-            !before.is_empty(),
-            "nothing refined ({few} with too few points)"
-        );
-        let (b, a) = (
-            common::quantile(&before, 0.5),
-            common::quantile(&after, 0.5),
-        );
-        println!(
-            "object 000000–000002, {variant:?}: {} refined observations ({few} with too few points): median BEV IoU with ground truth {b:.3} → {a:.3}",
-            before.len()
-        );
-        assert!(before.len() >= 20);
-        if variant == ChamferVariant::Visible {
-            assert!(a > b + 0.1, "{b:.3} → {a:.3}");
+    use time_to_label::pipeline::config::{Mode, Preset, RefineConfig};
+    let cases = object_cases(60);
+    let default = RefineConfig {
+        mode: Mode::Chamfer,
+        ..Default::default()
+    };
+    let paper = RefineConfig {
+        mode: Mode::Chamfer,
+        ..RefineConfig::preset(Preset::Paper)
+    };
+    let mut rows = Vec::new();
+    for (part, keep) in [
+        ("000000–000002", (0u32..3)),
+        ("000003–000005", (3u32..6)),
+        ("all", (0u32..6)),
+    ] {
+        let sel: Vec<&ObjectCase> = cases.iter().filter(|c| keep.contains(&c.0)).collect();
+        for (name, cfg) in [("default", &default), ("paper", &paper)] {
+            let (b, a) = chamfer_only_medians(&sel, cfg);
+            println!(
+                "{part}, {name}: {} fits, BEV IoU {:.3} → {:.3}, centre {:.2} → {:.2} m, yaw {:.1} → {:.1}°",
+                sel.len(),
+                b[0],
+                a[0],
+                b[1],
+                a[1],
+                b[2],
+                a[2]
+            );
+            rows.push((part, name, sel.len(), b, a));
         }
     }
+    let get = |part: &str, name: &str| {
+        rows.iter()
+            .find(|r| r.0 == part && r.1 == name)
+            .map(|r| (r.2, r.3, r.4))
+            .unwrap()
+    };
+    // Held out and over all: the default raises the median BEV IoU by ≥ 0.15 and does not
+    // worsen the median yaw error (docs/benchmarks.md).
+    for part in ["000003–000005", "all"] {
+        let (n, b, a) = get(part, "default");
+        assert!(n >= 100, "{part}: {n} fits");
+        assert!(
+            a[0] >= b[0] + 0.18,
+            "{part}: BEV IoU {:.3} → {:.3}",
+            b[0],
+            a[0]
+        );
+        assert!(a[2] <= b[2], "{part}: yaw {:.1} → {:.1}°", b[2], a[2]);
+        assert!(
+            a[1] < 0.5 * b[1],
+            "{part}: centre {:.2} → {:.2} m",
+            b[1],
+            a[1]
+        );
+    }
+    // The paper's term on the same fits does not come near.
+    let (_, _, a_paper) = get("all", "paper");
+    let (_, _, a_default) = get("all", "default");
+    assert!(a_default[0] > a_paper[0] + 0.15);
 }
 
 /// Tracking testing sequence 0000: 21 consecutive scans, no oxts, no poses. The ego motion
@@ -575,4 +642,69 @@ fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
         before.len()
     );
     assert!(a > b, "{b:.3} → {a:.3}");
+}
+
+/// The Chamfer-only fit on the real object samples under several settings: median BEV IoU,
+/// centre error and yaw error before → after, on samples 000000–000002 (where settings are
+/// chosen), 000003–000005 (held out) and all. `TTL_SWEEP_SEEDS` seeds (default 40). A
+/// measuring tool:
+/// `cargo test --release --test real_data sweep_chamfer -- --ignored --nocapture`.
+#[test]
+#[ignore = "a measuring tool (prints a table), not a check"]
+fn sweep_chamfer_fits_on_object_samples() {
+    use time_to_label::pipeline::chamfer::ChamferVariant;
+    use time_to_label::pipeline::config::{ChamferPrior, Mode, RefineConfig};
+    let seeds: u64 = std::env::var("TTL_SWEEP_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(40);
+    let cases = object_cases(seeds);
+    let mut configs = Vec::new();
+    for variant in [ChamferVariant::Symmetric, ChamferVariant::Visible] {
+        configs.push((format!("{variant:?}, no prior"), variant, None));
+        for (w, full) in [
+            (0.03, 0.0),
+            (0.1, 0.0),
+            (0.1, 100.0),
+            (0.3, 100.0),
+            (1.0, 100.0),
+        ] {
+            let prior = ChamferPrior {
+                weight: w,
+                full_weight_points: full,
+                ..Default::default()
+            };
+            configs.push((
+                format!("{variant:?}, prior {w} (full to {full} points)"),
+                variant,
+                Some(prior),
+            ));
+        }
+    }
+    println!("{} fits per setting", cases.len());
+    println!("setting | samples 0–2: BEV IoU, centre m, yaw ° | 3–5 | all");
+    for (name, variant, prior) in configs {
+        let cfg = RefineConfig {
+            mode: Mode::Chamfer,
+            chamfer_variant: variant,
+            chamfer_prior: prior,
+            ..Default::default()
+        };
+        let mut row = name;
+        for keep in [0u32..3, 3..6, 0..6] {
+            let sel: Vec<&ObjectCase> = cases.iter().filter(|c| keep.contains(&c.0)).collect();
+            let (b, a) = chamfer_only_medians(&sel, &cfg);
+            row += &format!(
+                " | n {} {:.3} → {:.3}, {:.2} → {:.2}, {:.1} → {:.1}",
+                sel.len(),
+                b[0],
+                a[0],
+                b[1],
+                a[1],
+                b[2],
+                a[2]
+            );
+        }
+        println!("{row}");
+    }
 }

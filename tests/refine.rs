@@ -512,7 +512,7 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         "--out".as_ref(),
         chamfer.as_os_str(),
     ]);
-    // AP BEV@0.5 Moderate R40 (docs/benchmarks.md: 13.40 → 23.46 → 29.89).
+    // AP BEV@0.5 Moderate R40 (docs/benchmarks.md: 13.40 → 49.24 → 79.78).
     let (ap_in, ap_ch, ap_t) = (
         bev_mod(&drive, &det),
         bev_mod(&drive, &chamfer),
@@ -520,8 +520,8 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
     );
     println!("raw drive 0001: input {ap_in:.2}, chamfer {ap_ch:.2}, temporal {ap_t:.2}");
     assert!((ap_in - 13.40).abs() < 0.5, "input {ap_in}");
-    assert!(ap_ch >= 22.5, "chamfer {ap_ch}");
-    assert!(ap_t >= 28.5, "temporal {ap_t}");
+    assert!(ap_ch >= 47.5, "chamfer {ap_ch}");
+    assert!(ap_t >= 77.5, "temporal {ap_t}");
     let labels = out.join("label_02/2011_09_26_drive_0001_sync.txt");
     assert!(std::fs::metadata(&labels).unwrap().len() > 0);
     let ev = ttl(&[
@@ -535,5 +535,86 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
     assert!(
         ev.contains("Car AP_R40@0.50") && ev.contains("12 ground-truth tracks"),
         "{ev}"
+    );
+}
+
+/// Label quality on a demo no other test uses (seed 41, 80 frames, masks): the default
+/// refinement orders temporal > chamfer > none in AP BEV@0.5 Moderate R40 with margins, its
+/// motion precision is high, and the tracker covers most cars with one track. Each bound
+/// sits just under the figure measured when it was set (printed by `--nocapture`).
+#[test]
+fn demo_label_quality_with_the_defaults() {
+    let t = tempfile::tempdir().unwrap();
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let demo = time_to_label::scene::DemoConfig {
+        seed: 41,
+        frames: 80,
+        ..Default::default()
+    };
+    time_to_label::scene::write_demo(t.path(), &demo, &space).unwrap();
+    let ds = Dataset::open(t.path()).unwrap();
+    let gt = t.path().join("training/label_02");
+    let det = t.path().join("training/detections");
+    let seqs = vec!["0000".to_string()];
+    let mut ap = Vec::new();
+    for mode in [
+        time_to_label::pipeline::Mode::None,
+        time_to_label::pipeline::Mode::Chamfer,
+        time_to_label::pipeline::Mode::Temporal,
+    ] {
+        let rc = RefineConfig {
+            mode,
+            ..RefineConfig::default()
+        };
+        let out = t.path().join(format!("{mode:?}"));
+        refine_dataset(&ds, &seqs, &det, &PosesChoice::Oxts, &rc, &out, false, None).unwrap();
+        ap.push(bev_mod(&gt, &out.join("label_02")));
+    }
+    let out = t.path().join("Temporal");
+    let truth = eval::tracking_truth(&gt, &[]).unwrap();
+    let table =
+        eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
+    let tracks = eval::tracking_stats(&gt, &out, "Car", &LoadOptions::default()).unwrap();
+    println!(
+        "demo seed 41, 80 frames: AP BEV none {:.2}, chamfer {:.2}, temporal {:.2}; {}; {}",
+        ap[0],
+        ap[1],
+        ap[2],
+        table.format().replace('\n', " | "),
+        tracks.format().replace('\n', " ")
+    );
+    // Measured: none 31.98, chamfer 66.92, temporal 79.44; static 521 boxes at 100 %,
+    // moving 145 at 96.55 %; of 25 cars 10 mostly and 19 half tracked, 57 identity switches.
+    assert!(
+        ap[1] >= ap[0] + 30.0,
+        "chamfer {:.2} vs none {:.2}",
+        ap[1],
+        ap[0]
+    );
+    assert!(
+        ap[2] >= ap[1] + 10.0,
+        "temporal {:.2} vs chamfer {:.2}",
+        ap[2],
+        ap[1]
+    );
+    assert!(
+        table.static_.boxes >= 480 && table.static_.precision >= 99.5,
+        "{table:?}"
+    );
+    assert!(
+        table.moving.boxes >= 130 && table.moving.precision >= 95.5,
+        "{table:?}"
+    );
+    assert_eq!(tracks.gt_tracks, 25);
+    assert!(
+        tracks.mostly_tracked >= 9 && tracks.half_tracked >= 18,
+        "{} mostly, {} half tracked of 25",
+        tracks.mostly_tracked,
+        tracks.half_tracked
+    );
+    assert!(
+        tracks.id_switches <= 62,
+        "{} identity switches",
+        tracks.id_switches
     );
 }

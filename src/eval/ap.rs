@@ -1,7 +1,7 @@
 //! KITTI object AP (2D, BEV, 3D, AOS; Easy/Moderate/Hard; R11 and R40), computed exactly as
 //! the Python port of the official evaluator (`kitti_object_eval_python/eval.py`) does,
-//! with exact f64 overlaps. `../shared/docs/kitti-eval-behaviour.md` lists the rules; each
-//! has a test below.
+//! with exact f64 overlaps. Each of the official evaluator's rules (difficulty filters,
+//! ignored classes, DontCare, the recall points) has a test below.
 
 use crate::geometry::Rect;
 use crate::kitti::labels::Label;

@@ -211,6 +211,9 @@ pub struct ChamferProblem<'a> {
     pub sensor: Point3<f64>,
     /// Temporal reference pose and weights (λ = 0 switches the term off).
     pub reference: Option<(Pose, f64, f64)>,
+    /// A prior on the detector's own pose: its pose, the information matrix of its
+    /// translation (velodyne frame) and that of its yaw.
+    pub prior: Option<(Pose, nalgebra::Matrix3<f64>, f64)>,
     /// The camera the points were chosen in: lidar frame → pixels, and the image size.
     pub view: Option<(nalgebra::Matrix3x4<f64>, f64, f64)>,
     /// Which term.
@@ -224,7 +227,7 @@ pub struct ChamferProblem<'a> {
 pub struct Linearisation {
     /// The Chamfer part of the loss.
     pub chamfer: f64,
-    /// The temporal part.
+    /// The temporal part (with the detector prior, when there is one).
     pub temporal: f64,
     /// ∂L/∂(t, yaw).
     pub gradient: Vector4<f64>,
@@ -1111,6 +1114,7 @@ impl<'a> ChamferProblem<'a> {
             lidar_block,
             sensor,
             reference: None,
+            prior: None,
             view: None,
             variant,
             reduction,
@@ -1151,6 +1155,13 @@ impl<'a> ChamferProblem<'a> {
     /// Adds the temporal term `λ_t‖t − t_ref‖² + λ_r (yaw − yaw_ref)²`.
     pub fn with_reference(mut self, reference: Pose, lambda_t: f64, lambda_r: f64) -> Self {
         self.reference = Some((reference, lambda_t, lambda_r));
+        self
+    }
+
+    /// Adds a prior on the detector's pose, `(t − t₀)ᵀ W_t (t − t₀) + w_yaw (yaw − yaw₀)²`:
+    /// a direction the points do not constrain stays where the detector put it.
+    pub fn with_prior(mut self, detected: Pose, w_t: nalgebra::Matrix3<f64>, w_yaw: f64) -> Self {
+        self.prior = Some((detected, w_t, w_yaw));
         self
     }
 
@@ -1272,6 +1283,21 @@ impl<'a> ChamferProblem<'a> {
             }
             g[3] += 2.0 * lr * dy;
             h[(3, 3)] += lr;
+        }
+        if let Some((p0, wt, wy)) = &self.prior {
+            let dt = t - p0.t;
+            let dy = angle_diff(pose.yaw, p0.yaw);
+            // (t − t₀)ᵀ W_t (t − t₀) + w_yaw (yaw − yaw₀)², counted with the temporal part.
+            let wdt = wt * dt;
+            temporal += dt.dot(&wdt) + wy * dy * dy;
+            for i in 0..3 {
+                g[i] += 2.0 * wdt[i];
+                for j in 0..3 {
+                    h[(i, j)] += wt[(i, j)];
+                }
+            }
+            g[3] += 2.0 * wy * dy;
+            h[(3, 3)] += wy;
         }
         Linearisation {
             chamfer,

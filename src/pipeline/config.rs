@@ -43,12 +43,14 @@ pub enum MotionModel {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Preset {
-    /// The measured best: the robust motion rule, yaw fusion, size smoothing, shape codes
-    /// in association, tracks that survive 5 missed frames.
+    /// The measured best: the robust motion rule, the visibility-aware Chamfer term with a
+    /// prior on the detector's pose, yaw fusion, size smoothing, shape codes in
+    /// association, tracks that survive 5 missed frames.
     #[default]
     Default,
     /// Every setting as the paper and AB3DMOT have it, to reproduce the paper and compare:
-    /// the paper's motion rule, the symmetric Chamfer term, no yaw fusion, no size
+    /// the paper's motion rule, the symmetric Chamfer term without a detector prior, no yaw
+    /// fusion, no size
     /// smoothing, no lidar pre-pass, no shape codes in association, AB3DMOT's birth and
     /// death counts (3 hits, 2 missed frames).
     Paper,
@@ -173,6 +175,46 @@ impl Default for TrackerConfig {
     }
 }
 
+/// A prior on the detector's own pose in Chamfer-only fits (`--mode chamfer`, the lidar
+/// pre-pass, detections in no track): `weight × [(t − t₀)ᵀ Σ⁻¹ (t − t₀) + (yaw − yaw₀)²/σ_yaw²]`
+/// with Σ aligned with the viewing ray (σ along it growing with the depth, as a monocular
+/// detector's error does), so the points move the box where they constrain it and leave
+/// the rest where the detector put it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ChamferPrior {
+    /// The prior's weight against the (mean-reduced) Chamfer term…
+    pub weight: f64,
+    /// …for a scan of at most this many points; a scan of N more points has the weight
+    /// × this / N (the mean-reduced term does not grow with the points, their evidence
+    /// does). 0: the weight as it is.
+    pub full_weight_points: f64,
+    /// σ along the viewing ray as a fraction of the depth.
+    pub sigma_ray_frac: f64,
+    /// σ along the viewing ray, constant part (m).
+    pub sigma_ray_min: f64,
+    /// σ across the ray, on the ground (m).
+    pub sigma_lateral: f64,
+    /// σ of the height (m).
+    pub sigma_height: f64,
+    /// σ of the yaw (rad).
+    pub sigma_yaw: f64,
+}
+
+impl Default for ChamferPrior {
+    fn default() -> Self {
+        Self {
+            weight: 0.3,
+            full_weight_points: 100.0,
+            sigma_ray_frac: 0.05,
+            sigma_ray_min: 0.3,
+            sigma_lateral: 0.3,
+            sigma_height: 0.2,
+            sigma_yaw: 0.15,
+        }
+    }
+}
+
 /// Settings of the `robust` motion rule.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -255,15 +297,18 @@ pub struct RefineConfig {
     /// Choose each car's lidar points by its instance mask where the dataset has masks;
     /// `false`: always by the 2D box's frustum, depth gate, ground removal and clustering.
     pub use_masks: bool,
-    /// Temporal mode with lidar: fit each detection by the Chamfer term first, then track,
-    /// classify and build the temporal targets on those poses. Off by default (the
-    /// paper's single optimisation); with the `visible` variant it lifts AP a lot on the
-    /// demo sequences (README).
+    /// Temporal mode with lidar: fit each detection by the Chamfer term first (with the
+    /// detector prior), then track, classify and build the temporal targets on those poses.
+    /// On by default (measured best on the demo's dev seeds and on the real raw drive);
+    /// the paper's single optimisation with `--preset paper`.
     pub lidar_prepass: bool,
     /// Fewer lidar points than this: no Chamfer term for the observation (flagged).
     pub chamfer_min_points: usize,
-    /// Which Chamfer term (the paper's symmetric one by default).
+    /// Which Chamfer term: `visible` by default (the paper's `symmetric` pulls a partly
+    /// seen car onto its seen side; `--preset paper` takes it).
     pub chamfer_variant: super::chamfer::ChamferVariant,
+    /// The prior on the detector's pose in Chamfer-only fits (`null`: none, the paper's).
+    pub chamfer_prior: Option<ChamferPrior>,
     /// Give every box of a static or moving track the track's mean score.
     pub track_score: bool,
     /// The tracker.
@@ -298,9 +343,10 @@ impl Default for RefineConfig {
             track_score: false,
             use_lidar: true,
             use_masks: true,
-            lidar_prepass: false,
+            lidar_prepass: true,
             chamfer_min_points: 10,
-            chamfer_variant: super::chamfer::ChamferVariant::Symmetric,
+            chamfer_variant: super::chamfer::ChamferVariant::Visible,
+            chamfer_prior: Some(ChamferPrior::default()),
             tracker: TrackerConfig::default(),
             robust: RobustRuleConfig::default(),
         }
@@ -317,6 +363,7 @@ impl RefineConfig {
                 Self {
                     motion_rule: MotionRule::Paper,
                     chamfer_variant: super::chamfer::ChamferVariant::Symmetric,
+                    chamfer_prior: None,
                     fuse_detected_yaw: false,
                     smooth_size: false,
                     lidar_prepass: false,
@@ -432,6 +479,11 @@ mod tests {
         assert!(!p.fuse_detected_yaw && !p.smooth_size && !p.lidar_prepass);
         assert_eq!((p.tracker.min_hits, p.tracker.max_age), (3, 2));
         assert_eq!(p.tracker.code_sigma, CodeSigma::Off);
+        assert_eq!(
+            p.chamfer_variant,
+            super::super::chamfer::ChamferVariant::Symmetric
+        );
+        assert!(p.chamfer_prior.is_none());
         let d = tempfile::tempdir().unwrap();
         let f = d.path().join("c.json");
         std::fs::write(

@@ -9,7 +9,7 @@
 //! nothing, while the distance to each node's bounding box does. With box pruning, leaves
 //! scanned coordinate by coordinate, and the nearest-point query started from the point's
 //! previous winner, the same refinement (identical neighbours, poses and losses) runs
-//! ≈ 30 % faster (README, "Measured on the shared KITTI data", the Chamfer kernel). Each
+//! ≈ 30 % faster (docs/benchmarks.md, the Chamfer kernel). Each
 //! node holds four children's boxes, tested at once and visited nearest first. kiddo
 //! stays for the lidar odometry's large scans.
 

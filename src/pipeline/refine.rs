@@ -655,6 +655,33 @@ fn track_model(
     )
 }
 
+/// The information matrices of a detector prior at `detected` (velodyne frame, the sensor
+/// at the origin) for a scan of `points` points: `w · (u uᵀ/σ_ray² + v vᵀ/σ_lat² + z zᵀ/σ_h²)`
+/// with `u` along the horizontal viewing ray and `v` across it, and `w/σ_yaw²`, `w` the
+/// prior's weight (less for scans beyond `full_weight_points`).
+fn prior_information(
+    detected: &super::chamfer::Pose,
+    p: &super::config::ChamferPrior,
+    points: usize,
+) -> (nalgebra::Matrix3<f64>, f64) {
+    let n = points.max(1) as f64;
+    let weight = if p.full_weight_points > 0.0 && n > p.full_weight_points {
+        p.weight * p.full_weight_points / n
+    } else {
+        p.weight
+    };
+    let flat = Vector3::new(detected.t.x, detected.t.y, 0.0);
+    let depth = flat.norm().max(0.5);
+    let u = flat / depth;
+    let v = Vector3::z().cross(&u);
+    let z = Vector3::z();
+    let s_ray = p.sigma_ray_min + p.sigma_ray_frac * depth;
+    let w = u * u.transpose() / (s_ray * s_ray)
+        + v * v.transpose() / (p.sigma_lateral * p.sigma_lateral)
+        + z * z.transpose() / (p.sigma_height * p.sigma_height);
+    (w * weight, weight / (p.sigma_yaw * p.sigma_yaw))
+}
+
 /// Camera box → velodyne pose (bottom centre, yaw about the velodyne z axis).
 fn box_to_velo(b: &Box3d, calib: &crate::kitti::Calib) -> super::chamfer::Pose {
     let p = calib.cam_to_velo(&b.location);
@@ -704,10 +731,13 @@ fn chamfer_refine(
     // Lidar frame → pixels: P2 · T_cam_velo.
     let m = calib.p2() * calib.t_cam_velo;
     prob = prob.with_view(m, image.width, image.height);
+    let start = box_to_velo(init, calib);
     if let Some(r) = reference {
         prob = prob.with_reference(box_to_velo(r, calib), cfg.lambda_t, cfg.lambda_r);
+    } else if let Some(p) = &cfg.chamfer_prior {
+        let (w_t, w_yaw) = prior_information(&start, p, pts.len());
+        prob = prob.with_prior(start, w_t, w_yaw);
     }
-    let start = box_to_velo(init, calib);
     let before = prob.linearise(&start).chamfer;
     let run = prob.refine_gn_run(start, cfg.steps as usize);
     (

@@ -2,7 +2,7 @@
 //! refinement the reviewer saw and every decision with its time. Written atomically; a
 //! damaged file or one from a newer version is reported and set aside, never overwritten.
 //!
-//! Schema (`time-to-label/review-session`, version 1), documented in README.md:
+//! Schema (`time-to-label/review-session`, version 1), documented in docs/formats.md:
 //! `dataset`, `sequence`, `detections` (absolute paths / names), `config` (the
 //! [`RefineConfig`]), `frames`, `created_ms`, `modified_ms`, `tracks` (per track the
 //! refinement report and its refined `label_02` lines), `untracked`, `decisions`
