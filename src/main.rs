@@ -215,12 +215,60 @@ struct ViewArgs {
     /// scans), oxts, lidar, or a folder of SSSS.txt poses files.
     #[arg(long, default_value = "auto")]
     poses: time_to_label::pipeline::batch::PosesChoice,
+    /// The settings to refine with when the sequence has no session yet: default or paper.
+    #[arg(long, value_enum)]
+    preset: Option<time_to_label::pipeline::Preset>,
+    /// A RefineConfig JSON over the preset (for a sequence with no session yet).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The PCA shape space the detections' codes are in (default: the built-in one).
+    #[arg(long)]
+    shape_space: Option<PathBuf>,
+    /// Take no shape codes from the detections' extra columns.
+    #[arg(long)]
+    ignore_codes: bool,
+}
+
+/// The refinement settings of `--preset`, `--config`, `--shape-space` and `--ignore-codes`.
+fn refine_settings(
+    preset: Option<time_to_label::pipeline::Preset>,
+    config: Option<&std::path::Path>,
+    shape_space: Option<&std::path::Path>,
+    ignore_codes: bool,
+) -> Result<time_to_label::pipeline::RefineConfig> {
+    use time_to_label::pipeline::RefineConfig;
+    let base = preset.unwrap_or_default();
+    let mut cfg = match config {
+        Some(p) => RefineConfig::read_over(p, base)?,
+        None => RefineConfig::preset(base),
+    };
+    if let Some(p) = shape_space {
+        // Read now, so a bad file is reported before any work.
+        time_to_label::shape::ShapeSpace::read(p)?;
+        cfg.shape_space = Some(std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf()));
+    }
+    cfg.ignore_codes |= ignore_codes;
+    Ok(cfg)
 }
 
 #[cfg(feature = "app")]
 impl ViewArgs {
-    fn launch(&self) -> time_to_label::app::LaunchOptions {
-        time_to_label::app::LaunchOptions {
+    fn launch(&self) -> Result<time_to_label::app::LaunchOptions> {
+        let custom = self.preset.is_some()
+            || self.config.is_some()
+            || self.shape_space.is_some()
+            || self.ignore_codes;
+        let config = if custom {
+            Some(refine_settings(
+                self.preset,
+                self.config.as_deref(),
+                self.shape_space.as_deref(),
+                self.ignore_codes,
+            )?)
+        } else {
+            None
+        };
+        Ok(time_to_label::app::LaunchOptions {
             root: self.root.clone(),
             sequence: self.seq.clone(),
             detections: self.detections.clone(),
@@ -231,7 +279,8 @@ impl ViewArgs {
             poses: self.poses.clone(),
             demo_dir: None,
             demo_config: None,
-        }
+            config,
+        })
     }
 }
 
@@ -387,6 +436,14 @@ struct RefineArgs {
     /// the paper and AB3DMOT have it); --config and the flags above apply on top.
     #[arg(long, value_enum)]
     preset: Option<time_to_label::pipeline::Preset>,
+    /// The PCA shape space the detections' codes are in (a `ttl shape-space build` JSON;
+    /// default: the built-in one). Codes of another length are an error.
+    #[arg(long)]
+    shape_space: Option<PathBuf>,
+    /// Take no shape codes from the detections' extra columns (no code in association; the
+    /// mean shape scaled to each box as the model).
+    #[arg(long)]
+    ignore_codes: bool,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -511,7 +568,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
     match command {
         #[cfg(feature = "app")]
         Command::Review(v) => {
-            time_to_label::app::run(v.launch())?;
+            time_to_label::app::run(v.launch()?)?;
             Ok(ExitCode::SUCCESS)
         }
         #[cfg(not(feature = "app"))]
@@ -533,7 +590,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     ))
                 })?;
             time_to_label::app::render::render_png(
-                view.launch(),
+                view.launch()?,
                 [w, h],
                 &out,
                 std::time::Duration::from_secs(timeout),
@@ -843,12 +900,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
 
 fn run_refine(a: RefineArgs) -> Result<ExitCode> {
     use time_to_label::pipeline::batch::{PosesChoice, refine_dataset, select_sequences};
-    use time_to_label::pipeline::{Mode, MotionModel, MotionRule, RefineConfig};
-    let base = a.preset.unwrap_or_default();
-    let mut cfg = match &a.config {
-        Some(p) => RefineConfig::read_over(p, base)?,
-        None => RefineConfig::preset(base),
-    };
+    use time_to_label::pipeline::{Mode, MotionModel, MotionRule};
+    let mut cfg = refine_settings(
+        a.preset,
+        a.config.as_deref(),
+        a.shape_space.as_deref(),
+        a.ignore_codes,
+    )?;
     if let Some(m) = a.mode {
         cfg.mode = match m {
             ModeArg::None => Mode::None,

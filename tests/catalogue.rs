@@ -190,6 +190,10 @@ const EXPECT: &[(&str, &str)] = &[
     ),
     ("a bad --shard", "--shard 3/3: expected I/N with 0 ≤ I < N"),
     (
+        "counts is a number",
+        "\"counts\" is 17, neither a compressed RLE string nor a list of run lengths",
+    ),
+    (
         "raw tracklets: a box height",
         "tracklet_labels.xml:9: <h>: \"tall\" is not a number",
     ),
@@ -208,6 +212,10 @@ const EXPECT: &[(&str, &str)] = &[
     (
         "--seq all, and no sequence has detections",
         "no detections for any selected sequence",
+    ),
+    (
+        "shape codes of another length",
+        "has 5 columns after its score, but the shape space has 6 components",
     ),
 ];
 
@@ -441,7 +449,7 @@ fn cases() -> Vec<Case> {
             }),
         ),
         (
-            "mask: COCO RLE JSON with a broken counts string",
+            "mask: COCO RLE JSON whose counts is a number",
             Box::new(|d| {
                 err(Mask::read(&write(
                     d,
@@ -1010,6 +1018,20 @@ fn cases() -> Vec<Case> {
                     "--out",
                     s(&d.join("o")),
                 ])
+            }),
+        ),
+        (
+            "ttl refine: detections with shape codes of another length than the space's",
+            Box::new(|d| {
+                let line = "0 -1 Car 0 0 -1.5 100 150 200 220 1.5 1.6 4.0 1.0 1.7 20.0 -1.5 0.9 0.1 0.2 0.3 0.4 0.5\n";
+                let p = write(d, "det/0000.txt", line.as_bytes());
+                let (_, dets) = read_detections(&p).unwrap();
+                let time_to_label::kitti::detections::Detections::Boxes3d(dets) = dets else {
+                    panic!("3D detections")
+                };
+                err(time_to_label::pipeline::refine::check_codes(
+                    "0000", &dets, 6,
+                ))
             }),
         ),
         (

@@ -618,3 +618,73 @@ fn demo_label_quality_with_the_defaults() {
         tracks.id_switches
     );
 }
+
+/// Detections whose shape codes do not fit the shape space are refused, naming the
+/// detection; `--shape-space` names the detector's space, `--ignore-codes` takes none.
+#[test]
+fn shape_codes_of_another_space_are_refused_or_named() {
+    let t = tempfile::tempdir().unwrap();
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let demo = time_to_label::scene::DemoConfig {
+        seed: 63,
+        frames: 12,
+        ..Default::default()
+    };
+    time_to_label::scene::write_demo(t.path(), &demo, &space).unwrap();
+    // A detector with 5 components: the last code column dropped from every line.
+    let det_dir = t.path().join("det5");
+    std::fs::create_dir_all(&det_dir).unwrap();
+    let text = std::fs::read_to_string(t.path().join("training/detections/0000.txt")).unwrap();
+    let five: String = text
+        .lines()
+        .map(|l| {
+            let mut v: Vec<&str> = l.split_whitespace().collect();
+            assert_eq!(v.len(), 18 + 6, "{l}");
+            v.pop();
+            v.join(" ") + "\n"
+        })
+        .collect();
+    std::fs::write(det_dir.join("0000.txt"), five).unwrap();
+    let ttl = |extra: &[&str], out: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+            .arg("refine")
+            .arg(t.path())
+            .arg("--detections")
+            .arg(&det_dir)
+            .arg("--out")
+            .arg(t.path().join(out))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = ttl(&[], "o1");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("has 5 columns after its score, but the shape space has 6 components")
+            && err.contains("--shape-space FILE")
+            && err.contains("--ignore-codes"),
+        "{err}"
+    );
+    let o = ttl(&["--ignore-codes"], "o2");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s5 = t.path().join("space5.json");
+    let b = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(["shape-space", "build", "--components", "5", "--out"])
+        .arg(&s5)
+        .output()
+        .unwrap();
+    assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
+    let o = ttl(&["--shape-space", s5.to_str().unwrap()], "o3");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(t.path().join("o3/report/0000.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(
+        report["config"]["shape_space"]
+            .as_str()
+            .unwrap()
+            .ends_with("space5.json")
+    );
+}

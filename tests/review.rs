@@ -749,3 +749,90 @@ fn decide_accept_confident_is_one_step() {
         );
     }
 }
+
+/// The review queue's order, one reason at a time: every track made unremarkable (static and
+/// sure, far from the paper's thresholds, many observations, not moved by the refinement,
+/// a low Chamfer residual), then one track given one reason must come first, with that
+/// reason; a decided track goes last.
+#[test]
+fn the_queue_puts_each_reason_first() {
+    use time_to_label::review::queue::review_queue;
+    static BASE: std::sync::OnceLock<Session> = std::sync::OnceLock::new();
+    let base = BASE.get_or_init(|| {
+        let src = ReviewSource::open(&demo(), None, None, &Default::default()).unwrap();
+        let cfg = RefineConfig::default();
+        let r = refine_sequence(&src.refine_input(&cfg).unwrap(), &cfg).unwrap();
+        let mut s = Session::new(src.key(), cfg, src.frames, &r);
+        s.tracks.retain(|t| t.report.observations.len() >= 10);
+        for t in &mut s.tracks {
+            let ev = &mut t.report.evidence;
+            t.report.state = MotionState::Static;
+            ev.state = MotionState::Static;
+            (ev.distance, ev.zero_crossing_rate, ev.p_static) = (30.0, 0.0, 1.0);
+            for o in &mut t.report.observations {
+                if let Some(i) = o.initial {
+                    o.refined.location = i.location;
+                }
+                o.loss_after.chamfer = None;
+            }
+        }
+        s
+    });
+    assert!(base.tracks.len() >= 4, "{} tracks", base.tracks.len());
+    let pick = base.tracks[2].id();
+    type Edit = fn(&mut time_to_label::pipeline::refine::TrackReport);
+    let cases: [(&str, Edit); 7] = [
+        ("distance 3.0 m near 3 m", |r| r.evidence.distance = 3.0),
+        ("zero crossings 40 % near 40 %", |r| {
+            r.evidence.zero_crossing_rate = 0.4
+        }),
+        ("state 60 % sure", |r| r.evidence.p_static = 0.6),
+        ("state undecided", |r| {
+            r.state = MotionState::Undecided;
+            r.evidence.state = MotionState::Undecided;
+        }),
+        ("4 observations", |r| r.observations.truncate(4)),
+        ("moved 2.0 m by refinement", |r| {
+            for o in &mut r.observations {
+                o.refined.location.x += 2.0;
+            }
+        }),
+        ("Chamfer residual 0.30", |r| {
+            for o in &mut r.observations {
+                o.loss_after.chamfer = Some(0.3);
+            }
+        }),
+    ];
+    let q = review_queue(base, None);
+    assert!(q.iter().all(|e| e.reasons.is_empty()), "{q:?}");
+    for (reason, edit) in cases {
+        let mut s = base.clone();
+        edit(&mut s.tracks.iter_mut().find(|t| t.id() == pick).unwrap().report);
+        let q = review_queue(&s, None);
+        assert_eq!(q[0].track, pick, "{reason}: {q:?}");
+        assert!(
+            q[0].reasons.iter().any(|r| r == reason),
+            "{reason}: {:?}",
+            q[0].reasons
+        );
+        assert!(q[1..].iter().all(|e| e.reasons.is_empty()));
+    }
+    // Ground truth that disagrees with the state.
+    let gt: std::collections::BTreeMap<_, _> = [(pick, MotionState::Moving)].into_iter().collect();
+    let q = review_queue(base, Some(&gt));
+    assert_eq!(q[0].track, pick);
+    assert!(q[0].reasons.iter().any(|r| r == "ground truth says moving"));
+    // A decided track goes after every pending one, whatever its reasons.
+    let mut s = base.clone();
+    s.tracks
+        .iter_mut()
+        .find(|t| t.id() == pick)
+        .unwrap()
+        .report
+        .evidence
+        .distance = 3.0;
+    s.decisions.apply(Action::Accept { track: pick }, 1);
+    let q = review_queue(&s, None);
+    assert_eq!(q.last().unwrap().track, pick);
+    assert!(q.last().unwrap().decided);
+}

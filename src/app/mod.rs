@@ -48,6 +48,9 @@ pub struct LaunchOptions {
     pub demo_dir: Option<PathBuf>,
     /// The demo made on a first start (default: seed 1, the default length).
     pub demo_config: Option<crate::scene::DemoConfig>,
+    /// The refinement settings for a sequence without a session (default: the defaults;
+    /// a session keeps its own).
+    pub config: Option<crate::pipeline::RefineConfig>,
 }
 
 /// Where the built-in demo sequence lives: `$TTL_DEMO_DIR`, else the user's cache folder.
@@ -205,7 +208,13 @@ fn open_loaded(
             None
         }
     };
-    let mut model = Model::new(source.clone(), session, session_path, lock);
+    let mut model = Model::new(
+        source.clone(),
+        session,
+        session_path,
+        lock,
+        opts.config.clone().unwrap_or_default(),
+    );
     model.errors = errors;
     if let Some(f) = opts.frame {
         // The requested frame stays; the first queued track is still selected.

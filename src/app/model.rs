@@ -129,11 +129,9 @@ impl Model {
         session: Option<Session>,
         session_path: PathBuf,
         session_lock: SessionLock,
+        fresh_config: RefineConfig,
     ) -> Self {
-        let config = session
-            .as_ref()
-            .map(|s| s.config.clone())
-            .unwrap_or_default();
+        let config = session.as_ref().map_or(fresh_config, |s| s.config.clone());
         let mut m = Self {
             source,
             session,

@@ -556,7 +556,7 @@ pub fn refine_dataset(
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let shape_space = Some(std::sync::Arc::new(crate::shape::ShapeSpace::builtin()?));
+    let shape_space = Some(std::sync::Arc::new(cfg.load_shape_space()?));
     let results: Vec<Result<SequenceSummary>> = sequences
         .par_iter()
         .map(|name| {
@@ -632,7 +632,7 @@ pub fn refine_object_layout(
     out: &Path,
 ) -> Result<ObjectSummary> {
     use super::points::{Mask, fit_ground, select};
-    let space = std::sync::Arc::new(crate::shape::ShapeSpace::builtin()?);
+    let space = std::sync::Arc::new(cfg.load_shape_space()?);
     let seq = ds
         .sequences
         .first()
@@ -646,6 +646,10 @@ pub fn refine_object_layout(
                 return Ok(None);
             }
             let mut dets = crate::kitti::labels::read_label_2(&dp)?;
+            if !cfg.ignore_codes {
+                super::refine::check_codes(&format!("sample {:06}", f.0), &dets, space.k())
+                    .map_err(|e| Error::dataset(&dp, e.to_string()))?;
+            }
             let mut s = ObjectSummary {
                 frames: 1,
                 detections: dets.len(),

@@ -307,6 +307,13 @@ pub struct RefineConfig {
     /// Which Chamfer term: `visible` by default (the paper's `symmetric` pulls a partly
     /// seen car onto its seen side; `--preset paper` takes it).
     pub chamfer_variant: super::chamfer::ChamferVariant,
+    /// The PCA shape space the detections' codes are in (a `ttl shape-space build` JSON;
+    /// `null`: the built-in one).
+    pub shape_space: Option<std::path::PathBuf>,
+    /// Take no shape codes from the detections (no code in association, the mean shape
+    /// scaled to the box as each car's model) — for detections whose extra columns are not
+    /// codes of the shape space. Without it, a code of the wrong length is an error.
+    pub ignore_codes: bool,
     /// The prior on the detector's pose in Chamfer-only fits (`null`: none, the paper's).
     pub chamfer_prior: Option<ChamferPrior>,
     /// Give every box of a static or moving track the track's mean score.
@@ -347,6 +354,8 @@ impl Default for RefineConfig {
             chamfer_min_points: 10,
             chamfer_variant: super::chamfer::ChamferVariant::Visible,
             chamfer_prior: Some(ChamferPrior::default()),
+            shape_space: None,
+            ignore_codes: false,
             tracker: TrackerConfig::default(),
             robust: RobustRuleConfig::default(),
         }
@@ -354,6 +363,14 @@ impl Default for RefineConfig {
 }
 
 impl RefineConfig {
+    /// The shape space the configuration names (the built-in one by default).
+    pub fn load_shape_space(&self) -> crate::Result<crate::shape::ShapeSpace> {
+        match &self.shape_space {
+            Some(p) => crate::shape::ShapeSpace::read(p),
+            None => crate::shape::ShapeSpace::builtin(),
+        }
+    }
+
     /// The settings of a preset.
     pub fn preset(p: Preset) -> Self {
         match p {

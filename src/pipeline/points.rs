@@ -142,7 +142,12 @@ impl Mask {
                         })
                     })
                     .collect::<crate::Result<_>>()?,
-                _ => return Err(bad(format!("mask {k}: no \"counts\""))),
+                None => return Err(bad(format!("mask {k}: no \"counts\""))),
+                Some(other) => {
+                    return Err(bad(format!(
+                        "mask {k}: \"counts\" is {other}, neither a compressed RLE string nor a list of run lengths"
+                    )));
+                }
             };
             let total: u64 = counts.iter().sum();
             if total != (h * w) as u64 {

@@ -197,6 +197,24 @@ pub struct Progress {
 /// The error message of a cancelled refinement.
 pub const CANCELLED: &str = "refinement cancelled";
 
+/// Every Car detection's extra columns are either none or a code of the shape space's
+/// length: a detector from another space must not be decoded silently as this one.
+pub fn check_codes(sequence: &str, detections: &[Label], k: usize) -> Result<()> {
+    let bad = detections
+        .iter()
+        .enumerate()
+        .find(|(_, d)| d.class == ObjectClass::Car && !d.extra.is_empty() && d.extra.len() != k);
+    match bad {
+        None => Ok(()),
+        Some((i, d)) => Err(Error::Usage(format!(
+            "sequence {sequence}: detection {} (frame {}) has {} columns after its score, but the shape space has {k} components: pass the detector's space (--shape-space FILE) or --ignore-codes",
+            i + 1,
+            d.frame.map_or(0, |f| f.0),
+            d.extra.len()
+        ))),
+    }
+}
+
 /// Refines one sequence with a reviewer's overrides. The tracker is deterministic, so track
 /// ids are the same as in [`refine_sequence`] for the same input and configuration.
 pub fn refine_sequence_with(
@@ -215,6 +233,11 @@ pub fn refine_sequence_progress(
     progress: &Progress,
 ) -> Result<RefinedSequence> {
     cfg.validate().map_err(Error::Usage)?;
+    if let Some(space) = original.shape_space.as_deref()
+        && !cfg.ignore_codes
+    {
+        check_codes(&original.name, &original.detections, space.k())?;
+    }
     let prepared;
     let (input, fitted) = if cfg.mode == Mode::Temporal && cfg.lidar_prepass {
         prepared = lidar_prepass(original, cfg);
@@ -251,7 +274,7 @@ pub fn refine_sequence_progress(
                 .copied()
                 .unwrap_or(false)
                 .then_some(cfg.tracker.lidar_sigma),
-            code: &d.extra,
+            code: if cfg.ignore_codes { &[] } else { &d.extra },
         });
         world_idx.push(i);
     }
@@ -405,7 +428,7 @@ fn refine_track(
                 .iter()
                 .map(|&k| &input.detections[world_idx[k]])
                 .collect();
-            track_model(space, &dets, &med_dims, t.id)
+            track_model(space, &dets, &med_dims, t.id, !cfg.ignore_codes)
         });
     let mean_score = t
         .dets
@@ -636,10 +659,11 @@ fn track_model(
     dets: &[&Label],
     dims: &Dimensions,
     seed: u32,
+    use_codes: bool,
 ) -> Option<super::chamfer::ShapeCloud> {
     use rand::SeedableRng;
     let k = space.k();
-    let mesh = if k > 0 && dets.iter().all(|d| d.extra.len() == k) {
+    let mesh = if use_codes && k > 0 && dets.iter().all(|d| d.extra.len() == k) {
         let code: Vec<f64> = (0..k)
             .map(|i| median(&dets.iter().map(|d| d.extra[i]).collect::<Vec<_>>()))
             .collect();
@@ -767,7 +791,7 @@ fn lidar_prepass(input: &SequenceInput, cfg: &RefineConfig) -> (SequenceInput, V
             if d.class != ObjectClass::Car || pts.len() < cfg.chamfer_min_points {
                 return None;
             }
-            let model = track_model(space, &[d], &d.box3d.dims, i as u32)?;
+            let model = track_model(space, &[d], &d.box3d.dims, i as u32, !cfg.ignore_codes)?;
             Some(chamfer_refine(&model, pts, calib, input.image_size, &d.box3d, None, cfg).0)
         })
         .collect();
@@ -812,6 +836,6 @@ pub fn chamfer_single(
     cfg: &RefineConfig,
     seed: u32,
 ) -> Option<Box3d> {
-    let model = track_model(space, &[det], &det.box3d.dims, seed)?;
+    let model = track_model(space, &[det], &det.box3d.dims, seed, !cfg.ignore_codes)?;
     Some(chamfer_refine(&model, pts, calib, image, &det.box3d, None, cfg).0)
 }

@@ -2,8 +2,8 @@
 //!
 //! A track's priority adds up reasons, each scored in [0, 1] (ground-truth disagreement 2):
 //! a traversed distance near the 3 m threshold, a zero-crossing rate near 40 %, few
-//! observations, an automatic state less than [`BULK_ACCEPT_CONFIDENCE`] sure (undecided:
-//! 1), a large correction by the refinement, a high Chamfer residual, and a state that
+//! observations, an automatic state undecided (1.5) or less than [`BULK_ACCEPT_CONFIDENCE`]
+//! sure, a large correction by the refinement, a high Chamfer residual, and a state that
 //! disagrees with ground truth when it is loaded. Decided tracks go last.
 
 use super::decision::Verdict;
@@ -64,14 +64,14 @@ pub fn track_priority(
             ),
         ));
     }
+    // The automatic state, unless the reviewer set one: undecided (1.5), or less than
+    // BULK_ACCEPT_CONFIDENCE sure.
     let c = ev.confidence();
-    if c < BULK_ACCEPT_CONFIDENCE {
-        let why = if ev.state == MotionState::Undecided {
-            "state undecided".to_string()
-        } else {
-            format!("state {:.0} % sure", 100.0 * c)
-        };
-        parts.push(((1.0 - c).min(1.0), why));
+    let overridden = session.decisions.get(id).state.is_some();
+    if !overridden && ev.state == MotionState::Undecided {
+        parts.push((1.5, "state undecided".to_string()));
+    } else if !overridden && c < BULK_ACCEPT_CONFIDENCE {
+        parts.push(((1.0 - c).min(1.0), format!("state {:.0} % sure", 100.0 * c)));
     }
     let n = t.report.observations.len();
     if n < 10 {
@@ -111,9 +111,6 @@ pub fn track_priority(
         && *g != state
     {
         parts.push((2.0, format!("ground truth says {g:?}").to_lowercase()));
-    }
-    if state == MotionState::Undecided {
-        parts.push((0.5, "undecided".into()));
     }
     parts.sort_by(|a, b| b.0.total_cmp(&a.0));
     Some(QueueEntry {

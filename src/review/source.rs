@@ -238,7 +238,7 @@ impl ReviewSource {
             Posed::Given(poses, &self.poses_source),
             LidarPoints::for_config(cfg),
         )?;
-        input.shape_space = Some(Arc::new(crate::shape::ShapeSpace::builtin()?));
+        input.shape_space = Some(Arc::new(cfg.load_shape_space()?));
         Ok(input)
     }
 
