@@ -104,11 +104,70 @@ fn clicking_a_box_selects_its_track_everywhere() {
     click(&mut h, rect.min + egui::vec2(5.0, 5.0));
     assert_eq!(h.state().loaded().unwrap().model.selected, None);
     let after = render(&mut h);
-    assert_ne!(
-        before.as_raw(),
-        after.as_raw(),
-        "the selection shows in the picture"
+    // The pixels that matter: the selected box's edges are drawn in the selection colour,
+    // and no longer once the selection is cleared.
+    let on_edges = |img: &image::RgbaImage| {
+        let samples = edge_pixels(&h, track);
+        let white = samples
+            .iter()
+            .filter(|&&(x, y)| {
+                // Within 2 px of the edge (antialiased lines, rounding).
+                (-2i64..=2).any(|dy| {
+                    (-2i64..=2).any(|dx| {
+                        let (px, py) = (x as i64 + dx, y as i64 + dy);
+                        px >= 0
+                            && py >= 0
+                            && (px as u32) < img.width()
+                            && (py as u32) < img.height()
+                            && {
+                                let p = img.get_pixel(px as u32, py as u32).0;
+                                p[0] > 235 && p[1] > 235 && p[2] > 235
+                            }
+                    })
+                })
+            })
+            .count();
+        (white, samples.len())
+    };
+    let (w_before, n) = on_edges(&before);
+    let (w_after, _) = on_edges(&after);
+    assert!(n >= 8, "{n} edge samples");
+    println!("selection colour at {w_before} of {n} edge samples, {w_after} once cleared");
+    assert!(
+        w_before * 10 >= n * 8,
+        "selected: {w_before} of {n} edge pixels white"
     );
+    assert!(
+        w_after * 5 <= n,
+        "cleared: {w_after} of {n} edge pixels still white"
+    );
+}
+
+/// Pixel positions along the projected edges of `track`'s refined box in the camera view
+/// (a point a third and two thirds along each edge inside the view).
+fn edge_pixels(
+    h: &egui_kittest::Harness<'static, time_to_label::app::TtlApp>,
+    track: TrackId,
+) -> Vec<(u32, u32)> {
+    let l = h.state().loaded().unwrap();
+    let m = &l.model;
+    let p2 = *m.source.calib.as_ref().unwrap().p2();
+    let (rect, scale) = l.rects.camera.unwrap();
+    let ppp = h.ctx.pixels_per_point();
+    let fb = m.by_frame[&m.frame]
+        .iter()
+        .find(|b| b.track == track)
+        .unwrap();
+    let mut out = Vec::new();
+    for (a, b) in box_lines(&p2, &fb.refined) {
+        for t in [1.0 / 3.0, 2.0 / 3.0] {
+            let q = rect.min + (a.to_vec2() + (b - a) * t) * scale;
+            if rect.shrink(2.0).contains(q) {
+                out.push(((q.x * ppp).round() as u32, (q.y * ppp).round() as u32));
+            }
+        }
+    }
+    out
 }
 
 #[test]

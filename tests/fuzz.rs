@@ -129,8 +129,17 @@ fn no_reader_panics_or_hangs_on_mutated_input() {
             }));
             let took = s.elapsed();
             slowest = slowest.max(took);
+            if i < t.seeds.len() {
+                assert!(
+                    matches!(r, Ok(true)),
+                    "{}: seed {i} is not accepted (a reader refusing everything would pass the fuzzer)",
+                    t.name
+                );
+            }
             if r.is_err() {
-                let p = dir.path().join("crash.bin");
+                // Kept after the test (the temporary folder is removed on unwind).
+                let p = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+                    .join(format!("crash-{}.bin", t.id));
                 std::fs::write(&p, &input).unwrap();
                 panic!(
                     "{}: a panic on input {i} ({:?})",
@@ -158,8 +167,19 @@ fn no_reader_panics_or_hangs_on_mutated_input() {
     );
 }
 
-/// The seeds of the session and run-record targets are valid inputs (a reader that refused
-/// everything would pass the fuzzer; it must not pass this).
+/// Every target's seeds are accepted by its reader.
+#[test]
+fn every_targets_seeds_are_accepted() {
+    let dir = tempfile::tempdir().unwrap();
+    for t in targets() {
+        for (i, seed) in t.seeds.iter().enumerate() {
+            assert!((t.run)(seed, dir.path()), "{}: seed {i} is refused", t.name);
+        }
+    }
+}
+
+/// The seeds of the session and run-record targets read back what they hold (a reader that
+/// refused everything would pass the fuzzer; it must not pass this).
 #[test]
 fn the_session_and_run_record_seeds_parse() {
     let dir = tempfile::tempdir().unwrap();

@@ -129,6 +129,24 @@ fn a_killed_refine_leaves_each_sequence_complete_or_absent() {
     use time_to_label::pipeline::refine::RefineReport;
     let root = common::multi_sequence_dataset(5, 12);
     let det = root.join("training/detections");
+    // One run uninterrupted, timed: the kills are drawn over 1.5 times its length, so some
+    // land before any sequence is finished and some after, however loaded the machine is.
+    let timed = tempfile::tempdir().unwrap();
+    let t0 = std::time::Instant::now();
+    let o = Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args([
+            "refine",
+            root.to_str().unwrap(),
+            "--detections",
+            det.to_str().unwrap(),
+        ])
+        .args(["--mode", "none", "--out"])
+        .arg(timed.path().join("out"))
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let span_ms = (t0.elapsed().as_millis() as u64 * 3 / 2).max(1);
+    let (mut none_finished, mut some_finished) = (0, 0);
     let mut rng: u64 = 0x2545_f491_4f6c_dd1d;
     for i in 0..100 {
         let tmp = tempfile::tempdir().unwrap();
@@ -149,14 +167,22 @@ fn a_killed_refine_leaves_each_sequence_complete_or_absent() {
             .spawn()
             .unwrap();
         common::xorshift(&mut rng);
-        std::thread::sleep(std::time::Duration::from_millis(5 + rng % 150));
+        std::thread::sleep(std::time::Duration::from_millis(rng % span_ms));
         let _ = child.kill();
         child.wait().unwrap();
-        let Ok(rd) = std::fs::read_dir(out.join("report")) else {
-            continue;
-        };
-        for e in rd {
-            let p = e.unwrap().path();
+        let reports: Vec<_> = std::fs::read_dir(out.join("report"))
+            .map(|rd| rd.map(|e| e.unwrap()).collect())
+            .unwrap_or_default();
+        if reports
+            .iter()
+            .all(|e| e.file_name().to_string_lossy().starts_with('.'))
+        {
+            none_finished += 1;
+        } else {
+            some_finished += 1;
+        }
+        for e in reports {
+            let p = e.path();
             let name = p.file_name().unwrap().to_string_lossy().into_owned();
             if name.starts_with('.') {
                 continue; // a temporary file of an interrupted write
@@ -179,6 +205,11 @@ fn a_killed_refine_leaves_each_sequence_complete_or_absent() {
             );
         }
     }
+    eprintln!("100 kills: {none_finished} before any sequence finished, {some_finished} after");
+    assert!(
+        none_finished > 0 && some_finished > 0,
+        "the kills did not span the run: {none_finished} / {some_finished}"
+    );
 }
 
 #[test]

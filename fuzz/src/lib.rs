@@ -25,5 +25,5 @@ pub fn run(id: &str, data: &[u8]) {
         .iter()
         .find(|t| t.id == id)
         .unwrap_or_else(|| panic!("fuzz harness: no target {id}"));
-    (t.run)(data, scratch());
+    let _accepted = (t.run)(data, scratch());
 }

@@ -15,7 +15,7 @@ const OXTS: &str = "49.011 8.4228 112.8 0.02 0.00001 -1.22 -3.3 1.1 3.5 0.03 -0.
 const POSES: &str = "1 0 0 0 0 1 0 0 0 0 1 0\n0.9999 0.0100 0 0.05 -0.0100 0.9999 0 0 0 0 1 0.9\n";
 const AB3DMOT: &str = "0,2,296.7,161.8,455.2,292.4,0.9,2.0,1.8,4.4,-4.6,1.9,13.4,-2.1,-1.8\n1,2,290.7,160.8,450.2,290.4,0.8,2.0,1.8,4.4,-4.5,1.9,13.3,-2.1,-1.8\n";
 const CSV_2D: &str = "0,296.7,161.8,455.2,292.4,0.9\n1,290.7,160.8,450.2,290.4,0.8\n";
-const COCO: &str = r#"[{"size": [4, 6], "counts": "04000L0"}, {"segmentation": {"size": [4, 6], "counts": [2, 3, 19]}}]"#;
+const COCO: &str = r#"[{"size": [4, 6], "counts": "04408"}, {"segmentation": {"size": [4, 6], "counts": [2, 3, 19]}}]"#;
 const RUN_RECORD: &str = r#"{"schema": "time-to-label/refine-run", "shard": [1, 2], "sequences": ["0000", "training/0001"], "dataset": "/d", "config": {"mode": "none"}, "detections": "/d/det", "poses": "auto", "version": "0.1.0", "inputs": {"0000": {"version": "0.1.0", "dataset": "/d", "sequence": "0000", "detections": "ab", "poses": "oxts", "data": "cd", "config": "ef"}}}"#;
 const CONFIG: &str = r#"{"mode": "temporal", "lambda_t": 0.25, "steps": 100, "tracker": {"min_hits": 3, "min_score": null}, "robust": {"moving_speed": 1.5}}"#;
 
@@ -28,8 +28,9 @@ pub struct Target {
     pub name: &'static str,
     /// Valid inputs to start from.
     pub seeds: Vec<Vec<u8>>,
-    /// The reader under test, given the bytes and a scratch folder.
-    pub run: fn(&[u8], &Path),
+    /// The reader under test, given the bytes and a scratch folder: whether it accepted
+    /// them (every seed must be accepted, so a reader that refuses everything fails).
+    pub run: fn(&[u8], &Path) -> bool,
 }
 
 /// Writes `bytes` to `dir/name` (the readers that take a path read it back).
@@ -140,33 +141,25 @@ pub fn targets() -> Vec<Target> {
             id: "label_2",
             name: "label_2",
             seeds: vec![LABEL_2.into()],
-            run: |b, _| {
-                let _ = parse_label_2(Path::new("000000.txt"), &text(b));
-            },
+            run: |b, _| parse_label_2(Path::new("000000.txt"), &text(b)).is_ok(),
         },
         Target {
             id: "label_02",
             name: "label_02",
             seeds: vec![LABEL_02.into()],
-            run: |b, _| {
-                let _ = parse_label_02(Path::new("0000.txt"), &text(b), Some(50));
-            },
+            run: |b, _| parse_label_02(Path::new("0000.txt"), &text(b), Some(50)).is_ok(),
         },
         Target {
             id: "calib_tracking",
             name: "calib (tracking keys)",
             seeds: vec![CALIB_TRACKING.into()],
-            run: |b, _| {
-                let _ = Calib::parse(Path::new("0000.txt"), &text(b));
-            },
+            run: |b, _| Calib::parse(Path::new("0000.txt"), &text(b)).is_ok(),
         },
         Target {
             id: "calib_object",
             name: "calib (object keys)",
             seeds: vec![CALIB_OBJECT.into()],
-            run: |b, _| {
-                let _ = Calib::parse(Path::new("000000.txt"), &text(b));
-            },
+            run: |b, _| Calib::parse(Path::new("000000.txt"), &text(b)).is_ok(),
         },
         Target {
             id: "raw_calib",
@@ -181,82 +174,68 @@ pub fn targets() -> Vec<Target> {
                 };
                 file(d, "calib_cam_to_cam.txt", c2c);
                 file(d, "calib_velo_to_cam.txt", v2c);
-                let _ = Calib::read_raw(d);
+                Calib::read_raw(d).is_ok()
             },
         },
         Target {
             id: "oxts",
             name: "oxts",
             seeds: vec![OXTS.into()],
-            run: |b, d| {
-                let _ = time_to_label::kitti::oxts::read_oxts_file(&file(d, "oxts.txt", b));
-            },
+            run: |b, d| time_to_label::kitti::oxts::read_oxts_file(&file(d, "oxts.txt", b)).is_ok(),
         },
         Target {
             id: "poses",
             name: "poses file",
             seeds: vec![POSES.into()],
-            run: |b, d| {
-                let _ = time_to_label::ego::read_poses_file(&file(d, "poses.txt", b));
-            },
+            run: |b, d| time_to_label::ego::read_poses_file(&file(d, "poses.txt", b)).is_ok(),
         },
         Target {
             id: "velodyne",
             name: "velodyne .bin",
             seeds: vec![velo],
             run: |b, _| {
-                let _ = time_to_label::kitti::velodyne::parse_velodyne(Path::new("0.bin"), b);
+                time_to_label::kitti::velodyne::parse_velodyne(Path::new("0.bin"), b).is_ok()
             },
         },
         Target {
             id: "mask_png",
             name: "mask PNG",
             seeds: vec![png],
-            run: |b, d| {
-                let _ = time_to_label::pipeline::points::Mask::read(&file(d, "m.png", b));
-            },
+            run: |b, d| time_to_label::pipeline::points::Mask::read(&file(d, "m.png", b)).is_ok(),
         },
         Target {
             id: "mask_coco",
             name: "mask COCO RLE",
             seeds: vec![COCO.into()],
-            run: |b, d| {
-                let _ = time_to_label::pipeline::points::Mask::read(&file(d, "m.json", b));
-            },
+            run: |b, d| time_to_label::pipeline::points::Mask::read(&file(d, "m.json", b)).is_ok(),
         },
         Target {
             id: "detections",
             name: "detections (KITTI, AB3DMOT CSV, 2D CSV)",
             seeds: vec![LABEL_02.into(), AB3DMOT.into(), CSV_2D.into()],
             run: |b, _| {
-                let _ = time_to_label::kitti::detections::parse_detections(
-                    Path::new("0000.txt"),
-                    &text(b),
-                );
+                time_to_label::kitti::detections::parse_detections(Path::new("0000.txt"), &text(b))
+                    .is_ok()
             },
         },
         Target {
             id: "session",
             name: "review session JSON",
             seeds: vec![session],
-            run: |b, d| {
-                let _ = time_to_label::review::Session::load(&file(d, "s.json", b));
-            },
+            run: |b, d| time_to_label::review::Session::load(&file(d, "s.json", b)).is_ok(),
         },
         Target {
             id: "shape_space",
             name: "shape space JSON",
             seeds: vec![space],
-            run: |b, d| {
-                let _ = time_to_label::shape::ShapeSpace::read(&file(d, "space.json", b));
-            },
+            run: |b, d| time_to_label::shape::ShapeSpace::read(&file(d, "space.json", b)).is_ok(),
         },
         Target {
             id: "run_record",
             name: "ttl refine run record (run.json)",
             seeds: vec![RUN_RECORD.into()],
             run: |b, d| {
-                let _ = time_to_label::pipeline::batch::read_run_record(&file(d, "run.json", b));
+                time_to_label::pipeline::batch::read_run_record(&file(d, "run.json", b)).is_ok()
             },
         },
         Target {
@@ -264,7 +243,7 @@ pub fn targets() -> Vec<Target> {
             name: "RefineConfig JSON",
             seeds: vec![CONFIG.into()],
             run: |b, d| {
-                let _ = time_to_label::pipeline::config::RefineConfig::read(&file(d, "c.json", b));
+                time_to_label::pipeline::config::RefineConfig::read(&file(d, "c.json", b)).is_ok()
             },
         },
     ]

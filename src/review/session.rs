@@ -673,8 +673,18 @@ mod tests {
         };
         let mut b = a.clone();
         b.detections = "/d/det2/0001.txt".into();
-        assert_eq!(a.file_name(), a.clone().file_name());
+        // FNV-1a 64 as published (test vectors of the FNV authors), so the names of
+        // sessions saved by earlier builds stay the names this build looks for.
+        assert_eq!(fnv1a(b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a(b"foobar"), 0x8594_4171_f739_67e8);
+        assert_eq!(
+            a.file_name(),
+            format!(
+                "kitti-0001-{:016x}.json",
+                fnv1a(b"/d/kitti\n0001\n/d/det/0001.txt")
+            )
+        );
         assert_ne!(a.file_name(), b.file_name());
-        assert!(a.file_name().starts_with("kitti-0001-"));
     }
 }

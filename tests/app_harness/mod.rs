@@ -28,18 +28,10 @@ pub fn options(root: &Path, sessions: &Path) -> LaunchOptions {
     }
 }
 
-/// Builds the app headless (wgpu: lavapipe or llvmpipe).
+/// Builds the app headless (wgpu: lavapipe or llvmpipe). The software renderers warn
+/// without `XDG_RUNTIME_DIR`; `.ci/run` exports one (a test process cannot set its own
+/// environment safely while other tests run).
 pub fn harness(opts: LaunchOptions) -> Harness<'static, TtlApp> {
-    // Quiet the runtime-dir warning of the software renderers.
-    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
-        let d = std::env::temp_dir().join("ttl-xdg");
-        let _ = std::fs::create_dir_all(&d);
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            let _ = std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o700));
-        }
-    }
     Harness::builder()
         .with_size(egui::Vec2::new(SIZE[0], SIZE[1]))
         .wgpu()
