@@ -617,6 +617,12 @@ fn demo_label_quality_with_the_defaults() {
         "{} identity switches",
         tracks.id_switches
     );
+    // Measured: 1.72 tracks per car.
+    assert!(
+        tracks.tracks_per_gt_track() <= 1.85,
+        "{:.2} tracks per car",
+        tracks.tracks_per_gt_track()
+    );
 }
 
 /// Detections whose shape codes do not fit the shape space are refused, naming the

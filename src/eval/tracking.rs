@@ -20,6 +20,9 @@ pub struct TrackingStats {
     pub half_tracked: usize,
     /// Changes of the matched predicted id along a ground-truth track.
     pub id_switches: usize,
+    /// Distinct predicted tracks matched to each ground-truth track, summed (over
+    /// `gt_tracks`: how many tracks a car is split into).
+    pub fragments: usize,
     /// Ground-truth boxes matched to some predicted track.
     pub matched_boxes: usize,
     /// Ground-truth boxes.
@@ -77,21 +80,28 @@ pub fn add_sequence(stats: &mut TrackingStats, gt: &[Label], pred: &[Label], cla
         if best >= 0.5 {
             stats.half_tracked += 1;
         }
+        stats.fragments += count.len();
         let matched: Vec<TrackId> = ids.iter().flatten().copied().collect();
         stats.id_switches += matched.windows(2).filter(|w| w[0] != w[1]).count();
     }
 }
 
 impl TrackingStats {
+    /// Predicted tracks per ground-truth track that any of them matched (1 is ideal).
+    pub fn tracks_per_gt_track(&self) -> f64 {
+        self.fragments as f64 / self.gt_tracks.max(1) as f64
+    }
+
     /// The figures as text.
     pub fn format(&self) -> String {
         format!(
-            "tracking: {} ground-truth tracks; covered by one track for ≥ 80 % of their frames: {} ({:.1} %), for ≥ 50 %: {} ({:.1} %); identity switches: {}; boxes matched: {} of {}\n",
+            "tracking: {} ground-truth tracks; covered by one track for ≥ 80 % of their frames: {} ({:.1} %), for ≥ 50 %: {} ({:.1} %); tracks per ground-truth track: {:.2}; identity switches: {}; boxes matched: {} of {}\n",
             self.gt_tracks,
             self.mostly_tracked,
             100.0 * self.mostly_tracked as f64 / self.gt_tracks.max(1) as f64,
             self.half_tracked,
             100.0 * self.half_tracked as f64 / self.gt_tracks.max(1) as f64,
+            self.tracks_per_gt_track(),
             self.id_switches,
             self.matched_boxes,
             self.gt_boxes
@@ -146,5 +156,7 @@ mod tests {
             (1, 0, 1, 1)
         );
         assert_eq!(s.matched_boxes, 10);
+        // Split into two tracks.
+        assert_eq!((s.fragments, s.tracks_per_gt_track()), (2, 2.0));
     }
 }
