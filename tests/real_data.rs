@@ -708,3 +708,105 @@ fn sweep_chamfer_fits_on_object_samples() {
         println!("{row}");
     }
 }
+
+/// docs/benchmarks.md's table of the real KITTI tracks (all 21 training sequences, no
+/// lidar; oxts on 0000, ORB-SLAM3 poses elsewhere), each figure with a bound just under
+/// it: the robust rule's AP and motion precision under both noise models, and the tracker
+/// on the PointRCNN detections. `tools/real-tracks.sh` prints the whole table.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn real_tracks_figures() {
+    use time_to_label::eval::{self, input::LoadOptions};
+    let k = common::kitti();
+    let gt = k.join("tracking/training/label_02");
+    let t = tempfile::tempdir().unwrap();
+    let ttl = |args: &[&std::ffi::OsStr]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    let bev_mod = |det: &std::path::Path| {
+        eval::evaluate_dirs(&gt, det, "Car", &LoadOptions::default())
+            .unwrap()
+            .settings[1]
+            .1
+            .bev
+            .r40[1]
+    };
+    let truth = eval::tracking_truth(&gt, &[]).unwrap();
+    let noise = t.path().join("per-frame.json");
+    std::fs::write(&noise, r#"{"depth_sigma":0.04,"depth_bias_sigma":0.0}"#).unwrap();
+    // (noise, input AP, refined AP, static precision and boxes, moving precision and boxes)
+    let expect = [
+        ("default", 28.20, 33.20, (97.15, 7535), (95.40, 6146)),
+        ("per-frame", 43.54, 60.42, (97.68, 9672), (98.86, 7134)),
+    ];
+    for (name, ap_in, ap_out, st, mv) in expect {
+        let det = t.path().join(format!("{name}-det"));
+        let out = t.path().join(format!("{name}-out"));
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "perturb".as_ref(),
+            "--gt".as_ref(),
+            gt.as_os_str(),
+            "--out".as_ref(),
+            det.as_os_str(),
+            "--seed".as_ref(),
+            "1".as_ref(),
+        ];
+        if name == "per-frame" {
+            args.extend(["--noise".as_ref(), noise.as_os_str()]);
+        }
+        ttl(&args);
+        ttl(&[
+            "refine".as_ref(),
+            k.join("tracking").as_os_str(),
+            "--detections".as_ref(),
+            det.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        let (a_in, a_out) = (bev_mod(&det), bev_mod(&out.join("label_02")));
+        let table =
+            eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
+        println!(
+            "{name} noise: AP BEV {a_in:.2} → {a_out:.2}; {}",
+            table.format().replace('\n', " | ")
+        );
+        assert!((a_in - ap_in).abs() < 0.05, "{name}: input {a_in}");
+        assert!(a_out >= ap_out - 0.5, "{name}: refined {a_out}");
+        assert!(table.static_.precision >= st.0 - 0.3 && table.static_.boxes >= st.1 * 97 / 100);
+        assert!(table.moving.precision >= mv.0 - 0.3 && table.moving.boxes >= mv.1 * 97 / 100);
+    }
+    // The tracker on PointRCNN: 450 of 579 Cars mostly tracked, 232 identity switches.
+    let out = t.path().join("pointrcnn");
+    ttl(&[
+        "refine".as_ref(),
+        k.join("tracking").as_os_str(),
+        "--detections".as_ref(),
+        k.join("detections/pointrcnn_ab3dmot/training/Car")
+            .as_os_str(),
+        "--mode".as_ref(),
+        "none".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let s =
+        eval::tracking_stats(&gt, &out.join("label_02"), "Car", &LoadOptions::default()).unwrap();
+    println!("PointRCNN: {}", s.format().trim());
+    assert_eq!(s.gt_tracks, 579);
+    assert!(
+        s.mostly_tracked >= 445,
+        "{} mostly tracked",
+        s.mostly_tracked
+    );
+    assert!(s.id_switches <= 240, "{} identity switches", s.id_switches);
+}

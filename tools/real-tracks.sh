@@ -6,8 +6,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 K=../shared/data/kitti
 W=${1:-/tmp/ttl-real-tracks}
-cargo build --release --quiet
-T=target/release/ttl
+[ -n "${TTL:-}" ] || cargo build --release --quiet
+T=${TTL:-target/release/ttl}
 GT=$K/tracking/training/label_02
 mkdir -p "$W"
 echo '{"depth_sigma":0.04,"depth_bias_sigma":0.0}' > "$W/noise-per-frame.json"
