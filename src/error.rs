@@ -161,6 +161,12 @@ pub enum Error {
     /// A broken invariant of the tool itself (a bug, not bad input).
     #[error("internal error: {0}; a bug: please report it")]
     Internal(String),
+    /// The user cancelled the work (the refinement's cancel switch).
+    #[error("refinement cancelled")]
+    Cancelled,
+    /// A fault injected by a test (the `fault-injection` feature only).
+    #[error("{0}: injected fault")]
+    Injected(String),
 }
 
 impl Error {
@@ -200,7 +206,7 @@ impl Error {
             | Self::Image { path, .. }
             | Self::Json { path, .. }
             | Self::Dataset { path, .. } => Some(path),
-            Self::Usage(_) | Self::Internal(_) => None,
+            Self::Usage(_) | Self::Internal(_) | Self::Cancelled | Self::Injected(_) => None,
         }
     }
 }

@@ -4,7 +4,7 @@
 
 use crate::pipeline::config::RefineConfig;
 use crate::pipeline::refine::{
-    CANCELLED, Overrides, Progress, RefinedSequence, SequenceInput, refine_sequence_progress,
+    Overrides, Progress, RefinedSequence, SequenceInput, refine_sequence_progress,
 };
 use crate::review::source::{FrameData, ReviewSource};
 use std::collections::{BTreeSet, VecDeque};
@@ -59,9 +59,23 @@ pub struct RefineWorker {
     busy: bool,
 }
 
-/// The fault-injection hook of the worker-fault tests: 0 none, 1 the next jobs fail with an
-/// error, 2 they panic.
+/// The fault-injection seam of the worker-fault tests (built with the `fault-injection`
+/// feature only, which the tests turn on): 0 none, 1 the next jobs fail with an error, 2
+/// they panic.
+#[cfg(feature = "fault-injection")]
 pub static FAULT: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+/// The injected fault now (always none without the `fault-injection` feature).
+fn injected_fault() -> u8 {
+    #[cfg(feature = "fault-injection")]
+    {
+        FAULT.load(Ordering::Relaxed)
+    }
+    #[cfg(not(feature = "fault-injection"))]
+    {
+        0
+    }
+}
 
 fn run_job(
     source: &ReviewSource,
@@ -90,14 +104,11 @@ fn run_job(
         return Some(WorkerEvent::Cancelled);
     }
     let (_, inp) = input.as_ref()?;
-    let fault = FAULT.load(Ordering::Relaxed);
+    let fault = injected_fault();
     let _ = events.try_send(WorkerEvent::Stage("refining"));
     // A panic inside the refinement is caught and reported; the app keeps working.
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match fault {
-        1 => Err(crate::Error::Usage(format!(
-            "sequence {}: injected fault",
-            inp.name
-        ))),
+        1 => Err(crate::Error::Injected(format!("sequence {}", inp.name))),
         #[allow(clippy::panic)]
         2 => panic!("injected panic"),
         _ => refine_sequence_progress(inp, &config, &overrides, progress),
@@ -111,7 +122,7 @@ fn run_job(
             partial,
             seconds: t0.elapsed().as_secs_f64(),
         },
-        Ok(Err(e)) if e.to_string() == CANCELLED => WorkerEvent::Cancelled,
+        Ok(Err(crate::Error::Cancelled)) => WorkerEvent::Cancelled,
         Ok(Err(e)) => WorkerEvent::Failed(e.to_string()),
         Err(_) => WorkerEvent::Failed("the refinement panicked (a bug: please report it)".into()),
     })

@@ -17,7 +17,7 @@ use std::path::Path;
 pub const EARTH_RADIUS: f64 = 6_378_137.0;
 
 /// Where a sequence's ego poses come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum PoseSource {
     /// GPS/IMU packets.

@@ -432,13 +432,16 @@ pub fn eval_curve(
 }
 
 /// The three overlap settings the tool reports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 pub enum OverlapSetting {
     /// 0.7 for every metric.
+    #[value(name = "iou-0.7")]
     Iou07,
     /// The official second row: 2D and AOS at 0.7, BEV and 3D at 0.5.
+    #[value(name = "iou-0.5")]
     Iou05,
     /// 0.5 for every metric.
+    #[value(name = "iou-0.5-all")]
     Iou05All,
 }
 

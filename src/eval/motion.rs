@@ -206,7 +206,7 @@ pub struct MotionTable {
 }
 
 /// Over which frames a ground-truth track's state is judged in the motion table.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum GtScope {
     /// The frames the predicted track spans (what the car did while it was tracked): a

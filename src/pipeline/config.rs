@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 /// What the refinement does.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Pass the initial estimates through (tracked, with track ids).
@@ -17,7 +17,7 @@ pub enum Mode {
 }
 
 /// The motion-state rule.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum MotionRule {
     /// The paper's: traversed distance and zero-crossing rate.
@@ -27,7 +27,7 @@ pub enum MotionRule {
 }
 
 /// The motion model of moving tracks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum MotionModel {
     /// Segments of `segment_frames`, a RANSAC line each (the paper's default).

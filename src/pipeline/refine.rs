@@ -190,12 +190,9 @@ pub struct Progress {
     pub done: AtomicUsize,
     /// Tracks to refine (set once tracking is done).
     pub total: AtomicUsize,
-    /// Set to stop early (the refinement then returns an error saying so).
+    /// Set to stop early (the refinement then returns [`Error::Cancelled`]).
     pub cancel: AtomicBool,
 }
-
-/// The error message of a cancelled refinement.
-pub const CANCELLED: &str = "refinement cancelled";
 
 /// Every Car detection's extra columns are either none or a code of the shape space's
 /// length: a detector from another space must not be decoded silently as this one.
@@ -314,7 +311,7 @@ pub fn refine_sequence_progress(
         })
         .collect();
     let Some(results) = results.into_iter().collect::<Option<Vec<_>>>() else {
-        return Err(Error::Usage(CANCELLED.into()));
+        return Err(Error::Cancelled);
     };
     let mut labels: Vec<Label> = Vec::new();
     let mut reports = Vec::new();
