@@ -137,12 +137,12 @@ fn inspect_sequence(seq: &Sequence) -> SequenceReport {
                 ego_path_m = Some(p.path_length());
             }
             if let Some(n) = oxts_len
-                && n != p.t_cam0_cami.len()
+                && n != p.cam0_from_cami.len()
             {
                 problems.push(format!(
                     "{}: {} poses, but the oxts file has {n} packets",
                     pf.path.display(),
-                    p.t_cam0_cami.len()
+                    p.cam0_from_cami.len()
                 ));
             }
         }

@@ -78,7 +78,7 @@ fn demo_sequence_is_a_clean_kitti_dataset() {
         .true_camera_poses()
         .unwrap();
     let worst = poses
-        .t_cam0_cami
+        .cam0_from_cami
         .iter()
         .zip(&truth)
         .map(|(a, b)| (a.fixed_view::<3, 1>(0, 3) - b.fixed_view::<3, 1>(0, 3)).norm())

@@ -138,7 +138,7 @@ fn parked_cars_stay_put_with_oxts_and_orbslam_poses() {
         let orb = s.ego_poses(PoseSource::Poses, None).unwrap();
         let ident = EgoPoses {
             source: PoseSource::Poses,
-            t_cam0_cami: vec![nalgebra::Matrix4::identity(); orb.t_cam0_cami.len()],
+            cam0_from_cami: vec![nalgebra::Matrix4::identity(); orb.cam0_from_cami.len()],
         };
         let world = car_tracks_world(&ds, seq, &orb);
         let cam = car_tracks_world(&ds, seq, &ident);

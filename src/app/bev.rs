@@ -48,8 +48,8 @@ impl Default for BevView {
 
 impl BevView {
     /// The current camera frame's view centre.
-    fn center_cam(&self, world_to_cam: Option<&Matrix4<f64>>) -> [f64; 2] {
-        match (self.follow_ego, world_to_cam) {
+    fn center_cam(&self, cam_from_world: Option<&Matrix4<f64>>) -> [f64; 2] {
+        match (self.follow_ego, cam_from_world) {
             (false, Some(t)) => {
                 let p = t.transform_point(&Point3::new(self.center[0], 0.0, self.center[1]));
                 [p.x, p.z]
@@ -77,10 +77,10 @@ impl BevView {
             .source
             .poses
             .as_ref()
-            .and_then(|p| p.t_cam0_cami.get(m.frame as usize).copied());
-        let world_to_cam = pose.map(|t| rigid_inverse(&t));
+            .and_then(|p| p.cam0_from_cami.get(m.frame as usize).copied());
+        let cam_from_world = pose.map(|t| rigid_inverse(&t));
         // Switching follow-ego keeps the picture where it is.
-        let c = self.center_cam(world_to_cam.as_ref());
+        let c = self.center_cam(cam_from_world.as_ref());
         let scale = self.scale;
         let to_screen = |x: f64, z: f64| {
             rect.center() + Vec2::new(((x - c[0]) as f32) * scale, -((z - c[1]) as f32) * scale)
@@ -111,7 +111,7 @@ impl BevView {
                     Color32::GRAY,
                 );
             } else if self.gpu {
-                let t = calib.t_cam_velo;
+                let t = calib.cam_from_velo;
                 let mut u = [0f32; 24];
                 for col in 0..4 {
                     for row in 0..4 {
@@ -249,7 +249,7 @@ impl BevView {
             }
         }
         // The selected track's trajectory: observed (dots) and smoothed (line).
-        if let (Some(t), Some(w2c)) = (m.selected, world_to_cam.as_ref())
+        if let (Some(t), Some(w2c)) = (m.selected, cam_from_world.as_ref())
             && let Some(p) = m.profiles.get(&t)
         {
             let cam = |q: &[f64; 2]| {
@@ -315,7 +315,7 @@ impl BevView {
             .source
             .poses
             .as_ref()
-            .and_then(|p| p.t_cam0_cami.get(m.frame as usize).copied());
+            .and_then(|p| p.cam0_from_cami.get(m.frame as usize).copied());
         let w2c = pose.map(|t| rigid_inverse(&t));
         let c = self.center_cam(w2c.as_ref());
         self.follow_ego = follow;

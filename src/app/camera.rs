@@ -147,7 +147,7 @@ impl CameraView {
         if m.layers.lidar_in_camera
             && let Some(f) = m.current()
         {
-            let t = calib.t_cam_velo;
+            let t = calib.cam_from_velo;
             let step = (f.points.len() / 40_000).max(1);
             let mut shapes = Vec::new();
             for q in f.points.iter().step_by(step) {

@@ -162,7 +162,7 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
             };
             let took = t0.elapsed().as_secs_f64();
             let frames: Vec<serde_json::Value> = poses
-                .t_cam0_cami
+                .cam0_from_cami
                 .iter()
                 .enumerate()
                 .map(|(i, m)| {
@@ -178,7 +178,7 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
             fsutil::write_atomic(&json, text.as_bytes())?;
             println!(
                 "{} poses of {} ({:?}, {took:.2} s) written to {}, ego path {:.1} m",
-                poses.t_cam0_cami.len(),
+                poses.cam0_from_cami.len(),
                 s.qualified_name(),
                 source,
                 json.display(),

@@ -304,13 +304,13 @@ pub fn lidar_odometry(
         pairs.push(a);
         prev = target;
     }
-    let t_velo_cam = rigid_inverse(&calib.t_cam_velo);
+    let velo_from_cam = rigid_inverse(&calib.cam_from_velo);
     Ok(Odometry {
         poses: EgoPoses {
             source: PoseSource::Lidar,
-            t_cam0_cami: v
+            cam0_from_cami: v
                 .iter()
-                .map(|m| calib.t_cam_velo * m * t_velo_cam)
+                .map(|m| calib.cam_from_velo * m * velo_from_cam)
                 .collect(),
         },
         pairs,
@@ -338,7 +338,7 @@ pub struct Drift {
 
 /// [`Drift`] of `estimate` against `reference` (the same frames).
 pub fn drift(estimate: &EgoPoses, reference: &EgoPoses, segment_m: f64) -> Option<Drift> {
-    let (a, b) = (&estimate.t_cam0_cami, &reference.t_cam0_cami);
+    let (a, b) = (&estimate.cam0_from_cami, &reference.cam0_from_cami);
     let n = a.len().min(b.len());
     if n < 2 {
         return None;
@@ -452,7 +452,7 @@ mod tests {
     fn drift_of_a_scaled_path_is_its_scale_error() {
         let straight = |scale: f64| EgoPoses {
             source: PoseSource::Poses,
-            t_cam0_cami: (0..50)
+            cam0_from_cami: (0..50)
                 .map(|i| {
                     let mut m = Matrix4::identity();
                     m[(2, 3)] = i as f64 * 2.0 * scale;

@@ -34,13 +34,13 @@ pub struct EgoPoses {
     /// Where they came from.
     pub source: PoseSource,
     /// `T_cam0_cami[i]`: rectified camera of frame i → rectified camera of frame 0.
-    pub t_cam0_cami: Vec<Matrix4<f64>>,
+    pub cam0_from_cami: Vec<Matrix4<f64>>,
 }
 
 impl EgoPoses {
     /// Camera point of frame `i` → frame 0's camera (`t_glob = T_{i,0} t_i`).
     pub fn to_world(&self, i: usize, p_cam: &Point3<f64>) -> Option<Point3<f64>> {
-        self.t_cam0_cami.get(i).map(|t| t.transform_point(p_cam))
+        self.cam0_from_cami.get(i).map(|t| t.transform_point(p_cam))
     }
 
     /// The camera centre of frame `i` in frame 0's camera.
@@ -50,7 +50,7 @@ impl EgoPoses {
 
     /// Length of the ego path, metres.
     pub fn path_length(&self) -> f64 {
-        (1..self.t_cam0_cami.len())
+        (1..self.cam0_from_cami.len())
             .filter_map(|i| Some((self.position(i)? - self.position(i - 1)?).norm()))
             .fold(0.0, |a, b| a + b)
     }
@@ -147,12 +147,12 @@ pub fn rigid_inverse(t: &Matrix4<f64>) -> Matrix4<f64> {
 
 /// Camera poses from oxts: `T_{i,0} = T_cam_imu · P_i · T_cam_imu⁻¹`.
 pub fn poses_from_oxts(packets: &[OxtsPacket], calib: &Calib) -> Result<EgoPoses> {
-    let t_cam_imu = calib.t_cam_imu().ok_or_else(|| Error::MissingKey {
+    let cam_from_imu = calib.cam_from_imu().ok_or_else(|| Error::MissingKey {
         path: calib.source.clone(),
         key: "Tr_imu_to_velo",
         tried: "Tr_imu_to_velo, Tr_imu_velo (needed to use oxts)".into(),
     })?;
-    let t_imu_cam = t_cam_imu
+    let imu_from_cam = cam_from_imu
         .try_inverse()
         .ok_or_else(|| Error::NotInvertible {
             path: calib.source.clone(),
@@ -160,9 +160,9 @@ pub fn poses_from_oxts(packets: &[OxtsPacket], calib: &Calib) -> Result<EgoPoses
         })?;
     Ok(EgoPoses {
         source: PoseSource::Oxts,
-        t_cam0_cami: oxts_to_imu_poses(packets)
+        cam0_from_cami: oxts_to_imu_poses(packets)
             .iter()
-            .map(|p| t_cam_imu * p * t_imu_cam)
+            .map(|p| cam_from_imu * p * imu_from_cam)
             .collect(),
     })
 }
@@ -193,7 +193,7 @@ pub fn read_poses_file(path: &Path) -> Result<EgoPoses> {
     }
     Ok(EgoPoses {
         source: PoseSource::Poses,
-        t_cam0_cami: out,
+        cam0_from_cami: out,
     })
 }
 

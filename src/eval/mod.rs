@@ -120,7 +120,7 @@ pub fn tracking_truth(gt: &Path, sequences: &[String]) -> Result<BTreeMap<String
         }
         let poses = seq.ego_poses(source, None)?;
         let labels = match file {
-            Some(f) => read_label_02(f, Some(poses.t_cam0_cami.len() as u32))?,
+            Some(f) => read_label_02(f, Some(poses.cam0_from_cami.len() as u32))?,
             None => seq.ground_truth_all()?.as_ref().clone(),
         };
         out.insert(seq.name.clone(), SequenceTruth { labels, poses });

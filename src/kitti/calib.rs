@@ -23,13 +23,13 @@ pub struct Calib {
     /// Rectifying rotation of the reference camera.
     pub r_rect: Matrix3<f64>,
     /// Velodyne → unrectified reference camera.
-    pub tr_velo_cam: Matrix4<f64>,
+    pub ref_from_velo: Matrix4<f64>,
     /// IMU → velodyne, when the file has it.
-    pub tr_imu_velo: Option<Matrix4<f64>>,
+    pub velo_from_imu: Option<Matrix4<f64>>,
     /// Velodyne → rectified camera (`R_rect · Tr_velo_cam`).
-    pub t_cam_velo: Matrix4<f64>,
+    pub cam_from_velo: Matrix4<f64>,
     /// Rectified camera → velodyne.
-    pub t_velo_cam: Matrix4<f64>,
+    pub velo_from_cam: Matrix4<f64>,
 }
 
 /// Key spellings accepted for each calibration entry (object style first).
@@ -141,9 +141,9 @@ impl Calib {
             kv.require(P_KEYS[2], 12)?;
         }
         let r_rect = Matrix3::from_row_slice(&kv.require(R_RECT_KEYS, 9)?);
-        let tr_velo_cam = homogeneous(&kv.require(VELO_KEYS, 12)?);
-        let tr_imu_velo = kv.get(IMU_KEYS, 12)?.map(|v| homogeneous(&v));
-        Self::assemble(path, p, r_rect, tr_velo_cam, tr_imu_velo)
+        let ref_from_velo = homogeneous(&kv.require(VELO_KEYS, 12)?);
+        let velo_from_imu = kv.get(IMU_KEYS, 12)?.map(|v| homogeneous(&v));
+        Self::assemble(path, p, r_rect, ref_from_velo, velo_from_imu)
     }
 
     /// Reads the raw layout's three files of one recording day
@@ -167,29 +167,29 @@ impl Calib {
         let r_rect = Matrix3::from_row_slice(&c2c.require(&["R_rect_00"], 9)?);
         let v2c_text = read_text(&v2c_path)?;
         let v2c = KeyValues::parse(&v2c_path, &v2c_text);
-        let tr_velo_cam = rt(&v2c.require(&["R"], 9)?, &v2c.require(&["T"], 3)?);
-        let tr_imu_velo = if i2v_path.exists() {
+        let ref_from_velo = rt(&v2c.require(&["R"], 9)?, &v2c.require(&["T"], 3)?);
+        let velo_from_imu = if i2v_path.exists() {
             let i2v_text = read_text(&i2v_path)?;
             let i2v = KeyValues::parse(&i2v_path, &i2v_text);
             Some(rt(&i2v.require(&["R"], 9)?, &i2v.require(&["T"], 3)?))
         } else {
             None
         };
-        Self::assemble(&c2c_path, p, r_rect, tr_velo_cam, tr_imu_velo)
+        Self::assemble(&c2c_path, p, r_rect, ref_from_velo, velo_from_imu)
     }
 
     fn assemble(
         path: &Path,
         p: [Option<Matrix3x4<f64>>; 4],
         r_rect: Matrix3<f64>,
-        tr_velo_cam: Matrix4<f64>,
-        tr_imu_velo: Option<Matrix4<f64>>,
+        ref_from_velo: Matrix4<f64>,
+        velo_from_imu: Option<Matrix4<f64>>,
     ) -> Result<Self> {
         let mut r4 = Matrix4::identity();
         r4.fixed_view_mut::<3, 3>(0, 0).copy_from(&r_rect);
-        let t_cam_velo = r4 * tr_velo_cam;
-        let t_velo_cam = invert(path, &t_cam_velo, "R_rect · Tr_velo_cam")?;
-        if let Some(m) = &tr_imu_velo {
+        let cam_from_velo = r4 * ref_from_velo;
+        let velo_from_cam = invert(path, &cam_from_velo, "R_rect · Tr_velo_cam")?;
+        if let Some(m) = &velo_from_imu {
             invert(path, m, "Tr_imu_velo")?;
         }
         // A camera that cannot project (P2 of zeros, a singular camera matrix) would give no
@@ -208,10 +208,10 @@ impl Calib {
             source: path.to_path_buf(),
             p,
             r_rect,
-            tr_velo_cam,
-            tr_imu_velo,
-            t_cam_velo,
-            t_velo_cam,
+            ref_from_velo,
+            velo_from_imu,
+            cam_from_velo,
+            velo_from_cam,
         })
     }
 
@@ -223,17 +223,17 @@ impl Calib {
 
     /// Velodyne point → rectified camera frame.
     pub fn velo_to_cam(&self, p_velo: &Point3<f64>) -> Point3<f64> {
-        self.t_cam_velo.transform_point(p_velo)
+        self.cam_from_velo.transform_point(p_velo)
     }
 
     /// Rectified camera point → velodyne frame.
     pub fn cam_to_velo(&self, p_cam: &Point3<f64>) -> Point3<f64> {
-        self.t_velo_cam.transform_point(p_cam)
+        self.velo_from_cam.transform_point(p_cam)
     }
 
     /// IMU → rectified camera (`R_rect · Tr_velo_cam · Tr_imu_velo`), when the file has IMU.
-    pub fn t_cam_imu(&self) -> Option<Matrix4<f64>> {
-        self.tr_imu_velo.map(|m| self.t_cam_velo * m)
+    pub fn cam_from_imu(&self) -> Option<Matrix4<f64>> {
+        self.velo_from_imu.map(|m| self.cam_from_velo * m)
     }
 
     /// Projects a camera point into image 2; `None` behind the camera.
@@ -287,8 +287,8 @@ Tr_imu_to_velo: 1 0 0 -0.8 0 1 0 0.3 0 0 1 -0.8\n";
             .replace("Tr_imu_to_velo:", "Tr_imu_velo");
         let a = Calib::parse(Path::new("a.txt"), OBJ).unwrap();
         let b = Calib::parse(Path::new("b.txt"), &orig).unwrap();
-        assert_eq!(a.t_cam_velo, b.t_cam_velo);
-        assert_eq!(a.tr_imu_velo, b.tr_imu_velo);
+        assert_eq!(a.cam_from_velo, b.cam_from_velo);
+        assert_eq!(a.velo_from_imu, b.velo_from_imu);
         // velodyne x forward = camera z forward
         let p = a.velo_to_cam(&Point3::new(10.0, 0.0, 0.0));
         assert!((p.z - 9.73).abs() < 1e-12 && (p.y + 0.08).abs() < 1e-12);

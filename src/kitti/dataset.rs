@@ -575,7 +575,7 @@ impl Sequence {
             return Ok(Some(end));
         }
         if let Some(p) = self.poses_files.first() {
-            return Ok(Some(read_poses_file(&p.path)?.t_cam0_cami.len() as u32));
+            return Ok(Some(read_poses_file(&p.path)?.cam0_from_cami.len() as u32));
         }
         Ok(None)
     }
@@ -873,7 +873,7 @@ impl Frame<'_> {
     /// The frame's ego pose `T_{i,0}` from `source`.
     pub fn ego_pose(&self, source: PoseSource) -> Result<Option<nalgebra::Matrix4<f64>>> {
         let poses = self.seq.ego_poses(source, None)?;
-        Ok(poses.t_cam0_cami.get(self.idx.0 as usize).copied())
+        Ok(poses.cam0_from_cami.get(self.idx.0 as usize).copied())
     }
 
     /// The detections of a named set for this frame (`Ok(None)` when the set lacks them).

@@ -314,10 +314,10 @@ pub fn to_labels(tracklets: &[Tracklet], calib: &Calib, size: ImageSize) -> Vec<
             if p.truncation == 2 || p.truncation == 99 {
                 continue;
             }
-            let c = calib.t_cam_velo * Vector4::new(p.t.x, p.t.y, p.t.z, 1.0);
+            let c = calib.cam_from_velo * Vector4::new(p.t.x, p.t.y, p.t.z, 1.0);
             // Heading: the velodyne x axis turned by rz, carried into the camera frame.
             let (s, co) = p.r.z.sin_cos();
-            let d = calib.t_cam_velo.fixed_view::<3, 3>(0, 0) * Vector3::new(co, s, 0.0);
+            let d = calib.cam_from_velo.fixed_view::<3, 3>(0, 0) * Vector3::new(co, s, 0.0);
             let ry = wrap_angle((-d.z).atan2(d.x));
             let b = Box3d {
                 location: Point3::new(c.x, c.y, c.z),
@@ -421,7 +421,7 @@ mod tests {
         let l = &labels[0];
         assert_eq!(l.frame, Some(FrameIdx(3)));
         assert_eq!(l.track_id, Some(TrackId(0)));
-        let back = c.t_velo_cam
+        let back = c.velo_from_cam
             * Vector4::new(
                 l.box3d.location.x,
                 l.box3d.location.y,

@@ -130,7 +130,7 @@ fn oxts_digest(seq: &Sequence) -> Result<String> {
     let mut h = Sha256::new();
     match seq.ego_poses(crate::ego::PoseSource::Oxts, None) {
         Ok(p) => {
-            for m in &p.t_cam0_cami {
+            for m in &p.cam0_from_cami {
                 for v in m.iter() {
                     h.update(v.to_bits().to_le_bytes());
                 }

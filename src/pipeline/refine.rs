@@ -242,7 +242,7 @@ pub fn refine_sequence_progress(
     } else {
         (original, &[][..])
     };
-    let poses = &input.poses.t_cam0_cami;
+    let poses = &input.poses.cam0_from_cami;
     let mut world = Vec::new();
     let mut world_idx = Vec::new();
     for (i, d) in input.detections.iter().enumerate() {
@@ -378,7 +378,7 @@ fn refine_track(
     cfg: &RefineConfig,
     forced: Option<MotionState>,
 ) -> (TrackReport, Vec<Label>) {
-    let poses = &input.poses.t_cam0_cami;
+    let poses = &input.poses.cam0_from_cami;
     let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
     let obs: Vec<GroundObs> = ds
         .iter()
@@ -706,7 +706,7 @@ fn prior_information(
 /// Camera box → velodyne pose (bottom centre, yaw about the velodyne z axis).
 fn box_to_velo(b: &Box3d, calib: &crate::kitti::Calib) -> super::chamfer::Pose {
     let p = calib.cam_to_velo(&b.location);
-    let h = calib.t_velo_cam.fixed_view::<3, 3>(0, 0) * heading(b.rotation_y);
+    let h = calib.velo_from_cam.fixed_view::<3, 3>(0, 0) * heading(b.rotation_y);
     super::chamfer::Pose {
         t: p.coords,
         yaw: h.y.atan2(h.x),
@@ -716,7 +716,8 @@ fn box_to_velo(b: &Box3d, calib: &crate::kitti::Calib) -> super::chamfer::Pose {
 /// Velodyne pose → camera box of the given size.
 fn velo_to_box(p: &super::chamfer::Pose, dims: Dimensions, calib: &crate::kitti::Calib) -> Box3d {
     let loc = calib.velo_to_cam(&Point3::from(p.t));
-    let h = calib.t_cam_velo.fixed_view::<3, 3>(0, 0) * Vector3::new(p.yaw.cos(), p.yaw.sin(), 0.0);
+    let h =
+        calib.cam_from_velo.fixed_view::<3, 3>(0, 0) * Vector3::new(p.yaw.cos(), p.yaw.sin(), 0.0);
     Box3d {
         location: loc,
         dims,
@@ -750,7 +751,7 @@ fn chamfer_refine(
         return (*init, 0.0, 0.0);
     };
     // Lidar frame → pixels: P2 · T_cam_velo.
-    let m = calib.p2() * calib.t_cam_velo;
+    let m = calib.p2() * calib.cam_from_velo;
     prob = prob.with_view(m, image.width, image.height);
     let start = box_to_velo(init, calib);
     if let Some(r) = reference {

@@ -43,7 +43,7 @@ pub fn track_profile(track: &SessionTrack, poses: &EgoPoses, cfg: &RefineConfig)
     let (mut frames, mut heights, mut yaws) = (Vec::new(), Vec::new(), Vec::new());
     for o in &track.report.observations {
         let f = o.frame.0 as usize;
-        let Some(t) = poses.t_cam0_cami.get(f) else {
+        let Some(t) = poses.cam0_from_cami.get(f) else {
             continue;
         };
         let cam = t.transform_point(&Point3::origin());

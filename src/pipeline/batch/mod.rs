@@ -378,7 +378,7 @@ pub fn load_sequence_posed(
         Posed::Given(p, s) => (p.clone(), s.to_string()),
     };
     // Partial data: detections past the last frame with a pose are reported and left out.
-    let frames_with_poses = ego.t_cam0_cami.len() as u32;
+    let frames_with_poses = ego.cam0_from_cami.len() as u32;
     let mut left_out: Vec<u32> = dets
         .iter()
         .filter_map(|d| d.frame.map(|f| f.0))

@@ -509,7 +509,7 @@ impl Scene {
     }
 
     /// The IMU pose of the ego car at `frame` (world ← IMU).
-    pub fn t_world_imu(&self, frame: usize) -> Matrix4<f64> {
+    pub fn world_from_imu(&self, frame: usize) -> Matrix4<f64> {
         let (p, yaw) = self.ego[frame];
         let (s, c) = yaw.sin_cos();
         Matrix4::new(
@@ -519,14 +519,14 @@ impl Scene {
 
     /// World ← rectified camera at `frame`.
     pub fn t_world_cam(&self, frame: usize) -> Result<Matrix4<f64>> {
-        let t_cam_imu = self
+        let cam_from_imu = self
             .calib
-            .t_cam_imu()
+            .cam_from_imu()
             .ok_or_else(|| Error::Usage("demo calibration lacks IMU".into()))?;
-        let t_imu_cam = t_cam_imu
+        let imu_from_cam = cam_from_imu
             .try_inverse()
             .ok_or_else(|| Error::Usage("singular demo calibration".into()))?;
-        Ok(self.t_world_imu(frame) * t_imu_cam)
+        Ok(self.world_from_imu(frame) * imu_from_cam)
     }
 
     /// The true camera-to-first-camera poses `T_{i,0}`.
@@ -709,16 +709,16 @@ impl Scene {
     /// Renders one frame: the scan, the image, the mask and the labels.
     pub fn render(&self, frame: usize) -> Result<FrameOutput> {
         let world = self.world_tris(frame);
-        let t_world_imu = self.t_world_imu(frame);
-        let tr_imu_velo = self
+        let world_from_imu = self.world_from_imu(frame);
+        let velo_from_imu = self
             .calib
-            .tr_imu_velo
+            .velo_from_imu
             .ok_or_else(|| Error::Usage("demo calibration lacks IMU".into()))?;
-        let t_world_velo = t_world_imu
-            * tr_imu_velo
+        let world_from_velo = world_from_imu
+            * velo_from_imu
                 .try_inverse()
                 .ok_or_else(|| Error::Usage("singular calibration".into()))?;
-        let t_velo_world = t_world_velo
+        let t_velo_world = world_from_velo
             .try_inverse()
             .ok_or_else(|| Error::Usage("singular pose".into()))?;
         let mut rng = ChaCha8Rng::seed_from_u64(
@@ -732,7 +732,7 @@ impl Scene {
         let velo_tris = Self::transform(&world, &t_velo_world, 120.0);
         let mut lidar = LidarTarget::new(64, 2.0, -24.9, 2000);
         lidar.draw(&velo_tris);
-        let h_velo = t_world_velo[(2, 3)];
+        let h_velo = world_from_velo[(2, 3)];
         let noise = Normal::new(0.0, 0.02).map_err(|e| Error::Usage(e.to_string()))?;
         let mut points = Vec::with_capacity(lidar.range.len());
         for b in 0..lidar.elevations.len() {
@@ -745,7 +745,7 @@ impl Scene {
                     let rg = h_velo / -d.z;
                     if rg < r {
                         r = rg;
-                        let pw = t_world_velo.transform_point(&Point3::from(d * rg));
+                        let pw = world_from_velo.transform_point(&Point3::from(d * rg));
                         refl = self.surface_style(Point2::new(pw.x, pw.y)).1;
                     }
                 }

@@ -45,14 +45,14 @@ fn lidar_points_lie_on_surfaces_and_thin_out_with_distance() {
     let (scene, _) = small();
     let frame = 10;
     let out = scene.render(frame).unwrap();
-    let tr = scene.calib.tr_imu_velo.unwrap();
-    let t_world_velo = scene.t_world_imu(frame) * tr.try_inverse().unwrap();
+    let tr = scene.calib.velo_from_imu.unwrap();
+    let world_from_velo = scene.world_from_imu(frame) * tr.try_inverse().unwrap();
     let world = scene.world_tris(frame);
     let mut worst: f64 = 0.0;
     let mut checked = 0;
     for (i, p) in out.points.iter().enumerate().step_by(97) {
         let _ = i;
-        let pw = t_world_velo.transform_point(&Point3::new(p.x as f64, p.y as f64, p.z as f64));
+        let pw = world_from_velo.transform_point(&Point3::new(p.x as f64, p.y as f64, p.z as f64));
         let ground = pw.z.abs();
         let mesh = world
             .iter()
@@ -70,7 +70,7 @@ fn lidar_points_lie_on_surfaces_and_thin_out_with_distance() {
     assert!(checked > 1000);
     assert!(worst < 0.08, "a point is {worst} m from every surface");
     // Points per car fall with distance.
-    let t_velo_world = t_world_velo.try_inverse().unwrap();
+    let t_velo_world = world_from_velo.try_inverse().unwrap();
     let mut per_car: Vec<(f64, usize)> = Vec::new();
     for a in &scene.actors {
         let (c, yaw) = scene.actor_pose(a, frame);
@@ -81,8 +81,8 @@ fn lidar_points_lie_on_surfaces_and_thin_out_with_distance() {
             .points
             .iter()
             .filter(|p| {
-                let w =
-                    t_world_velo.transform_point(&Point3::new(p.x as f64, p.y as f64, p.z as f64));
+                let w = world_from_velo
+                    .transform_point(&Point3::new(p.x as f64, p.y as f64, p.z as f64));
                 let (dx, dy) = (w.x - c.x, w.y - c.y);
                 let (lx, ly) = (co * dx + s * dy, -s * dx + co * dy);
                 lx.abs() < a.truth.size[0] / 2.0 + 0.1
