@@ -1,6 +1,6 @@
 //! The fuzz targets: one per reader of outside data, each with valid seeds. Shared by the
 //! cargo-fuzz binaries (`fuzz/fuzz_targets/`, coverage-guided, `tools/fuzz.sh`) and the
-//! mutation fuzzer that runs under `cargo test` (`tests/fuzz.rs` includes this file).
+//! mutation fuzzer that runs under `cargo test` (`tests/it/fuzz.rs` includes this file).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, dead_code)]
 
 use std::path::Path;

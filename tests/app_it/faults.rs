@@ -3,8 +3,8 @@
 //! SIGKILL (complete or absent).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod app_harness;
-mod common;
+use crate::app_harness;
+use crate::common;
 
 use app_harness::*;
 use std::sync::atomic::Ordering;

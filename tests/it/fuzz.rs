@@ -3,15 +3,15 @@
 //! infinities, huge or negative values, repeated lines) and fed to the reader, which must
 //! return `Ok` or an error — never panic, never hang. `TTL_FUZZ_ITERS=N` sets the
 //! executions per target (default 2000); long runs: `TTL_FUZZ_ITERS=100000 cargo test
-//! --release --test fuzz -- --nocapture`. Every crash found became a row of
-//! `tests/catalogue.rs` or a unit test.
+//! --release --test it fuzz:: -- --nocapture`. Every crash found became a row of
+//! `tests/it/catalogue.rs` or a unit test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::{Duration, Instant};
 
-#[path = "../fuzz/src/targets.rs"]
+#[path = "../../fuzz/src/targets.rs"]
 mod targets;
 use targets::targets;
 

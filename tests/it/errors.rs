@@ -1,7 +1,7 @@
 //! One test per kind of malformed input: each asserts the specific error and its location.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use time_to_label::error::{Error, ParseKind};

@@ -1,9 +1,9 @@
 //! The bad-input catalogue: every row is a malformed input and the exact error the tool
 //! gives. `docs/bad-input.md` is generated from these rows (`UPDATE_CATALOGUE=1 cargo test
-//! --test catalogue`) and checked against them on every run.
+//! --test it catalogue::`) and checked against them on every run.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use time_to_label::kitti::labels::{read_label_02, read_label_2};
@@ -1084,7 +1084,7 @@ fn every_bad_input_gives_its_error() {
     }
     assert!(rows.len() >= 20);
     let mut doc = String::from(
-        "# Bad-input catalogue\n\nEvery row is a test (`tests/catalogue.rs`): the malformed input, and the exact message the\ntool gives (the command line prints it after `error: ` and exits with 2; `DIR` stands for\nthe folder the input was in). No input makes the tool panic, hang or read a file whole that\nit need not: scans over 64 MiB and text inputs over 256 MiB are refused before reading.\nRegenerate with `UPDATE_CATALOGUE=1 cargo test --test catalogue`.\n\n| # | input | error |\n| --- | --- | --- |\n",
+        "# Bad-input catalogue\n\nEvery row is a test (`tests/it/catalogue.rs`): the malformed input, and the exact message the\ntool gives (the command line prints it after `error: ` and exits with 2; `DIR` stands for\nthe folder the input was in). No input makes the tool panic, hang or read a file whole that\nit need not: scans over 64 MiB and text inputs over 256 MiB are refused before reading.\nRegenerate with `UPDATE_CATALOGUE=1 cargo test --test it catalogue::`.\n\n| # | input | error |\n| --- | --- | --- |\n",
     );
     for (i, (what, msg)) in rows.iter().enumerate() {
         doc += &format!(
@@ -1100,6 +1100,6 @@ fn every_bad_input_gives_its_error() {
     let on_disk = std::fs::read_to_string(&path).unwrap_or_default();
     assert_eq!(
         on_disk, doc,
-        "docs/bad-input.md is out of date: UPDATE_CATALOGUE=1 cargo test --test catalogue"
+        "docs/bad-input.md is out of date: UPDATE_CATALOGUE=1 cargo test --test it catalogue::"
     );
 }

@@ -1,7 +1,7 @@
 //! `ttl eval` end to end, against numbers of the reference evaluator.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 use time_to_label::eval::{evaluate_dirs, input::LoadOptions};

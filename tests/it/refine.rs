@@ -1,7 +1,7 @@
 //! `ttl refine` on real KITTI tracks and on a demo sequence.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use time_to_label::eval::{self, input::LoadOptions};

@@ -1,7 +1,7 @@
 //! Tests of the data layer on the real KITTI files in `../shared/data/kitti`.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use nalgebra::Point3;
 use std::collections::BTreeMap;
@@ -648,7 +648,7 @@ fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
 /// centre error and yaw error before → after, on samples 000000–000002 (where settings are
 /// chosen), 000003–000005 (held out) and all. `TTL_SWEEP_SEEDS` seeds (default 40). A
 /// measuring tool:
-/// `cargo test --release --test real_data sweep_chamfer -- --ignored --nocapture`.
+/// `cargo test --release --test it real_data::sweep_chamfer -- --ignored --nocapture`.
 #[test]
 #[ignore = "a measuring tool (prints a table), not a check"]
 fn sweep_chamfer_fits_on_object_samples() {

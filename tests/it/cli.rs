@@ -1,7 +1,7 @@
 //! The `ttl` binary end to end.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

@@ -2,8 +2,8 @@
 //! view on a demo sequence, and interaction tests.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-mod app_harness;
-mod common;
+use crate::app_harness;
+use crate::common;
 
 use app_harness::*;
 use egui::{Key, Modifiers, Pos2};

@@ -1,0 +1,17 @@
+//! The integration tests that need no window: one binary, a module per area (the CLI, the
+//! bad-input catalogue, the demo, errors, evaluation, fuzzing, the real KITTI data,
+//! refinement, scale-out). `cargo test --test it MODULE::` runs one area.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod catalogue;
+mod cli;
+mod demo;
+mod errors;
+mod eval;
+mod fuzz;
+mod real_data;
+mod refine;
+mod scale;
