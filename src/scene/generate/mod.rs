@@ -121,13 +121,37 @@ struct Actor {
     truth: ActorTruth,
 }
 
+/// What a demo car does (written to `demo.json` in kebab case, e.g. `stop-and-go`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CarRole {
+    /// Parked at the kerb.
+    Parked,
+    /// Driving towards the ego car in the other lane.
+    Oncoming,
+    /// Overtaking the ego car.
+    Overtaking,
+    /// Turning at the junction.
+    Turning,
+    /// Driving, stopping, driving on.
+    StopAndGo,
+    /// Oncoming, fast.
+    OncomingFast,
+    /// Crossing the junction south to north.
+    Crossing,
+    /// Driving ahead of the ego car.
+    Leading,
+    /// Oncoming, appearing late.
+    OncomingLate,
+}
+
 /// What the demo records about each car (written to `demo.json`).
 #[derive(Debug, Clone, Serialize)]
 pub struct ActorTruth {
     /// Track id in `label_02`.
     pub id: u32,
-    /// "parked" or a driving role.
-    pub role: String,
+    /// Parked, or a driving role.
+    pub role: CarRole,
     /// Whether it ever moves.
     pub moving: bool,
     /// Body style it was made from ("space" for a code drawn from the space).
@@ -206,7 +230,7 @@ impl Scene {
             let s = mesh.size();
             let truth = ActorTruth {
                 id,
-                role: String::new(),
+                role: CarRole::Parked,
                 moving: false,
                 model,
                 in_space: !odd,
@@ -238,7 +262,7 @@ impl Scene {
                 } else {
                     h + std::f64::consts::PI
                 } + rng.random_range(-0.05..0.05);
-                truth.role = "parked".into();
+                truth.role = CarRole::Parked;
                 actors.push((mesh, truth, Motion::Parked { at, yaw }));
                 placed += 1;
                 s += len + rng.random_range(0.6..1.6);
@@ -252,14 +276,14 @@ impl Scene {
         let cx = road.crossing_x();
         let mut drivers: Vec<(usize, f64, Drive)> = Vec::new();
         let roles = [
-            "oncoming",
-            "overtaking",
-            "turning",
-            "stop-and-go",
-            "oncoming-fast",
-            "crossing",
-            "leading",
-            "oncoming-late",
+            CarRole::Oncoming,
+            CarRole::Overtaking,
+            CarRole::Turning,
+            CarRole::StopAndGo,
+            CarRole::OncomingFast,
+            CarRole::Crossing,
+            CarRole::Leading,
+            CarRole::OncomingLate,
         ];
         for k in 0..config.moving {
             let role = roles[k % roles.len()];
@@ -269,13 +293,13 @@ impl Scene {
             // Main-road lanes are keyed by their offset (followers keep their distance);
             // other paths by NaN.
             let (lane_d, path, drive) = match role {
-                "oncoming" | "oncoming-fast" | "oncoming-late" => {
-                    let v = if role == "oncoming-fast" {
+                CarRole::Oncoming | CarRole::OncomingFast | CarRole::OncomingLate => {
+                    let v = if role == CarRole::OncomingFast {
                         rng.random_range(11.0..14.0)
                     } else {
                         rng.random_range(7.0..11.0)
                     };
-                    let s_start = if role == "oncoming-late" {
+                    let s_start = if role == CarRole::OncomingLate {
                         s_end + 90.0
                     } else {
                         s_end - 10.0
@@ -290,7 +314,7 @@ impl Scene {
                         },
                     )
                 }
-                "overtaking" => {
+                CarRole::Overtaking => {
                     let v = ego_v + rng.random_range(3.0..5.0);
                     (
                         -1.75,
@@ -302,7 +326,7 @@ impl Scene {
                         },
                     )
                 }
-                "leading" => (
+                CarRole::Leading => (
                     -1.75,
                     road.lane(-1.75),
                     Drive {
@@ -311,7 +335,7 @@ impl Scene {
                         stop: None,
                     },
                 ),
-                "stop-and-go" => {
+                CarRole::StopAndGo => {
                     let t0 = rng.random_range(3.0..6.0) + round * 3.0;
                     let v = rng.random_range(6.5..8.0);
                     (
@@ -324,7 +348,7 @@ impl Scene {
                         },
                     )
                 }
-                "turning" => {
+                CarRole::Turning => {
                     // From the north on the crossing road, turning right into the westbound
                     // outer lane.
                     let a = Point2::new(cx - 5.25, 12.0);
@@ -349,8 +373,8 @@ impl Scene {
                         },
                     )
                 }
-                _ => {
-                    // "crossing": south to north straight through the junction.
+                CarRole::Crossing | CarRole::Parked => {
+                    // Crossing: south to north straight through the junction.
                     let x = cx + 1.75;
                     let path = Path::new(vec![Point2::new(x, -250.0), Point2::new(x, 250.0)]);
                     let v = rng.random_range(7.0..10.0);
@@ -372,7 +396,7 @@ impl Scene {
             };
             let q = speed_profile(config.frames, drive, None);
             drivers.push((actors.len(), lane_d, drive));
-            truth.role = role.into();
+            truth.role = role;
             truth.moving = true;
             actors.push((mesh, truth, Motion::Driving { path, q }));
         }

@@ -128,7 +128,7 @@ fn nobody_drives_into_the_ego_car() {
                     && d.norm() < 2.25 + r;
                 assert!(
                     !hit,
-                    "seed {seed} frame {f}: car {} ({}) at {dx:.2}, {dy:.2} m",
+                    "seed {seed} frame {f}: car {} ({:?}) at {dx:.2}, {dy:.2} m",
                     a.id, a.truth.role
                 );
             }
