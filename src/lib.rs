@@ -17,5 +17,6 @@ pub mod pipeline;
 pub mod review;
 pub mod scene;
 pub mod shape;
+pub mod state;
 
 pub use error::{Error, ParseKind, Result};

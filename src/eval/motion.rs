@@ -29,17 +29,7 @@ pub const MIN_GT_OBSERVATIONS: usize = 3;
 /// Boxes further apart than this (ground-plane centre distance) do not match, metres.
 pub const MATCH_GATE_M: f64 = 2.0;
 
-/// A motion state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum MotionState {
-    /// Parked or standing.
-    Static,
-    /// Driving.
-    Moving,
-    /// Not decided (too short, or the evidence is unclear).
-    Undecided,
-}
+pub use crate::state::MotionState;
 
 /// The ground-truth state of a track (`Undecided` = ambiguous, left out).
 pub fn gt_track_state(world_centres: &[Point3<f64>]) -> MotionState {

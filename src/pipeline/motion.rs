@@ -5,7 +5,7 @@ use super::config::{MotionRule, RefineConfig};
 use nalgebra::{Matrix2, Matrix4, Point2, Vector2, Vector4};
 use serde::{Deserialize, Serialize};
 
-pub use crate::eval::motion::MotionState;
+pub use crate::state::MotionState;
 
 /// One observation of a track as the classifier sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
