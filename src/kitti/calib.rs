@@ -33,6 +33,24 @@ pub struct Calib {
 }
 
 /// Key spellings accepted for each calibration entry (object style first).
+/// A typical KITTI left colour camera's projection P2 (row-major 3×4; tracking sequence
+/// 0000's): the demo's camera, and the projection of a detector's noise model when a
+/// sequence has no calibration of its own.
+pub const KITTI_P2: [f64; 12] = [
+    721.5377,
+    0.0,
+    609.5593,
+    44.85728,
+    0.0,
+    721.5377,
+    172.854,
+    0.2163791,
+    0.0,
+    0.0,
+    1.0,
+    0.002745884,
+];
+
 const P_KEYS: [&[&str]; 4] = [&["P0"], &["P1"], &["P2"], &["P3"]];
 const R_RECT_KEYS: &[&str] = &["R0_rect", "R_rect", "R_rect_00"];
 const VELO_KEYS: &[&str] = &["Tr_velo_to_cam", "Tr_velo_cam"];

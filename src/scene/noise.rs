@@ -109,7 +109,7 @@ pub fn perturb(
     p2: Option<&Matrix3x4<f64>>,
 ) -> Vec<Label> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let default_p2 = Matrix3x4::from_row_slice(&super::generate::P2);
+    let default_p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
     let p2 = p2.unwrap_or(&default_p2);
     // Per-track biases, drawn in track order so that they do not depend on frame order.
     let mut tracks: Vec<u32> = gt.iter().filter_map(|l| l.track_id.map(|t| t.0)).collect();

@@ -65,21 +65,8 @@ impl Default for DemoConfig {
 
 /// Time between frames, seconds.
 pub const DT: f64 = 0.1;
-/// KITTI's P2, used for the demo camera.
-pub const P2: [f64; 12] = [
-    721.5377,
-    0.0,
-    609.5593,
-    44.85728,
-    0.0,
-    721.5377,
-    172.854,
-    0.2163791,
-    0.0,
-    0.0,
-    1.0,
-    0.002745884,
-];
+/// KITTI's P2, used for the demo camera ([`crate::kitti::calib::KITTI_P2`]).
+pub const P2: [f64; 12] = crate::kitti::calib::KITTI_P2;
 
 /// The demo's calibration file (tracking key style): velodyne 1.73 m above the ground, the
 /// camera 0.27 m ahead and 0.08 m below it, the IMU 0.81 m behind, 0.32 m right and
