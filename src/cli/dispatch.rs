@@ -161,6 +161,14 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
                 (None, _) => s.ego_poses(source, None)?,
             };
             let took = t0.elapsed().as_secs_f64();
+            let end = s.frame_end()? as usize;
+            if poses.cam0_from_cami.len() < end {
+                println!(
+                    "frame {} has no velodyne scan: the lidar poses stop at frame {} of {end}",
+                    poses.cam0_from_cami.len(),
+                    poses.cam0_from_cami.len().saturating_sub(1)
+                );
+            }
             let frames: Vec<serde_json::Value> = poses
                 .cam0_from_cami
                 .iter()

@@ -706,7 +706,14 @@ impl Sequence {
         cfg: &crate::ego::icp::IcpConfig,
         exclude: &[Label],
     ) -> Result<crate::ego::icp::Odometry> {
-        let frames = self.frames()?;
+        // The frames from 0 on while each has a scan: where the scans end (or break off)
+        // early, the poses stop at the last one, and what lies past it is left out by the
+        // caller (`ttl refine` reports those detections, `ttl poses` the frames).
+        let frames: Vec<FrameIdx> = self
+            .frames()?
+            .into_iter()
+            .take_while(|f| self.velodyne_file(*f).is_some())
+            .collect();
         let calib = self.calib(FrameIdx(0))?;
         let m = crate::ego::icp::EXCLUDE_MARGIN_M;
         let mut boxes: std::collections::HashMap<FrameIdx, Vec<crate::geometry::Box3d>> =
@@ -720,14 +727,14 @@ impl Sequence {
             boxes.entry(f).or_default().push(g);
         }
         crate::ego::icp::lidar_odometry(
-            frames.len(),
+            frames.len().max(1),
             |k| {
-                let f = frames[k];
+                let f = frames.get(k).copied().unwrap_or(FrameIdx(0));
                 let path = self.velodyne_file(f).ok_or_else(|| {
                     Error::dataset(
                         self.base_hint(),
                         format!(
-                            "sequence {} frame {}: no velodyne scan, which lidar odometry needs for every frame",
+                            "sequence {} frame {}: no velodyne scan, which lidar odometry starts from",
                             self.qualified_name(),
                             f.0
                         ),

@@ -694,3 +694,45 @@ fn shape_codes_of_another_space_are_refused_or_named() {
             .ends_with("space5.json")
     );
 }
+
+/// A sequence whose scans break off (no oxts, no poses file, frame 8's scan missing):
+/// `--poses auto` takes lidar odometry over the frames up to the gap, and the detections
+/// past it are reported and left out, not a failure.
+#[test]
+fn a_gap_in_the_scans_ends_the_lidar_poses_and_leaves_the_rest_out() {
+    let t = tempfile::tempdir().unwrap();
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let demo = time_to_label::scene::DemoConfig {
+        seed: 64,
+        frames: 14,
+        ..Default::default()
+    };
+    let root = t.path().join("ds");
+    time_to_label::scene::write_demo(&root, &demo, &space).unwrap();
+    std::fs::remove_file(root.join("training/oxts/0000.txt")).unwrap();
+    std::fs::remove_file(root.join("training/velodyne/0000/000008.bin")).unwrap();
+    let out = t.path().join("o");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .arg("refine")
+        .arg(&root)
+        .arg("--detections")
+        .arg(root.join("training/detections"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("left out"), "{stdout}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report/0000.json")).unwrap())
+            .unwrap();
+    assert!(r["poses"].as_str().unwrap().starts_with("lidar odometry"));
+    assert_eq!(
+        r["left_out"]["frames"][0].as_u64(),
+        Some(8),
+        "{}",
+        r["left_out"]
+    );
+    assert!(r["detections"].as_u64().unwrap() > 0);
+}
