@@ -74,7 +74,7 @@ pub fn find_label_dir(path: &Path) -> Result<LabelDir> {
 }
 
 fn is_raw(path: &Path) -> bool {
-    let day_like = |p: &Path| p.join("calib_cam_to_cam.txt").is_file();
+    let day_like = crate::kitti::dataset::is_raw_day;
     day_like(path)
         || path.parent().is_some_and(day_like)
         || std::fs::read_dir(path)
@@ -87,7 +87,12 @@ pub type NamedTruth = Vec<(String, Vec<Label>)>;
 /// The ground truth of every drive under a raw root, date folder or drive that has
 /// tracklets, by drive name (the name its detection and label files carry).
 pub fn raw_truth(path: &Path) -> Result<NamedTruth> {
-    let ds = crate::kitti::Dataset::open(path)?;
+    raw_truth_of(&crate::kitti::Dataset::open(path)?)
+}
+
+/// [`raw_truth`] of a dataset already open.
+pub fn raw_truth_of(ds: &crate::kitti::Dataset) -> Result<NamedTruth> {
+    let path = &ds.root;
     let mut out = Vec::new();
     for seq in ds.sequences.iter().filter(|s| s.has_labels()) {
         out.push((seq.name.clone(), seq.ground_truth_all()?.as_ref().clone()));

@@ -185,7 +185,8 @@ fn sub_dirs(dir: &Path) -> Vec<String> {
     v
 }
 
-fn is_raw_day(dir: &Path) -> bool {
+/// Whether `dir` is a raw date folder (it holds `calib_cam_to_cam.txt`).
+pub fn is_raw_day(dir: &Path) -> bool {
     dir.join("calib_cam_to_cam.txt").is_file()
 }
 

@@ -11,7 +11,7 @@
 
 use super::decision::{Decisions, Verdict, now_ms};
 use crate::error::{Error, Result};
-use crate::fsutil::{read_text, write_atomic};
+use crate::fsutil::{fnv1a, read_text, write_atomic};
 use crate::kitti::labels::{Label, LabelFormat, TrackId};
 use crate::pipeline::config::RefineConfig;
 use crate::pipeline::motion::MotionState;
@@ -71,13 +71,6 @@ impl SessionKey {
             fnv1a(key.as_bytes())
         )
     }
-}
-
-/// FNV-1a, 64 bit: a stable name hash (not for security).
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
 }
 
 /// One track of the refinement the reviewer saw.

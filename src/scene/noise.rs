@@ -273,11 +273,9 @@ pub fn perturb(
 /// The per-sequence seed: the run's seed mixed with the sequence number (or, for a drive
 /// name, its bytes).
 fn sequence_seed(seed: u64, name: &str) -> u64 {
-    let n = name.parse::<u64>().unwrap_or_else(|_| {
-        name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
-            (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
-        })
-    });
+    let n = name
+        .parse::<u64>()
+        .unwrap_or_else(|_| crate::fsutil::fnv1a(name.as_bytes()));
     seed.wrapping_mul(0x9E37_79B9).wrapping_add(n)
 }
 
@@ -303,7 +301,7 @@ pub fn perturb_path(
     if let Ok(crate::eval::input::LabelDir::Raw(root)) = crate::eval::input::find_label_dir(gt) {
         let ds = crate::kitti::Dataset::open(&root)?;
         let mut written = Vec::new();
-        for (name, labels) in crate::eval::input::raw_truth(&root)? {
+        for (name, labels) in crate::eval::input::raw_truth_of(&ds)? {
             let calib = match ds.sequence(&name) {
                 Some(seq) => Some(seq.calib(crate::kitti::FrameIdx(0))?),
                 None => None,

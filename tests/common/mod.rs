@@ -145,3 +145,19 @@ pub fn refinable_root(d: &std::path::Path, frames: usize) -> (PathBuf, PathBuf) 
     );
     (d.join("ds"), d.join("det"))
 }
+
+/// Runs `ttl ARGS…`, requires success (the message names the arguments and the error), and
+/// returns its standard output.
+pub fn ttl_ok<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> String {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        .args(args)
+        .output()
+        .unwrap();
+    let shown: Vec<_> = args.iter().map(|a| a.as_ref().to_string_lossy()).collect();
+    assert!(
+        o.status.success(),
+        "{shown:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}

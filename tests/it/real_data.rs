@@ -723,17 +723,7 @@ fn real_tracks_figures() {
     let k = common::kitti();
     let gt = k.join("tracking/training/label_02");
     let t = tempfile::tempdir().unwrap();
-    let ttl = |args: &[&std::ffi::OsStr]| {
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
-            .args(args)
-            .output()
-            .unwrap();
-        assert!(
-            o.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-    };
+    let ttl = |args: &[&std::ffi::OsStr]| common::ttl_ok(args);
     let bev_mod = |det: &std::path::Path| {
         eval::evaluate_dirs(&gt, det, "Car", &LoadOptions::default())
             .unwrap()

@@ -470,18 +470,7 @@ fn a_detection_without_an_instance_falls_back_to_the_frustum_with_the_road_remov
 fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
     let drive = common::kitti().join("raw/2011_09_26/2011_09_26_drive_0001_sync");
     let t = tempfile::tempdir().unwrap();
-    let ttl = |args: &[&std::ffi::OsStr]| {
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
-            .args(args)
-            .output()
-            .unwrap();
-        assert!(
-            o.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        String::from_utf8_lossy(&o.stdout).into_owned()
-    };
+    let ttl = |args: &[&std::ffi::OsStr]| common::ttl_ok(args);
     let (det, out) = (t.path().join("det"), t.path().join("out"));
     let info = ttl(&["info".as_ref(), drive.as_os_str()]);
     assert!(info.contains("objects: Car 338"), "{info}");
