@@ -207,7 +207,7 @@ pub fn run_workload(
         .num_threads(threads.max(1))
         .thread_name(|i| format!("bench-{i}"))
         .build()
-        .map_err(|e| Error::Usage(e.to_string()))?;
+        .map_err(|e| Error::Internal(format!("cannot start the thread pool: {e}")))?;
     let pose = |p: &WPose| Pose {
         t: Vector3::new(p.t[0], p.t[1], p.t[2]),
         yaw: p.yaw,
@@ -216,8 +216,7 @@ pub fn run_workload(
     let results: Vec<Option<(Pose, f64, [usize; 6])>> = pool.install(|| {
         // One observation per task: rayon's default splitting leaves sequential runs of
         // observations that cannot be stolen, and observations differ tenfold in cost, so
-        // one thread could idle for a quarter of the run (2 threads: both busy 0.39 s
-        // against 0.51 s and 0.40 s).
+        // one thread could idle for a large part of the run.
         w.observations
             .par_iter()
             .with_max_len(1)

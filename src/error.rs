@@ -158,6 +158,14 @@ pub enum Error {
     /// A request the input cannot satisfy (an unknown sequence, a bad option value).
     #[error("{0}")]
     Usage(String),
+    /// Inputs that disagree with each other or cannot support the request, where no one
+    /// file is at fault (detections past the ego poses, a report without ground truth,
+    /// scans too sparse for lidar odometry).
+    #[error("{0}")]
+    Inputs(String),
+    /// The review app could not open its window, finish loading or render.
+    #[error("{0}")]
+    App(String),
     /// A broken invariant of the tool itself (a bug, not bad input).
     #[error("internal error: {0}; a bug: please report it")]
     Internal(String),
@@ -206,7 +214,12 @@ impl Error {
             | Self::Image { path, .. }
             | Self::Json { path, .. }
             | Self::Dataset { path, .. } => Some(path),
-            Self::Usage(_) | Self::Internal(_) | Self::Cancelled | Self::Injected(_) => None,
+            Self::Usage(_)
+            | Self::Inputs(_)
+            | Self::App(_)
+            | Self::Internal(_)
+            | Self::Cancelled
+            | Self::Injected(_) => None,
         }
     }
 }

@@ -127,7 +127,10 @@ fn inspect_sequence(seq: &Sequence) -> SequenceReport {
         .map(|o| o.len());
     if oxts_len.is_some()
         && inputs.calib
-        && let Some(p) = push_err(&mut problems, seq.ego_poses(PoseSource::Oxts, None))
+        && let Some(p) = push_err(
+            &mut problems,
+            crate::ego::sequence_poses(seq, PoseSource::Oxts, None),
+        )
     {
         ego_path_m = Some(p.path_length());
     }

@@ -406,9 +406,9 @@ impl ShapeSpace {
             .collect();
         let x = DMatrix::from_fn(m, dim, |i, j| rows[i][j] - mean[j]);
         let svd = x.svd(false, true);
-        let v_t = svd
-            .v_t
-            .ok_or_else(|| Error::Usage("SVD did not converge".into()))?;
+        let v_t = svd.v_t.ok_or_else(|| {
+            Error::Internal("the SVD of the shape models did not converge".into())
+        })?;
         let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
         order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
         let total: f64 = svd.singular_values.iter().map(|s| s * s).sum();

@@ -753,7 +753,7 @@ impl eframe::App for TtlApp {
 pub fn run(opts: LaunchOptions) -> Result<()> {
     #[cfg(target_os = "linux")]
     if std::env::var_os("DISPLAY").is_none() && std::env::var_os("WAYLAND_DISPLAY").is_none() {
-        return Err(Error::Usage(format!(
+        return Err(Error::App(format!(
             "no display (neither DISPLAY nor WAYLAND_DISPLAY is set): {HEADLESS}"
         )));
     }
@@ -770,7 +770,7 @@ pub fn run(opts: LaunchOptions) -> Result<()> {
         native,
         Box::new(move |cc| Ok(Box::new(TtlApp::new(cc, opts)))),
     )
-    .map_err(|e| Error::Usage(format!("cannot open the window: {e}; {HEADLESS}")))
+    .map_err(|e| Error::App(format!("cannot open the window: {e}; {HEADLESS}")))
 }
 
 /// What to do without a window.

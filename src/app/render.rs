@@ -30,7 +30,7 @@ pub fn render_png(
             break;
         }
         if t0.elapsed() > timeout {
-            return Err(Error::Usage(format!(
+            return Err(Error::App(format!(
                 "the app was not ready after {} s",
                 timeout.as_secs()
             )));
@@ -38,16 +38,16 @@ pub fn render_png(
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     if let Some(e) = harness.state().failure() {
-        return Err(Error::Usage(e.to_string()));
+        return Err(Error::App(e.to_string()));
     }
     if let Some(e) = harness.state().refine_failure() {
-        return Err(Error::Usage(format!("the refinement failed: {e}")));
+        return Err(Error::App(format!("the refinement failed: {e}")));
     }
     harness.run_steps(4);
     harness.state_mut().save_now()?;
     let img = harness
         .render()
-        .map_err(|e| Error::Usage(format!("offscreen rendering failed: {e}")))?;
+        .map_err(|e| Error::App(format!("offscreen rendering failed: {e}")))?;
     let mut buf = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
         .map_err(|e| Error::Image {

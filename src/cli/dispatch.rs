@@ -111,7 +111,7 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
             print!("{}", info::format_report(&report));
             if let Some(out) = json {
                 let text = serde_json::to_string_pretty(&report)
-                    .map_err(|e| Error::Usage(format!("cannot serialise the report: {e}")))?;
+                    .map_err(|e| Error::Internal(format!("cannot serialise the report: {e}")))?;
                 fsutil::write_atomic(&out, text.as_bytes())?;
             }
             Ok(if report.problems().next().is_some() {
@@ -153,12 +153,13 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
                             ));
                         }
                     };
-                    s.lidar_odometry(&Default::default(), &boxes)?.poses
+                    time_to_label::ego::icp::sequence_odometry(s, &Default::default(), &boxes)?
+                        .poses
                 }
                 (Some(_), _) => {
                     return Err(Error::Usage("--detections goes with --source lidar".into()));
                 }
-                (None, _) => s.ego_poses(source, None)?,
+                (None, _) => time_to_label::ego::sequence_poses(s, source, None)?,
             };
             let took = t0.elapsed().as_secs_f64();
             let end = s.frame_end()? as usize;
@@ -182,7 +183,7 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
                 .collect();
             let doc = serde_json::json!({"source": source, "frames": frames});
             let text = serde_json::to_string_pretty(&doc)
-                .map_err(|e| Error::Usage(format!("cannot serialise the poses: {e}")))?;
+                .map_err(|e| Error::Internal(format!("cannot serialise the poses: {e}")))?;
             fsutil::write_atomic(&json, text.as_bytes())?;
             println!(
                 "{} poses of {} ({:?}, {took:.2} s) written to {}, ego path {:.1} m",
@@ -193,10 +194,10 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
                 poses.path_length()
             );
             if let Some(other) = against {
-                let reference = s.ego_poses(other, None)?;
+                let reference = time_to_label::ego::sequence_poses(s, other, None)?;
                 let d =
                     time_to_label::ego::icp::drift(&poses, &reference, 100.0).ok_or_else(|| {
-                        Error::Usage("fewer than two frames: no drift to measure".into())
+                        Error::Inputs("fewer than two frames: no drift to measure".into())
                     })?;
                 println!(
                     "against {:?} ({:.1} m path, {} segments of {:.0} m): drift {:.2} m per 100 m ({:.2} %), {:.3}° per 100 m; last frame {:.2} m off",
@@ -279,6 +280,7 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
             moving,
             seq,
             noise,
+            noise_model,
             output,
         } => {
             use time_to_label::scene::{DemoConfig, NoiseModel, write_demo};
@@ -289,8 +291,8 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
                 output.allow(),
             )?;
             let noise = match noise {
-                Some(p) => NoiseModel::read(&p)?,
-                None => NoiseModel::default(),
+                Some(p) => NoiseModel::read_over(&p, noise_model)?,
+                None => NoiseModel::preset(noise_model),
             };
             let config = DemoConfig {
                 seed,
@@ -320,12 +322,13 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
             out,
             seed,
             noise,
+            noise_model,
             output,
         } => {
             use time_to_label::scene::NoiseModel;
             let noise = match noise {
-                Some(p) => NoiseModel::read(&p)?,
-                None => NoiseModel::default(),
+                Some(p) => NoiseModel::read_over(&p, noise_model)?,
+                None => NoiseModel::preset(noise_model),
             };
             for (p, n) in
                 time_to_label::scene::noise::perturb_path(&gt, &out, seed, &noise, output.allow())?

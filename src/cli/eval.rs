@@ -78,7 +78,7 @@ pub(super) fn run_eval(args: EvalArgs) -> Result<ExitCode> {
             obj.insert("only".into(), serde_json::to_value(k).unwrap_or_default());
         }
         let text = serde_json::to_string_pretty(&doc)
-            .map_err(|e| Error::Usage(format!("cannot serialise the results: {e}")))?;
+            .map_err(|e| Error::Internal(format!("cannot serialise the results: {e}")))?;
         fsutil::write_atomic(&out, text.as_bytes())?;
     }
     Ok(ExitCode::SUCCESS)

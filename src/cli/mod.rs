@@ -15,6 +15,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use time_to_label::ego::PoseSource;
 use time_to_label::kitti::Dataset;
+use time_to_label::scene::noise::NoisePreset;
 use time_to_label::{Error, Result, fsutil, info};
 
 /// time-to-label: 3D pseudo-labels for cars from noisy detections, lidar and time.
@@ -85,9 +86,13 @@ enum Command {
         /// Sequence name.
         #[arg(long, default_value = "0000")]
         seq: String,
-        /// A noise-model JSON for the detections (defaults for missing fields).
+        /// A noise-model JSON for the detections (the fields it names replace those of
+        /// `--noise-model`).
         #[arg(long)]
         noise: Option<PathBuf>,
+        /// The built-in noise model the detections start from.
+        #[arg(long, value_enum, default_value_t = NoisePreset::Default)]
+        noise_model: NoisePreset,
         #[command(flatten)]
         output: OutputArgs,
     },
@@ -103,9 +108,13 @@ enum Command {
         /// Random seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// A noise-model JSON (defaults for missing fields).
+        /// A noise-model JSON (the fields it names replace those of `--noise-model`).
         #[arg(long)]
         noise: Option<PathBuf>,
+        /// The built-in noise model: `default`, `runs` (per-track bias uniform in ±10 %, misses in
+        /// runs, outliers, false positives) or `per-frame` (4 % per-frame depth noise).
+        #[arg(long, value_enum, default_value_t = NoisePreset::Default)]
+        noise_model: NoisePreset,
         #[command(flatten)]
         output: OutputArgs,
     },

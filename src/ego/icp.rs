@@ -9,6 +9,8 @@
 use super::{EgoPoses, PoseSource, rigid_inverse};
 use crate::error::{Error, Result};
 use crate::kitti::calib::Calib;
+use crate::kitti::velodyne::read_velodyne;
+use crate::kitti::{FrameIdx, Label, Sequence};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Matrix4, Matrix6, Rotation3, SymmetricEigen, Vector3, Vector6};
 use rayon::prelude::*;
@@ -281,7 +283,7 @@ pub fn lidar_odometry(
         let cropped = crop(pts.into_iter(), cfg);
         let target = PlaneCloud::new(&voxel_downsample(&cropped, cfg.target_voxel_m), cfg)
             .ok_or_else(|| {
-                Error::Usage(format!(
+                Error::Inputs(format!(
                     "frame {k}: too few planar lidar points within {}–{} m for lidar odometry",
                     cfg.min_range_m, cfg.max_range_m
                 ))
@@ -291,7 +293,7 @@ pub fn lidar_odometry(
     let mut v = vec![Matrix4::identity()];
     let mut pairs = Vec::new();
     if frames == 0 {
-        return Err(Error::Usage("lidar odometry of an empty sequence".into()));
+        return Err(Error::Inputs("lidar odometry of an empty sequence".into()));
     }
     let (_, mut prev) = prepare(0, scan(0)?)?;
     let mut velocity = Matrix4::identity();
@@ -376,6 +378,61 @@ pub fn drift(estimate: &EgoPoses, reference: &EgoPoses, segment_m: f64) -> Optio
         rotation_deg_per_100m: 100.0 * re / count.max(1) as f64,
         final_error_m: (pos(&a[n - 1]) - pos(&b[n - 1])).norm(),
     })
+}
+
+/// Lidar odometry over the scans of `seq` (an error naming the first frame without
+/// one). Points inside the boxes of `exclude` (detections, camera frame, grown by
+/// [`EXCLUDE_MARGIN_M`]) are left out: cars may move, and a car driving
+/// along with the ego car pulls the estimate toward standing still.
+pub fn sequence_odometry(seq: &Sequence, cfg: &IcpConfig, exclude: &[Label]) -> Result<Odometry> {
+    // The frames from 0 on while each has a scan: where the scans end (or break off)
+    // early, the poses stop at the last one, and what lies past it is left out by the
+    // caller (`ttl refine` reports those detections, `ttl poses` the frames).
+    let frames: Vec<FrameIdx> = seq
+        .frames()?
+        .into_iter()
+        .take_while(|f| seq.velodyne_file(*f).is_some())
+        .collect();
+    let calib = seq.calib(FrameIdx(0))?;
+    let m = EXCLUDE_MARGIN_M;
+    let mut boxes: HashMap<FrameIdx, Vec<crate::geometry::Box3d>> = HashMap::new();
+    for (f, b) in exclude.iter().filter_map(|l| Some((l.frame?, l.box3d))) {
+        let mut g = b;
+        g.dims.l += 2.0 * m;
+        g.dims.w += 2.0 * m;
+        g.dims.h += 2.0 * m;
+        g.location.y += m;
+        boxes.entry(f).or_default().push(g);
+    }
+    lidar_odometry(
+        frames.len().max(1),
+        |k| {
+            let f = frames.get(k).copied().unwrap_or(FrameIdx(0));
+            let path = seq.velodyne_file(f).ok_or_else(|| {
+                Error::dataset(
+                    std::path::PathBuf::from(seq.qualified_name()),
+                    format!(
+                        "sequence {} frame {}: no velodyne scan, which lidar odometry starts from",
+                        seq.qualified_name(),
+                        f.0
+                    ),
+                )
+            })?;
+            let drop = boxes.get(&f).map_or(&[][..], Vec::as_slice);
+            Ok(read_velodyne(&path)?
+                .iter()
+                .map(|p| [f64::from(p.x), f64::from(p.y), f64::from(p.z)])
+                .filter(|p| {
+                    drop.is_empty() || {
+                        let c = calib.velo_to_cam(&nalgebra::Point3::from(*p));
+                        !drop.iter().any(|b| b.contains(&c))
+                    }
+                })
+                .collect())
+        },
+        &calib,
+        cfg,
+    )
 }
 
 #[cfg(test)]

@@ -3,15 +3,14 @@
 
 pub mod icp;
 
-use crate::error::{Error, ParseKind, Result};
-use crate::fsutil::read_text;
-use crate::kitti::calib::{Calib, homogeneous};
+use crate::error::{Error, Result};
+use crate::kitti::calib::Calib;
 use crate::kitti::oxts::OxtsPacket;
-use crate::kitti::text::{Fields, lines};
+use crate::kitti::{FrameIdx, Sequence};
 use nalgebra::{Matrix3, Matrix4, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Earth radius of the devkit's Mercator projection, metres.
 pub const EARTH_RADIUS: f64 = 6_378_137.0;
@@ -167,49 +166,52 @@ pub fn poses_from_oxts(packets: &[OxtsPacket], calib: &Calib) -> Result<EgoPoses
     })
 }
 
-/// Reads a poses file: one line per frame, 12 numbers (row-major 3×4, camera k → camera 0).
+/// Reads a poses file ([`crate::kitti::poses::read_poses_file`]) as ego poses.
 pub fn read_poses_file(path: &Path) -> Result<EgoPoses> {
-    let text = read_text(path)?;
-    let mut out = Vec::new();
-    for (n, l) in lines(&text) {
-        let f = Fields::new(path, n, l, false);
-        f.expect_columns(&[12], None)?;
-        let v = (0..12).map(|i| f.f64(i)).collect::<Result<Vec<_>>>()?;
-        let m = homogeneous(&v);
-        let det = m.fixed_view::<3, 3>(0, 0).determinant();
-        if (det - 1.0).abs() > 0.05 {
-            return Err(Error::parse(
-                path,
-                n,
-                ParseKind::BadLine(format!(
-                    "the rotation part has determinant {det:.4}, not 1: not a rigid pose"
-                )),
-            ));
-        }
-        out.push(m);
-    }
-    if out.is_empty() {
-        return Err(Error::dataset(path, "the poses file has no poses"));
-    }
     Ok(EgoPoses {
         source: PoseSource::Poses,
-        cam0_from_cami: out,
+        cam0_from_cami: crate::kitti::poses::read_poses_file(path)?,
     })
 }
 
-/// Writes poses in the poses-file format (12 numbers per line).
-pub fn format_poses_file(poses: &[Matrix4<f64>]) -> String {
-    let mut s = String::new();
-    for m in poses {
-        let row: Vec<String> = (0..3)
-            .flat_map(|r| (0..4).map(move |c| (r, c)))
-            .map(|(r, c)| format!("{:.9e}", m[(r, c)]))
-            .collect();
-        s.push_str(&row.join(" "));
-        s.push('\n');
+/// Ego poses of `seq` from `source` (`Poses` uses the sequence's first poses file, or the
+/// one named `poses_name`; `Lidar` runs [`icp::sequence_odometry`] with nothing excluded).
+pub fn sequence_poses(
+    seq: &Sequence,
+    source: PoseSource,
+    poses_name: Option<&str>,
+) -> Result<EgoPoses> {
+    let hint = || PathBuf::from(seq.qualified_name());
+    match source {
+        PoseSource::Oxts => {
+            let oxts = seq.oxts()?.ok_or_else(|| {
+                Error::dataset(
+                    hint(),
+                    format!("sequence {} has no oxts", seq.qualified_name()),
+                )
+            })?;
+            poses_from_oxts(&oxts, &*seq.calib(FrameIdx(0))?)
+        }
+        PoseSource::Lidar => {
+            Ok(icp::sequence_odometry(seq, &icp::IcpConfig::default(), &[])?.poses)
+        }
+        PoseSource::Poses => {
+            let file = match poses_name {
+                Some(n) => seq.poses_files.iter().find(|p| p.name == n),
+                None => seq.poses_files.first(),
+            }
+            .ok_or_else(|| {
+                Error::dataset(
+                    hint(),
+                    format!("sequence {} has no poses file", seq.qualified_name()),
+                )
+            })?;
+            read_poses_file(&file.path)
+        }
     }
-    s
 }
+
+pub use crate::kitti::poses::format_poses_file;
 
 #[cfg(test)]
 mod tests {

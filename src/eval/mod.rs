@@ -118,7 +118,7 @@ pub fn tracking_truth(gt: &Path, sequences: &[String]) -> Result<BTreeMap<String
         if !seq.has_labels() || (!raw && file.is_none()) {
             continue;
         }
-        let poses = seq.ego_poses(source, None)?;
+        let poses = crate::ego::sequence_poses(seq, source, None)?;
         let labels = match file {
             Some(f) => read_label_02(f, Some(poses.cam0_from_cami.len() as u32))?,
             None => seq.ground_truth_all()?.as_ref().clone(),
@@ -173,7 +173,7 @@ pub fn motion_table_scoped(
     let mut table = motion::MotionTable::default();
     for r in reports {
         let t = truth.get(&r.sequence).ok_or_else(|| {
-            crate::Error::Usage(format!(
+            crate::Error::Inputs(format!(
                 "the report of sequence {} has no ground truth to compare with",
                 r.sequence
             ))

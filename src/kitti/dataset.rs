@@ -8,8 +8,8 @@ use super::calib::Calib;
 use super::detections::{Detections, read_detections};
 use super::labels::{FrameIdx, Label, read_label_02, read_label_2};
 use super::oxts::{OxtsPacket, read_oxts_dir, read_oxts_file};
+use super::poses::read_poses_file;
 use super::velodyne::{VeloPoint, read_velodyne};
-use crate::ego::{EgoPoses, PoseSource, poses_from_oxts, read_poses_file};
 use crate::error::{Error, Result};
 use crate::geometry::ImageSize;
 use std::collections::BTreeSet;
@@ -576,7 +576,7 @@ impl Sequence {
             return Ok(Some(end));
         }
         if let Some(p) = self.poses_files.first() {
-            return Ok(Some(read_poses_file(&p.path)?.cam0_from_cami.len() as u32));
+            return Ok(Some(read_poses_file(&p.path)?.len() as u32));
         }
         Ok(None)
     }
@@ -654,7 +654,7 @@ impl Sequence {
                 }
                 Ok(labels)
             }),
-            Some(LabelFiles::PerFrame(_)) => Err(Error::Usage(
+            Some(LabelFiles::PerFrame(_)) => Err(Error::Internal(
                 "object-layout labels are per frame: use Frame::ground_truth".into(),
             )),
             None => Ok(Arc::new(Vec::new())),
@@ -696,97 +696,6 @@ impl Sequence {
     /// The image file of `frame`, if present.
     pub fn image_file(&self, frame: FrameIdx) -> Option<PathBuf> {
         self.images.as_ref()?.get(frame)
-    }
-
-    /// Lidar odometry over every frame's scan (an error naming the first frame without
-    /// one). Points inside the boxes of `exclude` (detections, camera frame, grown by
-    /// [`crate::ego::icp::EXCLUDE_MARGIN_M`]) are left out: cars may move, and a car driving
-    /// along with the ego car pulls the estimate toward standing still.
-    pub fn lidar_odometry(
-        &self,
-        cfg: &crate::ego::icp::IcpConfig,
-        exclude: &[Label],
-    ) -> Result<crate::ego::icp::Odometry> {
-        // The frames from 0 on while each has a scan: where the scans end (or break off)
-        // early, the poses stop at the last one, and what lies past it is left out by the
-        // caller (`ttl refine` reports those detections, `ttl poses` the frames).
-        let frames: Vec<FrameIdx> = self
-            .frames()?
-            .into_iter()
-            .take_while(|f| self.velodyne_file(*f).is_some())
-            .collect();
-        let calib = self.calib(FrameIdx(0))?;
-        let m = crate::ego::icp::EXCLUDE_MARGIN_M;
-        let mut boxes: std::collections::HashMap<FrameIdx, Vec<crate::geometry::Box3d>> =
-            std::collections::HashMap::new();
-        for (f, b) in exclude.iter().filter_map(|l| Some((l.frame?, l.box3d))) {
-            let mut g = b;
-            g.dims.l += 2.0 * m;
-            g.dims.w += 2.0 * m;
-            g.dims.h += 2.0 * m;
-            g.location.y += m;
-            boxes.entry(f).or_default().push(g);
-        }
-        crate::ego::icp::lidar_odometry(
-            frames.len().max(1),
-            |k| {
-                let f = frames.get(k).copied().unwrap_or(FrameIdx(0));
-                let path = self.velodyne_file(f).ok_or_else(|| {
-                    Error::dataset(
-                        self.base_hint(),
-                        format!(
-                            "sequence {} frame {}: no velodyne scan, which lidar odometry starts from",
-                            self.qualified_name(),
-                            f.0
-                        ),
-                    )
-                })?;
-                let drop = boxes.get(&f).map_or(&[][..], Vec::as_slice);
-                Ok(read_velodyne(&path)?
-                    .iter()
-                    .map(|p| [f64::from(p.x), f64::from(p.y), f64::from(p.z)])
-                    .filter(|p| {
-                        drop.is_empty() || {
-                            let c = calib.velo_to_cam(&nalgebra::Point3::from(*p));
-                            !drop.iter().any(|b| b.contains(&c))
-                        }
-                    })
-                    .collect())
-            },
-            &calib,
-            cfg,
-        )
-    }
-
-    /// Ego poses from `source` (`Poses` uses the first poses file, or the one named).
-    pub fn ego_poses(&self, source: PoseSource, poses_name: Option<&str>) -> Result<EgoPoses> {
-        match source {
-            PoseSource::Oxts => {
-                let oxts = self.oxts()?.ok_or_else(|| {
-                    Error::dataset(
-                        self.base_hint(),
-                        format!("sequence {} has no oxts", self.qualified_name()),
-                    )
-                })?;
-                poses_from_oxts(&oxts, &*self.calib(FrameIdx(0))?)
-            }
-            PoseSource::Lidar => Ok(self
-                .lidar_odometry(&crate::ego::icp::IcpConfig::default(), &[])?
-                .poses),
-            PoseSource::Poses => {
-                let file = match poses_name {
-                    Some(n) => self.poses_files.iter().find(|p| p.name == n),
-                    None => self.poses_files.first(),
-                }
-                .ok_or_else(|| {
-                    Error::dataset(
-                        self.base_hint(),
-                        format!("sequence {} has no poses file", self.qualified_name()),
-                    )
-                })?;
-                read_poses_file(&file.path)
-            }
-        }
     }
 
     /// A lazy view of one frame.
@@ -876,12 +785,6 @@ impl Frame<'_> {
                 .collect()),
             None => Ok(Vec::new()),
         }
-    }
-
-    /// The frame's ego pose `T_{i,0}` from `source`.
-    pub fn ego_pose(&self, source: PoseSource) -> Result<Option<nalgebra::Matrix4<f64>>> {
-        let poses = self.seq.ego_poses(source, None)?;
-        Ok(poses.cam0_from_cami.get(self.idx.0 as usize).copied())
     }
 
     /// The detections of a named set for this frame (`Ok(None)` when the set lacks them).

@@ -5,6 +5,7 @@ pub mod dataset;
 pub mod detections;
 pub mod labels;
 pub mod oxts;
+pub mod poses;
 pub(crate) mod text;
 pub mod tracklets;
 pub mod velodyne;

@@ -99,11 +99,8 @@ pub enum CodeSigma {
     Off,
     /// σ estimated from the data: the robust spread of the codes within the tracks that
     /// positions alone give (1.4826 × the median absolute deviation from each track's mean
-    /// code). On demo seeds 21–25, whose detector adds σ 0.35, fixed values of 0.25 split
-    /// tracks (AP BEV fell by 3–8 points); 0.35 to 1.0 all raised the moving precision of
-    /// the visible + pre-pass runs (94.0–98.9 % → 94.8–100 %, 97.0–100 % at 0.35 and 0.5),
-    /// and 0.5 that of the default configuration from 69–98 % to 98.9–100 %. The estimate
-    /// there is 0.37–0.42.
+    /// code). A fixed σ below the detector's own split tracks; one well above it gates
+    /// nothing; the estimate follows the detector (docs/method.md, the tracker).
     Auto,
     /// This σ per component.
     Fixed(f64),

@@ -128,7 +128,7 @@ pub fn fingerprint(
 /// The oxts poses as a digest of their matrices (one read of the packets).
 fn oxts_digest(seq: &Sequence) -> Result<String> {
     let mut h = Sha256::new();
-    match seq.ego_poses(crate::ego::PoseSource::Oxts, None) {
+    match crate::ego::sequence_poses(seq, crate::ego::PoseSource::Oxts, None) {
         Ok(p) => {
             for m in &p.cam0_from_cami {
                 for v in m.iter() {

@@ -2,20 +2,17 @@
 //! points: hundreds to a few thousand), answering the two queries the refinement makes:
 //! the nearest point, started from a known candidate, and the `K` nearest within a bound.
 //!
-//! Why not kiddo here: on the perf workload kiddo's queries took 58 % of the refinement's
-//! time (a sampling profile: 8-nearest lists ≈ 630 ns, nearest ≈ 220 ns), which alone
-//! is as much as the whole 100× budget. Most queries come from model points on the car's
-//! unseen side, a metre or more from every lidar point; there a split plane prunes almost
-//! nothing, while the distance to each node's bounding box does. With box pruning, leaves
-//! scanned coordinate by coordinate, and the nearest-point query started from the point's
+//! Why not kiddo here: most queries come from model points on the car's unseen side, a
+//! metre or more from every lidar point; there a split plane prunes almost nothing, while
+//! the distance to each node's bounding box does. With box pruning, leaves scanned
+//! coordinate by coordinate, and the nearest-point query started from the point's
 //! previous winner, the same refinement (identical neighbours, poses and losses) runs
-//! ≈ 30 % faster (docs/benchmarks.md, the Chamfer kernel). Each
-//! node holds four children's boxes, tested at once and visited nearest first. kiddo
-//! stays for the lidar odometry's large scans.
+//! faster (docs/benchmarks.md, the Chamfer kernel). Each node holds four children's
+//! boxes, tested at once and visited nearest first. kiddo stays for the lidar odometry's
+//! large scans.
 
 /// Points per leaf at most, at most 32: a leaf's distances are compared into a `u32`
-/// mask (with 4 children a node, 16 or 32 took 3 % more instructions on the perf
-/// workload than 24).
+/// mask (24 took the fewest instructions on the perf workload, with 4 children a node).
 const LEAF: usize = 24;
 const _: () = assert!(LEAF <= 32);
 
@@ -24,9 +21,8 @@ const LANES: usize = 4;
 const _: () = assert!(LEAF.is_multiple_of(LANES));
 
 /// Children per node: a node holds its children's boxes axis by axis, so that the
-/// query's distance to all of them is one vector computation (a binary tree tested two
-/// boxes per node, visiting 17 nodes for 3 leaves scanned in a typical bounded 6-nearest
-/// query on the perf workload).
+/// query's distance to all of them is one vector computation (a binary tree tests two
+/// boxes per node and visits many more nodes per leaf scanned).
 const FAN: usize = 4;
 // Node::order's sorting network is written for four.
 const _: () = assert!(FAN == 4);
@@ -296,8 +292,7 @@ impl KdTree {
     /// and the mask of the slots where `keep(distance)` (never an unused slot's, where
     /// `keep` compares). The mask is taken four slots at a time from the distances just
     /// computed: taken from `out` afterwards, it was compiled to loads straddling the
-    /// stores of the distances, which the CPU cannot forward (a sampling profile put 6.5 % of
-    /// the bounded query's time on two such loads).
+    /// stores of the distances, which the CPU cannot forward.
     #[inline]
     fn leaf(
         &self,
@@ -353,8 +348,8 @@ impl<const K: usize> Best<K> {
     /// branches (which slot it is is as good as random); kept sorted instead, each
     /// insertion moved the farther points up, 50 instructions against 20. While the slots
     /// fill, a point within the radius takes the next one, and the farthest is found once
-    /// they are full (a 6-nearest query inserts 11 points on average on the perf workload;
-    /// searching the farthest after each of the first 5 as well took 7 % more time).
+    /// they are full (searching the farthest after each insertion while they fill was
+    /// slower: a 6-nearest query inserts only about twice K points).
     #[inline]
     fn insert(&mut self, d: f64, i: u32) {
         if self.len < K {
@@ -386,8 +381,8 @@ impl<const K: usize> Best<K> {
 
     /// The points found, the nearest and the runner-up picked by selects in one pass
     /// (which slot holds them is as good as random; the first of equals wins). The list
-    /// needs no order: sorted by a network of selects instead, the query took about 70
-    /// instructions more (2 % of the refinement's).
+    /// needs no order, so it is not sorted (a network of selects would cost instructions
+    /// for nothing).
     fn found(&self) -> Nearest<K> {
         let (mut first, mut second) = ((f64::INFINITY, self.idx[0]), f64::INFINITY);
         // Unfilled slots are infinitely far: never the nearest, nor a finite runner-up.

@@ -251,7 +251,7 @@ pub fn refine_sequence_progress(
             continue;
         }
         let t = poses.get(f.0 as usize).ok_or_else(|| {
-            Error::Usage(format!(
+            Error::Inputs(format!(
                 "sequence {}: a detection is on frame {} but there are ego poses for {} frames",
                 input.name,
                 f.0,
@@ -378,61 +378,30 @@ fn refine_track(
     cfg: &RefineConfig,
     forced: Option<MotionState>,
 ) -> (TrackReport, Vec<Label>) {
-    let poses = &input.poses.cam0_from_cami;
     let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
-    let obs: Vec<GroundObs> = ds
-        .iter()
-        .map(|d| GroundObs {
-            t: f64::from(d.frame) * cfg.frame_dt,
-            p: Point2::new(d.p.x, d.p.z),
-            cam: d.cam,
-            lidar_sigma: d.lidar_sigma,
-        })
-        .collect();
+    let obs = ground_observations(&ds, cfg);
     let evidence = classify(&obs, cfg);
     let state = forced.unwrap_or(evidence.state);
-    let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
-    let ys: Vec<f64> = ds.iter().map(|d| d.p.y).collect();
-    let yaws: Vec<f64> = ds.iter().map(|d| d.yaw).collect();
-    let frames: Vec<u32> = ds.iter().map(|d| d.frame).collect();
-    let times: Vec<f64> = obs.iter().map(|o| o.t).collect();
-    let targets: Option<Vec<Target>> = match state {
-        MotionState::Static => Some(vec![static_target(&ground, &ys, &yaws, cfg); ds.len()]),
-        MotionState::Moving => Some(moving_targets(
-            &frames,
-            &times,
-            &ground,
-            &ys,
-            &yaws,
-            cfg,
-            u64::from(t.id),
-        )),
-        MotionState::Undecided => None,
-    };
-    let refine = cfg.mode == Mode::Temporal || cfg.mode == Mode::Chamfer;
-    let med_dims = Dimensions {
-        h: median(&ds.iter().map(|d| d.lwh[2]).collect::<Vec<_>>()),
-        w: median(&ds.iter().map(|d| d.lwh[1]).collect::<Vec<_>>()),
-        l: median(&ds.iter().map(|d| d.lwh[0]).collect::<Vec<_>>()),
-    };
-    let model = input
-        .shape_space
-        .as_ref()
-        .filter(|_| cfg.mode != Mode::None)
-        .and_then(|space| {
-            let dets: Vec<&Label> = t
-                .dets
-                .iter()
-                .map(|&k| &input.detections[world_idx[k]])
-                .collect();
-            track_model(space, &dets, &med_dims, t.id, !cfg.ignore_codes)
-        });
-    let mean_score = t
+    let dets: Vec<&Label> = t
         .dets
         .iter()
-        .map(|&k| input.detections[world_idx[k]].score.unwrap_or(0.0))
-        .sum::<f64>()
-        / t.dets.len().max(1) as f64;
+        .map(|&k| &input.detections[world_idx[k]])
+        .collect();
+    let med_dims = median_dims(&ds);
+    let track = TrackFit {
+        id: t.id,
+        input,
+        cfg,
+        targets: track_targets(state, &ds, &obs, cfg, t.id),
+        med_dims,
+        model: input
+            .shape_space
+            .as_ref()
+            .filter(|_| cfg.mode != Mode::None)
+            .and_then(|space| track_model(space, &dets, &med_dims, t.id, !cfg.ignore_codes)),
+        mean_score: dets.iter().map(|d| d.score.unwrap_or(0.0)).sum::<f64>()
+            / t.dets.len().max(1) as f64,
+    };
     // Observations are refined in parallel too: one re-refined track (after a reviewer's
     // override) uses every core.
     let per_obs: Vec<(Label, ObservationReport)> = ds
@@ -440,145 +409,233 @@ fn refine_track(
         .with_max_len(1)
         .enumerate()
         .map(|(k, d)| {
-            let det = &input.detections[world_idx[t.dets[k]]];
-            let pose = poses[d.frame as usize];
-            let (mut loss_before, mut loss_after, mut refined) = match &targets {
-                Some(tg) => {
-                    let g = tg[k];
-                    let target_w = Point3::new(g.p.x, g.y, g.p.y);
-                    let before = temporal_loss(&d.p, d.yaw, &target_w, g.yaw, cfg);
-                    if refine && cfg.mode == Mode::Temporal {
-                        let inv = rigid_inverse(&pose);
-                        let loc = inv.transform_point(&target_w);
-                        let ry = wrap_angle(camera_yaw(&pose, g.yaw));
-                        let dims = if cfg.smooth_size {
-                            med_dims
-                        } else {
-                            det.box3d.dims
-                        };
-                        (
-                            Losses {
-                                temporal: before,
-                                chamfer: None,
-                            },
-                            Losses {
-                                temporal: 0.0,
-                                chamfer: None,
-                            },
-                            Box3d {
-                                location: loc,
-                                dims,
-                                rotation_y: ry,
-                            },
-                        )
-                    } else {
-                        (
-                            Losses {
-                                temporal: before,
-                                chamfer: None,
-                            },
-                            Losses {
-                                temporal: before,
-                                chamfer: None,
-                            },
-                            det.box3d,
-                        )
-                    }
-                }
-                None => (
-                    Losses {
-                        temporal: 0.0,
-                        chamfer: None,
-                    },
-                    Losses {
-                        temporal: 0.0,
-                        chamfer: None,
-                    },
-                    det.box3d,
-                ),
-            };
-            // The lidar term: L = L_CD (+ L_temporal towards the target found above).
-            let det_idx = world_idx[t.dets[k]];
-            let lidar = input.lidar.get(det_idx).and_then(|x| x.as_ref());
-            let mut fallback = false;
-            if let (true, Some((pts, _)), Some(calib), Some(model)) =
-                (refine, lidar, input.calib.as_ref(), model.as_ref())
-            {
-                if pts.len() >= cfg.chamfer_min_points {
-                    let reference =
-                        (cfg.mode == Mode::Temporal && targets.is_some()).then_some(refined);
-                    let (b, before_cd, after_cd) = chamfer_refine(
-                        model,
-                        pts,
-                        calib,
-                        input.image_size,
-                        &det.box3d,
-                        reference.as_ref(),
-                        cfg,
-                    );
-                    loss_before.chamfer = Some(before_cd);
-                    loss_after.chamfer = Some(after_cd);
-                    if let Some(r) = reference {
-                        loss_after.temporal = box_temporal(&b, &r, cfg);
-                    }
-                    refined = Box3d {
-                        dims: refined.dims,
-                        ..b
-                    };
-                } else {
-                    fallback = true;
-                }
-            }
-            let mut out = det.clone();
-            out.track_id = Some(TrackId(t.id));
-            out.box3d = refined;
-            if refined != det.box3d {
-                out.alpha =
-                    wrap_angle(refined.rotation_y - refined.location.x.atan2(refined.location.z));
-                if cfg.track_score {
-                    out.score = Some(mean_score);
-                }
-            }
-            (
-                out,
-                ObservationReport {
-                    frame: FrameIdx(d.frame),
-                    detection: Some(world_idx[t.dets[k]]),
-                    initial: Some(
-                        originals
-                            .get(world_idx[t.dets[k]])
-                            .map_or(det.box3d, |o| o.box3d),
-                    ),
-                    refined,
-                    score: det.score.unwrap_or(0.0),
-                    propagated: false,
-                    loss_before,
-                    loss_after,
-                    points: lidar.map_or(0, |l| l.0.len()),
-                    point_path: lidar.map(|l| l.1),
-                    lidar_fallback: fallback,
-                },
-            )
+            let i = world_idx[t.dets[k]];
+            let initial = originals.get(i).map_or(dets[k].box3d, |o| o.box3d);
+            track.refine_observation(k, d, i, initial)
         })
         .collect();
     let (mut labels, mut observations): (Vec<Label>, Vec<ObservationReport>) =
         per_obs.into_iter().unzip();
-    // Propagate a static pose into nearby frames where the car was missed.
-    if let (MotionState::Static, Some(tg), Some(p2), true) = (
-        state,
-        &targets,
-        input.p2.as_ref(),
-        cfg.propagate && cfg.mode == Mode::Temporal,
-    ) {
+    if state == MotionState::Static && cfg.propagate && cfg.mode == Mode::Temporal {
+        let frames: Vec<u32> = ds.iter().map(|d| d.frame).collect();
+        if let Some(extra) = track.propagate_static(&frames, dets[0]) {
+            for (l, o) in extra {
+                labels.push(l);
+                observations.push(o);
+            }
+            observations.sort_by_key(|o| o.frame);
+        }
+    }
+    (
+        TrackReport {
+            id: t.id,
+            state,
+            evidence,
+            observations,
+        },
+        labels,
+    )
+}
+
+/// A track's detections as ground-plane observations (world x, z; time from the frame).
+fn ground_observations(ds: &[&WorldDet], cfg: &RefineConfig) -> Vec<GroundObs> {
+    ds.iter()
+        .map(|d| GroundObs {
+            t: f64::from(d.frame) * cfg.frame_dt,
+            p: Point2::new(d.p.x, d.p.z),
+            cam: d.cam,
+            lidar_sigma: d.lidar_sigma,
+        })
+        .collect()
+}
+
+/// The temporal targets of a track's observations: one static pose for all (median
+/// position, yaw histogram), a smooth path for a moving track, none when undecided.
+fn track_targets(
+    state: MotionState,
+    ds: &[&WorldDet],
+    obs: &[GroundObs],
+    cfg: &RefineConfig,
+    id: u32,
+) -> Option<Vec<Target>> {
+    let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
+    let ys: Vec<f64> = ds.iter().map(|d| d.p.y).collect();
+    let yaws: Vec<f64> = ds.iter().map(|d| d.yaw).collect();
+    match state {
+        MotionState::Static => Some(vec![static_target(&ground, &ys, &yaws, cfg); ds.len()]),
+        MotionState::Moving => {
+            let frames: Vec<u32> = ds.iter().map(|d| d.frame).collect();
+            let times: Vec<f64> = obs.iter().map(|o| o.t).collect();
+            Some(moving_targets(
+                &frames,
+                &times,
+                &ground,
+                &ys,
+                &yaws,
+                cfg,
+                u64::from(id),
+            ))
+        }
+        MotionState::Undecided => None,
+    }
+}
+
+/// The median box size of a track's detections (size smoothing).
+fn median_dims(ds: &[&WorldDet]) -> Dimensions {
+    Dimensions {
+        h: median(&ds.iter().map(|d| d.lwh[2]).collect::<Vec<_>>()),
+        w: median(&ds.iter().map(|d| d.lwh[1]).collect::<Vec<_>>()),
+        l: median(&ds.iter().map(|d| d.lwh[0]).collect::<Vec<_>>()),
+    }
+}
+
+/// What every observation of one track is refined with.
+struct TrackFit<'a> {
+    id: u32,
+    input: &'a SequenceInput,
+    cfg: &'a RefineConfig,
+    /// Per observation, the temporal target (`None`: undecided, no temporal term).
+    targets: Option<Vec<Target>>,
+    med_dims: Dimensions,
+    /// The track's shape model (absent without a shape space or in `--mode none`).
+    model: Option<super::chamfer::ShapeCloud>,
+    mean_score: f64,
+}
+
+const NO_LOSS: Losses = Losses {
+    temporal: 0.0,
+    chamfer: None,
+};
+
+impl TrackFit<'_> {
+    fn refines(&self) -> bool {
+        self.cfg.mode == Mode::Temporal || self.cfg.mode == Mode::Chamfer
+    }
+
+    /// Observation `k` (world detection `d`, input detection `i`): the temporal step
+    /// (Eq. temporal: the box moved onto its target), then the lidar term L = L_CD
+    /// (+ L_temporal towards that target, Eq. total).
+    fn refine_observation(
+        &self,
+        k: usize,
+        d: &WorldDet,
+        i: usize,
+        initial: Box3d,
+    ) -> (Label, ObservationReport) {
+        let (input, cfg) = (self.input, self.cfg);
+        let det = &input.detections[i];
+        let (mut loss_before, mut loss_after, mut refined) = self.temporal_step(k, d, det);
+        let lidar = input.lidar.get(i).and_then(|x| x.as_ref());
+        let mut fallback = false;
+        if let (true, Some((pts, _)), Some(calib), Some(model)) = (
+            self.refines(),
+            lidar,
+            input.calib.as_ref(),
+            self.model.as_ref(),
+        ) {
+            if pts.len() >= cfg.chamfer_min_points {
+                let reference =
+                    (cfg.mode == Mode::Temporal && self.targets.is_some()).then_some(refined);
+                let (b, before_cd, after_cd) = chamfer_refine(
+                    model,
+                    pts,
+                    calib,
+                    input.image_size,
+                    &det.box3d,
+                    reference.as_ref(),
+                    cfg,
+                );
+                loss_before.chamfer = Some(before_cd);
+                loss_after.chamfer = Some(after_cd);
+                if let Some(r) = reference {
+                    loss_after.temporal = box_temporal(&b, &r, cfg);
+                }
+                refined = Box3d {
+                    dims: refined.dims,
+                    ..b
+                };
+            } else {
+                fallback = true;
+            }
+        }
+        let mut out = det.clone();
+        out.track_id = Some(TrackId(self.id));
+        out.box3d = refined;
+        if refined != det.box3d {
+            out.alpha =
+                wrap_angle(refined.rotation_y - refined.location.x.atan2(refined.location.z));
+            if cfg.track_score {
+                out.score = Some(self.mean_score);
+            }
+        }
+        (
+            out,
+            ObservationReport {
+                frame: FrameIdx(d.frame),
+                detection: Some(i),
+                initial: Some(initial),
+                refined,
+                score: det.score.unwrap_or(0.0),
+                propagated: false,
+                loss_before,
+                loss_after,
+                points: lidar.map_or(0, |l| l.0.len()),
+                point_path: lidar.map(|l| l.1),
+                lidar_fallback: fallback,
+            },
+        )
+    }
+
+    /// The temporal step of observation `k`: its losses before and after and its box —
+    /// in `--mode temporal` the target's pose in the frame's camera (Eq. temporal's
+    /// minimum), otherwise the detection's box with its temporal loss reported.
+    fn temporal_step(&self, k: usize, d: &WorldDet, det: &Label) -> (Losses, Losses, Box3d) {
+        let cfg = self.cfg;
+        let Some(g) = self.targets.as_ref().map(|tg| tg[k]) else {
+            return (NO_LOSS, NO_LOSS, det.box3d);
+        };
+        let target_w = Point3::new(g.p.x, g.y, g.p.y);
+        let before = temporal_loss(&d.p, d.yaw, &target_w, g.yaw, cfg);
+        let losses = |temporal| Losses {
+            temporal,
+            chamfer: None,
+        };
+        if !(self.refines() && cfg.mode == Mode::Temporal) {
+            return (losses(before), losses(before), det.box3d);
+        }
+        let pose = self.input.poses.cam0_from_cami[d.frame as usize];
+        let dims = if cfg.smooth_size {
+            self.med_dims
+        } else {
+            det.box3d.dims
+        };
+        let refined = Box3d {
+            location: rigid_inverse(&pose).transform_point(&target_w),
+            dims,
+            rotation_y: wrap_angle(camera_yaw(&pose, g.yaw)),
+        };
+        (losses(before), losses(0.0), refined)
+    }
+
+    /// A static track's pose propagated into the nearby frames where the car was missed
+    /// (within `propagate_frames` of its ends, in front of the camera, within range, at
+    /// least half inside the image and 10 px tall), scored 0.8 × the track's mean score.
+    /// `None` without targets or a camera projection.
+    fn propagate_static(
+        &self,
+        frames: &[u32],
+        template: &Label,
+    ) -> Option<Vec<(Label, ObservationReport)>> {
+        let (input, cfg) = (self.input, self.cfg);
+        let (tg, p2) = (self.targets.as_ref()?, input.p2.as_ref()?);
+        let poses = &input.poses.cam0_from_cami;
         let g = tg[0];
         let target_w = Point3::new(g.p.x, g.y, g.p.y);
-        let dims = med_dims;
-        // A propagated box scores 0.8 × the track's mean score.
-        let score = 0.8 * mean_score;
+        let score = 0.8 * self.mean_score;
         let first = frames[0].saturating_sub(cfg.propagate_frames);
         let last = (frames[frames.len() - 1] + cfg.propagate_frames)
             .min(poses.len().saturating_sub(1) as u32);
-        let template = &input.detections[world_idx[t.dets[0]]];
+        let mut out = Vec::new();
         for f in first..=last {
             if frames.contains(&f) {
                 continue;
@@ -592,7 +649,7 @@ fn refine_track(
             let ry = wrap_angle(camera_yaw(&pose, g.yaw));
             let b = Box3d {
                 location: loc,
-                dims,
+                dims: self.med_dims,
                 rotation_y: ry,
             };
             let Some(bbox) = project_box(p2, &b, input.image_size) else {
@@ -605,7 +662,7 @@ fn refine_track(
             let alpha = wrap_angle(ry - loc.x.atan2(loc.z));
             let mut l = Label::new(
                 Some(FrameIdx(f)),
-                Some(TrackId(t.id)),
+                Some(TrackId(self.id)),
                 ObjectClass::Car,
                 -1.0,
                 -1,
@@ -615,38 +672,25 @@ fn refine_track(
                 Some(score),
             );
             l.extra = template.extra.clone();
-            labels.push(l);
-            observations.push(ObservationReport {
-                frame: FrameIdx(f),
-                detection: None,
-                initial: None,
-                refined: b,
-                score,
-                propagated: true,
-                loss_before: Losses {
-                    temporal: 0.0,
-                    chamfer: None,
+            out.push((
+                l,
+                ObservationReport {
+                    frame: FrameIdx(f),
+                    detection: None,
+                    initial: None,
+                    refined: b,
+                    score,
+                    propagated: true,
+                    loss_before: NO_LOSS,
+                    loss_after: NO_LOSS,
+                    points: 0,
+                    point_path: None,
+                    lidar_fallback: false,
                 },
-                loss_after: Losses {
-                    temporal: 0.0,
-                    chamfer: None,
-                },
-                points: 0,
-                point_path: None,
-                lidar_fallback: false,
-            });
+            ));
         }
-        observations.sort_by_key(|o| o.frame);
+        Some(out)
     }
-    (
-        TrackReport {
-            id: t.id,
-            state,
-            evidence,
-            observations,
-        },
-        labels,
-    )
 }
 
 /// The model point cloud of a track: the decoded median shape code when the detections

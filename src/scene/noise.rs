@@ -56,6 +56,45 @@ pub struct NoiseModel {
     pub miss_per_truncation: f64,
     /// Mean false positives per frame.
     pub false_positives_per_frame: f64,
+    /// Per-track depth bias drawn uniform in magnitude from `[a, b]` (fractions of the
+    /// depth, either sign) instead of a normal of σ `depth_bias_sigma` (absent: the normal).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub depth_bias_range: Option<[f64; 2]>,
+    /// Misses in runs: a car that is missed stays missed for a uniform number of frames in
+    /// `[a, b]`, a run starting as often as keeps the same share of missed frames (absent:
+    /// each frame on its own).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub miss_run_frames: Option<[u32; 2]>,
+    /// Share of detections that are heavy-tailed outliers: their depth and lateral errors
+    /// get a Cauchy-distributed extra of scale `outlier_scale` × depth.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub outlier_probability: f64,
+    /// The outliers' Cauchy scale, a fraction of the depth.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub outlier_scale: f64,
+    /// False positives per true detection of the frame, on top of
+    /// `false_positives_per_frame`.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub false_positive_ratio: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// The built-in noise models (`ttl perturb --noise-model`, `ttl demo --noise-model`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum NoisePreset {
+    /// The default model: per-track and per-frame depth error, misses growing with range,
+    /// occlusion and truncation, flips, few false positives.
+    #[default]
+    Default,
+    /// A second model from a different idea: a per-track depth bias uniform in ±10 %,
+    /// small per-frame depth noise, misses in runs of 3–15 frames, 4 px 2D-box jitter, 5 %
+    /// heavy-tailed (Cauchy) outliers, 5 % false positives, 8 % heading flips.
+    Runs,
+    /// Per-frame depth noise of 4 % and no per-track bias (the default model otherwise).
+    PerFrame,
 }
 
 impl Default for NoiseModel {
@@ -77,20 +116,94 @@ impl Default for NoiseModel {
             miss_per_occlusion: 0.15,
             miss_per_truncation: 0.15,
             false_positives_per_frame: 0.3,
+            depth_bias_range: None,
+            miss_run_frames: None,
+            outlier_probability: 0.0,
+            outlier_scale: 0.0,
+            false_positive_ratio: 0.0,
         }
     }
 }
 
 impl NoiseModel {
+    /// A built-in model.
+    pub fn preset(p: NoisePreset) -> Self {
+        match p {
+            NoisePreset::Default => Self::default(),
+            NoisePreset::PerFrame => Self {
+                depth_sigma: 0.04,
+                depth_bias_sigma: 0.0,
+                ..Self::default()
+            },
+            NoisePreset::Runs => Self {
+                depth_sigma: 0.02,
+                depth_bias_sigma: 0.0,
+                depth_bias_range: Some([0.0, 0.10]),
+                lateral_sigma: 0.25,
+                height_sigma: 0.1,
+                yaw_sigma: 0.15,
+                flip_probability: 0.08,
+                bbox_sigma: 4.0,
+                miss_base: 0.05,
+                miss_far: 0.3,
+                miss_run_frames: Some([3, 15]),
+                outlier_probability: 0.05,
+                outlier_scale: 0.15,
+                false_positives_per_frame: 0.0,
+                false_positive_ratio: 0.05,
+                ..Self::default()
+            },
+        }
+    }
+
     /// Reads a noise model JSON (missing fields keep their defaults, unknown ones are an
     /// error).
     pub fn read(path: &std::path::Path) -> crate::Result<Self> {
+        Self::read_over(path, NoisePreset::Default)
+    }
+
+    /// Reads a noise model JSON over a built-in model (the fields it names replace the
+    /// model's; unknown ones are an error).
+    pub fn read_over(path: &std::path::Path, base: NoisePreset) -> crate::Result<Self> {
         let text = crate::fsutil::read_text(path)?;
-        serde_json::from_str(&text).map_err(|e| crate::Error::Json {
+        let json = |e| crate::Error::Json {
             path: path.to_path_buf(),
             source: e,
-        })
+        };
+        if base == NoisePreset::Default {
+            return serde_json::from_str(&text).map_err(json);
+        }
+        let over: serde_json::Value = serde_json::from_str(&text).map_err(json)?;
+        let mut merged = serde_json::to_value(Self::preset(base)).map_err(json)?;
+        match (merged.as_object_mut(), over) {
+            (Some(m), serde_json::Value::Object(o)) => m.extend(o),
+            (_, other) => {
+                // Not an object: let the parser say what it expected.
+                return serde_json::from_value(other).map_err(json);
+            }
+        }
+        serde_json::from_value(merged).map_err(json)
     }
+
+    /// The share of frames a car is missed in for a per-frame miss probability `p`, and
+    /// with runs, the probability that a run starts in a frame where the car is seen.
+    fn run_start_probability(&self, p: f64) -> f64 {
+        match self.miss_run_frames {
+            Some([a, b]) => {
+                let mean = 0.5 * f64::from(a.max(1) + b.max(a.max(1)));
+                // A share p of missed frames: runs of mean length L starting with
+                // probability s in seen frames give s·L / (1 + s·L) = p.
+                (p / (mean * (1.0 - p).max(1e-9))).clamp(0.0, 1.0)
+            }
+            None => p,
+        }
+    }
+}
+
+/// A standard Cauchy sample, clamped to ±20 (a detector's outlier is wrong, not infinite).
+fn cauchy(rng: &mut ChaCha8Rng) -> f64 {
+    let u: f64 = rng.random_range(-0.5..0.5);
+    (std::f64::consts::PI * u).tan().clamp(-20.0, 20.0)
 }
 
 /// A standard normal sample.
@@ -118,15 +231,18 @@ pub fn perturb(
     let bias: BTreeMap<u32, (f64, f64)> = tracks
         .iter()
         .map(|&t| {
-            (
-                t,
-                (
-                    gauss(&mut rng) * model.depth_bias_sigma,
-                    gauss(&mut rng) * model.size_bias_sigma,
-                ),
-            )
+            let depth = match model.depth_bias_range {
+                Some([a, b]) => {
+                    let m = if b > a { rng.random_range(a..b) } else { a };
+                    if rng.random_bool(0.5) { m } else { -m }
+                }
+                None => gauss(&mut rng) * model.depth_bias_sigma,
+            };
+            (t, (depth, gauss(&mut rng) * model.size_bias_sigma))
         })
         .collect();
+    // With misses in runs: per track, the first frame it is seen again.
+    let mut missed_until: BTreeMap<u32, u32> = BTreeMap::new();
     let mut out = Vec::new();
     let mut frames: Vec<u32> = gt.iter().filter_map(|l| l.frame.map(|f| f.0)).collect();
     frames.sort_unstable();
@@ -145,8 +261,15 @@ pub fn perturb(
         }
     };
     for f in frames {
+        let mut seen_here = 0usize;
         for l in by_frame(f) {
             if l.class != ObjectClass::Car {
+                continue;
+            }
+            let tid = l.track_id.map(|t| t.0);
+            if let (Some(t), Some(_)) = (tid, model.miss_run_frames)
+                && missed_until.get(&t).is_some_and(|&u| f < u)
+            {
                 continue;
             }
             let b = l.box3d;
@@ -164,18 +287,33 @@ pub fn perturb(
                 + model.miss_per_occlusion * f64::from(l.occluded.max(0))
                 + model.miss_per_truncation * trunc_level)
                 .clamp(0.0, 0.97);
-            if rng.random_bool(p_miss) {
+            if let (Some(t), Some([a, b])) = (tid, model.miss_run_frames) {
+                if rng.random_bool(model.run_start_probability(p_miss)) {
+                    let (a, b) = (a.max(1), b.max(a.max(1)));
+                    missed_until.insert(t, f + rng.random_range(a..=b));
+                    continue;
+                }
+            } else if rng.random_bool(p_miss) {
                 continue;
             }
+            seen_here += 1;
             let (db, sb) = l
                 .track_id
                 .and_then(|t| bias.get(&t.0))
                 .copied()
                 .unwrap_or((0.0, 0.0));
-            let depth_err = depth * (db + gauss(&mut rng) * model.depth_sigma);
+            let mut depth_err = depth * (db + gauss(&mut rng) * model.depth_sigma);
             // Along the ray through the box centre (ground plane), then lateral and height.
             let ray = nalgebra::Vector2::new(b.location.x, b.location.z) / depth;
-            let lat = gauss(&mut rng) * model.lateral_sigma;
+            let mut lat = gauss(&mut rng) * model.lateral_sigma;
+            if model.outlier_probability > 0.0
+                && rng.random_bool(model.outlier_probability.clamp(0.0, 1.0))
+            {
+                depth_err += depth * model.outlier_scale * cauchy(&mut rng);
+                lat += depth * model.outlier_scale * 0.3 * cauchy(&mut rng);
+                // Never behind the camera.
+                depth_err = depth_err.max(-0.8 * depth);
+            }
             let x = b.location.x + ray.x * depth_err + ray.y * lat;
             let z = b.location.z + ray.y * depth_err - ray.x * lat;
             let y = b.location.y + gauss(&mut rng) * model.height_sigma;
@@ -228,7 +366,9 @@ pub fn perturb(
             out.push(d);
         }
         // False positives.
-        let n_fp = Poisson::new(model.false_positives_per_frame.max(1e-9))
+        let mean_fp =
+            model.false_positives_per_frame + model.false_positive_ratio * seen_here as f64;
+        let n_fp = Poisson::new(mean_fp.max(1e-9))
             .map(|p| p.sample(&mut rng) as usize)
             .unwrap_or(0);
         for _ in 0..n_fp {

@@ -5,7 +5,10 @@
 
 use egui::{Event, Modifiers, PointerButton, Pos2};
 use egui_kittest::{Harness, SnapshotOptions};
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::ThreadId;
 use std::time::{Duration, Instant};
 use time_to_label::app::{LaunchOptions, TtlApp};
 
@@ -32,42 +35,102 @@ pub fn options(root: &Path, sessions: &Path) -> LaunchOptions {
 /// without `XDG_RUNTIME_DIR`; `.ci/run` exports one (a test process cannot set its own
 /// environment safely while other tests run).
 pub fn harness(opts: LaunchOptions) -> Harness<'static, TtlApp> {
-    Harness::builder()
+    let h = Harness::builder()
         .with_size(egui::Vec2::new(SIZE[0], SIZE[1]))
         .wgpu()
-        .build_eframe(move |cc| TtlApp::new(cc, opts))
+        .build_eframe(move |cc| TtlApp::new(cc, opts));
+    let wakes = Arc::new(Wakes::default());
+    let (w, ui_thread) = (wakes.clone(), std::thread::current().id());
+    h.ctx.set_repaint_observer(move |_| w.bump_from(ui_thread));
+    WAKES.with(|c| *c.borrow_mut() = Some(wakes));
+    h
+}
+
+/// The app's background threads (refinement, frame loader, opening, the first start's
+/// generator) wake the UI with `request_repaint` after each result; the harness observes
+/// those requests, so a test waits for the next result instead of sleeping.
+#[derive(Default)]
+struct Wakes {
+    count: Mutex<u64>,
+    changed: Condvar,
+}
+
+impl Wakes {
+    fn bump_from(&self, ui_thread: ThreadId) {
+        if std::thread::current().id() != ui_thread {
+            *self.count.lock().unwrap() += 1;
+            self.changed.notify_all();
+        }
+    }
+
+    fn count(&self) -> u64 {
+        *self.count.lock().unwrap()
+    }
+
+    /// Blocks until a wake after `seen`, at most `limit`.
+    fn wait_after(&self, seen: u64, limit: Duration) {
+        let g = self.count.lock().unwrap();
+        let _ = self.changed.wait_timeout_while(g, limit, |c| *c == seen);
+    }
+}
+
+thread_local! {
+    /// The wakes of the harness built on this (the test's) thread.
+    static WAKES: RefCell<Option<Arc<Wakes>>> = const { RefCell::new(None) };
+}
+
+/// Steps the app until `done` holds, waiting between steps for the next wake from a
+/// background thread (or for `tick`, for what a timer drives: autosave's delay, the
+/// frame prefetch's repaint); fails with `what` after `limit`.
+pub fn step_until(
+    h: &mut Harness<'static, TtlApp>,
+    limit: Duration,
+    tick: Duration,
+    what: &str,
+    done: impl Fn(&TtlApp) -> bool,
+) {
+    let wakes = WAKES
+        .with(|c| c.borrow().clone())
+        .expect("the harness was built on this thread");
+    let deadline = Instant::now() + limit;
+    loop {
+        let seen = wakes.count();
+        h.step();
+        if done(h.state()) {
+            return;
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        assert!(
+            !left.is_zero(),
+            "{what} within {limit:?} (app failure: {:?})",
+            h.state().failure()
+        );
+        wakes.wait_after(seen, left.min(tick));
+    }
 }
 
 /// Steps until the app has settled (opened, refined, frame decoded), then a few more.
 pub fn settle(h: &mut Harness<'static, TtlApp>) {
-    let t0 = Instant::now();
-    loop {
-        h.step();
-        if h.state().settled() {
-            break;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(300),
-            "the app did not settle: {:?}",
-            h.state().failure()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    step_until(
+        h,
+        Duration::from_secs(300),
+        Duration::from_millis(100),
+        "the app did not settle",
+        TtlApp::settled,
+    );
     assert!(h.state().failure().is_none(), "{:?}", h.state().failure());
     h.run_steps(3);
 }
 
-/// Steps until autosave has written the session.
+/// Steps until autosave has written the session (a timer: the edit's delay).
 pub fn wait_saved(h: &mut Harness<'static, TtlApp>) {
-    let t0 = Instant::now();
-    while h.state().loaded().unwrap().model.dirty_since.is_some() {
-        h.step();
-        std::thread::sleep(Duration::from_millis(20));
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "autosave did not happen"
-        );
-    }
+    step_until(
+        h,
+        Duration::from_secs(10),
+        Duration::from_millis(20),
+        "autosave did not happen",
+        |a| a.loaded().unwrap().model.dirty_since.is_none(),
+    );
 }
 
 /// A primary click at `pos`.

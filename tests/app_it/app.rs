@@ -393,22 +393,20 @@ fn first_start_shows_frames_as_they_are_generated() {
         ..Default::default()
     };
     let mut h = harness(opts);
-    let t0 = std::time::Instant::now();
-    let mut seen = None;
-    while t0.elapsed() < std::time::Duration::from_secs(120) {
-        h.step();
-        if let Some((done, total)) = h.state().demo_progress()
-            && done > 0
-        {
-            seen = Some((done, total));
-            break;
-        }
-        if h.state().loaded().is_some() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    let (done, total) = seen.expect("the generation's progress was never shown");
+    // Each frame written wakes the UI: step until one is shown (or the demo is open,
+    // which would mean the progress was never seen).
+    step_until(
+        &mut h,
+        std::time::Duration::from_secs(120),
+        std::time::Duration::from_millis(100),
+        "neither progress nor the opened demo",
+        |a| a.demo_progress().is_some_and(|(d, _)| d > 0) || a.loaded().is_some(),
+    );
+    let (done, total) = h
+        .state()
+        .demo_progress()
+        .filter(|(d, _)| *d > 0)
+        .expect("the generation's progress was never shown");
     assert_eq!(total, 16);
     assert!(done >= 1);
     h.step();

@@ -16,12 +16,13 @@ fn a_panicking_refinement_is_reported_and_the_app_keeps_working() {
     let sessions = tempfile::tempdir().unwrap();
     FAULT.store(2, Ordering::Relaxed);
     let mut h = harness(options(&root, sessions.path()));
-    let t0 = std::time::Instant::now();
-    while h.state().loaded().is_none_or(|l| l.worker_error.is_none()) {
-        h.step();
-        std::thread::sleep(std::time::Duration::from_millis(10));
-        assert!(t0.elapsed().as_secs() < 120, "no failure reported");
-    }
+    step_until(
+        &mut h,
+        std::time::Duration::from_secs(120),
+        std::time::Duration::from_millis(100),
+        "no failure reported",
+        |a| a.loaded().is_some_and(|l| l.worker_error.is_some()),
+    );
     h.run_steps(2);
     let l = h.state().loaded().unwrap();
     assert!(
@@ -49,19 +50,19 @@ fn a_panicking_refinement_is_reported_and_the_app_keeps_working() {
     assert_eq!(h.state().loaded().unwrap().model.frame, 1);
     FAULT.store(1, Ordering::Relaxed);
     h.state_mut().refine_all();
-    let t0 = std::time::Instant::now();
-    while h
-        .state()
-        .loaded()
-        .unwrap()
-        .worker_error
-        .as_deref()
-        .is_none_or(|e| !e.contains("injected fault"))
-    {
-        h.step();
-        std::thread::sleep(std::time::Duration::from_millis(10));
-        assert!(t0.elapsed().as_secs() < 120);
-    }
+    step_until(
+        &mut h,
+        std::time::Duration::from_secs(120),
+        std::time::Duration::from_millis(100),
+        "the injected fault was not reported",
+        |a| {
+            a.loaded()
+                .unwrap()
+                .worker_error
+                .as_deref()
+                .is_some_and(|e| e.contains("injected fault"))
+        },
+    );
     FAULT.store(0, Ordering::Relaxed);
     h.state_mut().refine_all();
     settle(&mut h);

@@ -30,12 +30,13 @@ fn session_of(h: &H) -> Session {
 
 /// Waits until no track is being re-refined.
 fn wait_refined(h: &mut H) {
-    let t0 = std::time::Instant::now();
-    while !h.state().loaded().unwrap().model.refining_tracks.is_empty() {
-        h.step();
-        std::thread::sleep(std::time::Duration::from_millis(10));
-        assert!(t0.elapsed().as_secs() < 60, "re-refinement did not finish");
-    }
+    step_until(
+        h,
+        std::time::Duration::from_secs(60),
+        std::time::Duration::from_millis(100),
+        "re-refinement did not finish",
+        |a| a.loaded().unwrap().model.refining_tracks.is_empty(),
+    );
     h.run_steps(2);
 }
 

@@ -47,6 +47,17 @@ pub fn process_dir() -> PathBuf {
     .clone()
 }
 
+/// Writes a private demo sequence (seed, frames, default noise) into `dir`.
+pub fn write_demo_at(dir: &std::path::Path, seed: u64, frames: usize) {
+    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
+    let cfg = time_to_label::scene::DemoConfig {
+        seed,
+        frames,
+        ..Default::default()
+    };
+    time_to_label::scene::write_demo(dir, &cfg, &space).unwrap();
+}
+
 /// A small demo sequence (seed, frames) written once per test process under
 /// [`process_dir`]; returns its root. Tests only read it.
 pub fn demo_sequence(seed: u64, frames: usize) -> PathBuf {
@@ -57,13 +68,7 @@ pub fn demo_sequence(seed: u64, frames: usize) -> PathBuf {
         return p.clone();
     }
     let dir = process_dir().join(format!("demo-{seed}-{frames}"));
-    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
-    let cfg = time_to_label::scene::DemoConfig {
-        seed,
-        frames,
-        ..Default::default()
-    };
-    time_to_label::scene::write_demo(&dir, &cfg, &space).unwrap();
+    write_demo_at(&dir, seed, frames);
     made.push((seed, frames, dir.clone()));
     dir
 }

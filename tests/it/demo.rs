@@ -66,7 +66,7 @@ fn demo_sequence_is_a_clean_kitti_dataset() {
     assert!(labels.iter().any(|l| l.truncated == 0.0 && l.occluded == 0));
 
     // oxts → poses gives the ego path back within 1 cm.
-    let poses = seq.ego_poses(PoseSource::Oxts, None).unwrap();
+    let poses = time_to_label::ego::sequence_poses(seq, PoseSource::Oxts, None).unwrap();
     let space = ShapeSpace::builtin().unwrap();
     let cfg = DemoConfig {
         seed,
@@ -183,9 +183,9 @@ fn lidar_odometry_follows_the_oxts_path() {
     demo(dir.path(), 4, 120);
     let ds = Dataset::open(dir.path()).unwrap();
     let seq = &ds.sequences[0];
-    let oxts = seq.ego_poses(PoseSource::Oxts, None).unwrap();
+    let oxts = time_to_label::ego::sequence_poses(seq, PoseSource::Oxts, None).unwrap();
     let t0 = std::time::Instant::now();
-    let lidar = seq.ego_poses(PoseSource::Lidar, None).unwrap();
+    let lidar = time_to_label::ego::sequence_poses(seq, PoseSource::Lidar, None).unwrap();
     let took = t0.elapsed().as_secs_f64();
     let d = time_to_label::ego::icp::drift(&lidar, &oxts, 100.0).unwrap();
     println!(

@@ -237,8 +237,7 @@ fn missing_optional_inputs_turn_off_what_needs_them() {
     assert!(frame.points().unwrap().is_none());
     assert!(frame.image().unwrap().is_none());
     assert_eq!(frame.ground_truth().unwrap().len(), 1);
-    let e = seq
-        .ego_poses(time_to_label::ego::PoseSource::Oxts, None)
+    let e = time_to_label::ego::sequence_poses(seq, time_to_label::ego::PoseSource::Oxts, None)
         .unwrap_err();
     assert!(e.to_string().contains("has no oxts"), "{e}");
     let r = time_to_label::info::inspect(&ds);

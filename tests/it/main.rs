@@ -1,5 +1,5 @@
 //! The integration tests that need no window: one binary, a module per area (the CLI, the
-//! bad-input catalogue, the demo, errors, evaluation, fuzzing, the real KITTI data,
+//! bad-input catalogue, the demo, errors, evaluation, fuzzing, the heavy figures, the real KITTI data,
 //! refinement, scale-out). `cargo test --test it MODULE::` runs one area.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -12,6 +12,7 @@ mod demo;
 mod errors;
 mod eval;
 mod fuzz;
+mod heavy;
 mod real_data;
 mod refine;
 mod scale;

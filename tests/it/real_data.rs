@@ -114,8 +114,8 @@ fn parked_cars_stay_put_with_oxts_and_orbslam_poses() {
     let k = common::kitti();
     let ds = Dataset::open(&k.join("tracking")).unwrap();
     let s0 = ds.sequence("0000").unwrap();
-    let oxts = s0.ego_poses(PoseSource::Oxts, None).unwrap();
-    let orb = s0.ego_poses(PoseSource::Poses, None).unwrap();
+    let oxts = time_to_label::ego::sequence_poses(s0, PoseSource::Oxts, None).unwrap();
+    let orb = time_to_label::ego::sequence_poses(s0, PoseSource::Poses, None).unwrap();
     let ego_path = oxts.path_length();
     println!(
         "sequence 0000: ego path {ego_path:.1} m (oxts), {:.1} m (ORB-SLAM3)",
@@ -135,7 +135,7 @@ fn parked_cars_stay_put_with_oxts_and_orbslam_poses() {
     let mut worst = Vec::new();
     for seq in ["0001", "0003", "0005", "0011", "0020"] {
         let s = ds.sequence(seq).unwrap();
-        let orb = s.ego_poses(PoseSource::Poses, None).unwrap();
+        let orb = time_to_label::ego::sequence_poses(s, PoseSource::Poses, None).unwrap();
         let ident = EgoPoses {
             source: PoseSource::Poses,
             cam0_from_cami: vec![nalgebra::Matrix4::identity(); orb.cam0_from_cami.len()],
@@ -553,7 +553,7 @@ fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
     write_label_02(&clean_file, &clean).unwrap();
     // The odometry: 21 frames, and how far it says the car went.
     let t0 = std::time::Instant::now();
-    let odo = seq.lidar_odometry(&Default::default(), &clean).unwrap();
+    let odo = time_to_label::ego::icp::sequence_odometry(seq, &Default::default(), &clean).unwrap();
     println!(
         "testing 0000: lidar odometry over {} scans in {:.2} s: ego path {:.1} m, median {} inliers, median rms {:.3} m",
         frames,

@@ -151,13 +151,7 @@ fn temporal_refinement_on_real_tracks() {
 #[test]
 fn refine_reports_on_a_demo_sequence() {
     let t = tempfile::tempdir().unwrap();
-    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
-    let cfg = time_to_label::scene::DemoConfig {
-        seed: 2,
-        frames: 100,
-        ..Default::default()
-    };
-    time_to_label::scene::write_demo(t.path(), &cfg, &space).unwrap();
+    common::write_demo_at(t.path(), 2, 100);
     let ds = Dataset::open(t.path()).unwrap();
     let gt = t.path().join("training/label_02");
     let det = t.path().join("training/detections");
@@ -362,13 +356,7 @@ fn chamfer_mode_refines_untracked_detections_too() {
     use time_to_label::pipeline::batch::{LidarPoints, load_sequence};
     use time_to_label::pipeline::refine::refine_sequence;
     let t = tempfile::tempdir().unwrap();
-    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
-    let demo = time_to_label::scene::DemoConfig {
-        seed: 61,
-        frames: 40,
-        ..Default::default()
-    };
-    time_to_label::scene::write_demo(t.path(), &demo, &space).unwrap();
+    common::write_demo_at(t.path(), 61, 40);
     let ds = Dataset::open(t.path()).unwrap();
     let cfg = RefineConfig {
         mode: time_to_label::pipeline::Mode::Chamfer,
@@ -382,7 +370,9 @@ fn chamfer_mode_refines_untracked_detections_too() {
         LidarPoints::for_config(&cfg),
     )
     .unwrap();
-    input.shape_space = Some(std::sync::Arc::new(space));
+    input.shape_space = Some(std::sync::Arc::new(
+        time_to_label::shape::ShapeSpace::builtin().unwrap(),
+    ));
     let out = refine_sequence(&input, &cfg).unwrap();
     let (mut with_points, mut changed, mut without) = (0, 0, 0);
     for l in out
@@ -419,13 +409,7 @@ fn a_detection_without_an_instance_falls_back_to_the_frustum_with_the_road_remov
     use time_to_label::pipeline::batch::select_points;
     use time_to_label::pipeline::points::PointPath;
     let t = tempfile::tempdir().unwrap();
-    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
-    let demo = time_to_label::scene::DemoConfig {
-        seed: 62,
-        frames: 3,
-        ..Default::default()
-    };
-    time_to_label::scene::write_demo(t.path(), &demo, &space).unwrap();
+    common::write_demo_at(t.path(), 62, 3);
     // Frame 0's mask holds no instance at all.
     let mask = t.path().join("training/masks/0000/000000.png");
     let m = image::ImageReader::open(&mask).unwrap().decode().unwrap();
@@ -534,13 +518,7 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
 #[test]
 fn demo_label_quality_with_the_defaults() {
     let t = tempfile::tempdir().unwrap();
-    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
-    let demo = time_to_label::scene::DemoConfig {
-        seed: 41,
-        frames: 80,
-        ..Default::default()
-    };
-    time_to_label::scene::write_demo(t.path(), &demo, &space).unwrap();
+    common::write_demo_at(t.path(), 41, 80);
     let ds = Dataset::open(t.path()).unwrap();
     let gt = t.path().join("training/label_02");
     let det = t.path().join("training/detections");
@@ -619,13 +597,7 @@ fn demo_label_quality_with_the_defaults() {
 #[test]
 fn shape_codes_of_another_space_are_refused_or_named() {
     let t = tempfile::tempdir().unwrap();
-    let space = time_to_label::shape::ShapeSpace::builtin().unwrap();
-    let demo = time_to_label::scene::DemoConfig {
-        seed: 63,
-        frames: 12,
-        ..Default::default()
-    };
-    time_to_label::scene::write_demo(t.path(), &demo, &space).unwrap();
+    common::write_demo_at(t.path(), 63, 12);
     // A detector with 5 components: the last code column dropped from every line.
     let det_dir = t.path().join("det5");
     std::fs::create_dir_all(&det_dir).unwrap();

@@ -234,16 +234,20 @@ pub fn resolve_poses(
     let lidar = |why: &str| -> Result<(crate::ego::EgoPoses, String)> {
         // The detected cars' points are left out (they may move).
         Ok((
-            seq.lidar_odometry(&crate::ego::icp::IcpConfig::default(), dets)?
+            crate::ego::icp::sequence_odometry(seq, &crate::ego::icp::IcpConfig::default(), dets)?
                 .poses,
             format!("lidar odometry{why} (detected cars left out)"),
         ))
     };
     Ok(match choice {
-        PosesChoice::Oxts => (seq.ego_poses(PoseSource::Oxts, None)?, "oxts".to_string()),
-        PosesChoice::Auto if seq.inputs().oxts => {
-            (seq.ego_poses(PoseSource::Oxts, None)?, "oxts".to_string())
-        }
+        PosesChoice::Oxts => (
+            crate::ego::sequence_poses(seq, PoseSource::Oxts, None)?,
+            "oxts".to_string(),
+        ),
+        PosesChoice::Auto if seq.inputs().oxts => (
+            crate::ego::sequence_poses(seq, PoseSource::Oxts, None)?,
+            "oxts".to_string(),
+        ),
         PosesChoice::Auto => match seq.poses_files.first() {
             Some(p) => (read_poses_file(&p.path)?, p.path.display().to_string()),
             None if seq.inputs().velodyne > 0 => lidar(", as it has no oxts and no poses file")?,
@@ -585,9 +589,7 @@ pub fn refine_dataset(
                     .cloned()
                     .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
                     .unwrap_or_default();
-                Error::Usage(format!(
-                    "sequence {name}: the refinement panicked ({what}); a bug: please report it"
-                ))
+                Error::Internal(format!("sequence {name}: the refinement panicked ({what})"))
             })??;
             let report_path = out.join("report").join(format!("{name}.json"));
             match std::fs::remove_file(&report_path) {

@@ -27,8 +27,8 @@ pub const FAST_MOVE_M: f64 = 0.04;
 /// point is at least `s0 − δ` away, so while the winner's own distance stays below that it
 /// is still the nearest: near convergence most lookups are two distance tests. (Testing
 /// δ < (s0 − winner's distance) / 2 instead needs no winner distance, but the winner's
-/// distance rarely grows by the whole move: holds 25 400 → 34 600 of the 47 800 reused
-/// lookups per workload observation.) A new
+/// distance rarely grows by the whole move, so the test with it holds far more lookups.)
+/// A new
 /// list's query is bounded by the farthest point of an older list (any [`NEIGHBOURS_KEPT`]
 /// points of the set bound where its as many nearest lie), which prunes the tree search.
 pub(super) struct NnCache {
@@ -51,7 +51,7 @@ pub(super) struct NnCache {
 /// [`NEIGHBOURS_KEPT`] nearest points' indices, nearest first (the first `len` used).
 /// Their coordinates are read from the searched points: those are a few thousand at
 /// most, mostly in the L1 cache, while copies in the lists (32 bytes a neighbour, with
-/// its distance) took 0.4 MB an observation and missed it.
+/// its distance) would not fit it.
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(64))]
 pub(super) struct List {
@@ -120,8 +120,8 @@ impl Held {
 
 thread_local! {
     /// Caches of finished refinements on this thread, for the next: their buffers are
-    /// reset rather than allocated and filled anew (on the perf workload allocating them
-    /// took 3 % of the instructions, half of it the zeroing of the neighbour slots).
+    /// reset rather than allocated and filled anew (allocating and zeroing the neighbour
+    /// slots for every observation showed in profiles).
     static SPARE_CACHES: RefCell<Vec<NnCache>> = const { RefCell::new(Vec::new()) };
 }
 
@@ -154,7 +154,7 @@ impl NnCache {
     }
 
     /// Forgets every point's lookups, for `n` points. The neighbour slots and held
-    /// indices are only resized: a slot is read only below its point's `kept_len`, a held
+    /// indices are only resized: a slot is read only below its list's `len`, a held
     /// index only after a lookup wrote it.
     pub(super) fn reset(&mut self, n: usize) {
         self.lists.clear();
@@ -342,7 +342,7 @@ pub(super) const BUCKETS: usize = 96;
 /// A point whose σ is below this (or unknown) is looked up at every evaluation, metres.
 pub(super) const FROZEN_MIN_M: f64 = 1.0 / 16_777_216.0;
 /// An evaluation that would look up more than this share of a half's points looks up all
-/// of them and proves them anew at its pose (0.3–0.9 measured alike on the perf workload).
+/// of them and proves them anew at its pose (the time is flat over a wide range).
 pub(super) const FULL_PASS_SHARE: f64 = 0.7;
 
 /// The bucket of σ: 0 below [`FROZEN_MIN_M`] or NaN, else one more than the quarter
@@ -526,8 +526,7 @@ pub(super) struct Workspace {
     pub(super) model: Side,
     /// Σ w × model block over `model_idx`: with the symmetric term every model point has a
     /// correspondence at every pose, so this part of the model half's sums never changes
-    /// (reading each point's block per correspondence cost a fifth of the data-cache
-    /// misses on the perf workload).
+    /// (reading each point's block per correspondence missed the data cache).
     /// (Zero for the other terms, whose model points change with the pose.)
     pub(super) model_blocks: Moments,
     pub(super) reuse: bool,

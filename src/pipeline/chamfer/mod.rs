@@ -281,14 +281,10 @@ pub const COARSE_TOLERANCE_RAD: f64 = 2e-4;
 /// With the symmetric term, sparse scans (under twice [`COARSE_MIN_POINTS`] lidar points)
 /// subsample only the model in the coarse stage, and for this many loss evaluations at
 /// most: the first, long steps, where nearly every model point moves centimetres a step
-/// and looks its neighbour up in the tree again (perf workload: 8.6 % fewer instructions,
-/// the 34 sparse observations' median errors unchanged; real object samples: median BEV
-/// IoU 0.274 as without the stage; lidar acceptance, symmetric columns: within 1.6 points).
-/// The visible term keeps no coarse stage on sparse scans: there the same stage moved
-/// lidar acceptance without masks (pre-pass) by −4.7 to +2.1 points and seed 13's static
-/// precision from 100 % to 95.7 %; and a longer one led sparse real scans to other minima
-/// (object samples, visible term: median BEV IoU 0.413 with 14 evaluations, 0.403 with 50,
-/// against 0.475 without the stage).
+/// and looks its neighbour up in the tree again (fewer instructions, the label quality
+/// unchanged). The visible term keeps no coarse stage on sparse scans: there the same
+/// stage cost precision on the demo, and a longer one led sparse real scans to other
+/// minima (lower BEV IoU on the object samples).
 pub const SPARSE_COARSE_EVALUATIONS: usize = 6;
 
 /// What one Gauss–Newton refinement did.
@@ -323,13 +319,10 @@ pub struct GnRun {
 /// barely changes, so the steps along a face were too short (on the perf workload fine
 /// stages crept on in millimetre steps for dozens of iterations). The gradient stays exact
 /// and a step is taken only where it lowers the loss, so the result is still a minimum of
-/// Eq. (cd): on the perf workload the final poses' median errors and losses are unchanged
-/// while the evaluations fall from 48.9 to 38.3 per observation (36.0 with α = 0.5 on the
-/// sparse scans too; α = 0.3 and 0.4 refuse more steps and moved the median yaw error by
-/// 0.05°). Sparse scans, under twice
-/// [`COARSE_MIN_POINTS`] points, keep α = 1: there the loss has many shallow minima and the
-/// longer steps found others (real object samples, visible term: median BEV IoU 0.475 with
-/// α = 1 for them, 0.462 with α = 0.5 everywhere, 0.463 with it on the lidar→model half only).
+/// Eq. (cd): the final poses' errors and losses are unchanged while the evaluations fall
+/// (smaller α refuses more steps). Sparse scans, under twice [`COARSE_MIN_POINTS`] points,
+/// keep α = 1: there the loss has many shallow minima and the longer steps found others
+/// (a lower BEV IoU on the real object samples).
 pub const POINT_CURVATURE: f64 = 0.5;
 
 /// Entries of [`Moments`]: the model block's [`MODEL_BLOCK`], then x′ (3) and ‖x′‖², then
@@ -713,11 +706,9 @@ impl<'a> ChamferProblem<'a> {
     /// minimum of the full Eq. (cd). Both stages share the kept neighbours (`NnCache`:
     /// exact, not approximate); the coarse stage's points are among the fine stage's. The
     /// coarse stage is Anderson-accelerated; the fine stage is not: on sparse real scans
-    /// (which then had no coarse stage) acceleration reached lower losses in 55 of 100 fits but
-    /// other minima, and the object samples' median BEV IoU fell from 0.475 to 0.450. On
-    /// dense scans alone (those with a coarse stage) it took 0.9 fewer evaluations per
-    /// observation on the perf workload (5 % less time), but on lidar acceptance seed 13
-    /// without masks (visible term, pre-pass) static precision fell from 100 % to 95.5 %.
+    /// acceleration reached lower losses but other minima (lower BEV IoU on the object
+    /// samples), and on dense scans the few evaluations it saved cost static precision on
+    /// the demo.
     pub fn refine_gn_run(&self, init: Pose, steps: usize) -> GnRun {
         // Each side keeps at least COARSE_MIN_POINTS points, and sparse scans (under twice
         // that) keep all their lidar points: subsampled, a handful of them lead it astray

@@ -9,7 +9,7 @@
 
 use super::noise::{NoiseModel, perturb};
 use super::raster::{CameraTarget, LidarTarget, Tri};
-use super::road::{PARKING_CENTRE, Path, Road, SIDEWALK_OUTER, Surface};
+use super::road::{Path, Road, Surface};
 use crate::ego::{EARTH_RADIUS, mercator_scale, mercator_to_lat_lon};
 use crate::error::{Error, Result};
 use crate::fsutil::write_atomic;
@@ -19,7 +19,7 @@ use crate::geometry::{
 use crate::kitti::calib::Calib;
 use crate::kitti::labels::{FrameIdx, Label, LabelFormat, ObjectClass, TrackId, format_labels};
 use crate::kitti::velodyne::{VeloPoint, encode_velodyne};
-use crate::shape::{CarParams, Mesh, ShapeSpace, build_model, builtin_models};
+use crate::shape::{CarParams, Mesh, ShapeSpace, builtin_models};
 use nalgebra::{Matrix4, Point2, Point3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -28,8 +28,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path as FsPath, PathBuf};
 
+mod layout;
+use layout::*;
 mod traffic;
-use traffic::*;
 mod write;
 pub use write::*;
 
@@ -172,7 +173,8 @@ pub struct Scene {
 }
 
 impl Scene {
-    /// Lays out the world for a config (deterministic per seed).
+    /// Lays out the world for a config (deterministic per seed): the ego car's drive,
+    /// parked cars, moving cars by role, car following in shared lanes, occluders.
     pub fn new(config: &DemoConfig, space: &ShapeSpace) -> Result<Self> {
         if config.frames == 0 {
             return Err(Error::Usage("--frames must be at least 1".into()));
@@ -180,334 +182,14 @@ impl Scene {
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let road = Road::default();
         let calib = Calib::parse(FsPath::new("demo calib"), &calib_text())?;
-        // Ego: right lane of the eastbound side.
-        let ego_lane_d = -5.25;
-        let ego_path = road.lane(ego_lane_d);
-        let v0 = rng.random_range(6.0..9.0);
-        let v1 = rng.random_range(8.0..12.0);
-        let stops = rng.random_bool(0.75);
-        let stop_q = road.crossing_s - 12.0;
-        let ego_free = ego_profile(config.frames, 35.0, v0, v1, stop_q, stops, None);
-        let ego_q = ego_free.clone();
-        let (s_begin, s_end) = (ego_free[0] - 15.0, ego_free[ego_free.len() - 1] + 60.0);
-
-        let code_dist = Normal::<f64>::new(0.0, 0.8).map_err(|e| Error::Usage(e.to_string()))?;
-        let mut next_id = 0u32;
-        let mut make_body = |rng: &mut ChaCha8Rng| -> (Mesh, ActorTruth) {
-            let id = next_id;
-            next_id += 1;
-            let odd = rng.random_bool(0.12);
-            let (mesh, model, code) = if odd {
-                let p = odd_params(rng);
-                let mesh = Mesh {
-                    vertices: build_model(&p),
-                    triangles: space.triangles.clone(),
-                };
-                let code = space.encode(&mesh.vertices);
-                (mesh, "outside".to_string(), code)
-            } else {
-                let code: Vec<f64> = (0..space.k())
-                    .map(|_| {
-                        let c: f64 = code_dist.sample(rng);
-                        c.clamp(-2.0, 2.0)
-                    })
-                    .collect();
-                (space.decode(&code), "space".to_string(), code)
-            };
-            let s = mesh.size();
-            let truth = ActorTruth {
-                id,
-                role: CarRole::Parked,
-                moving: false,
-                model,
-                in_space: !odd,
-                code,
-                size: [s.x, s.y, s.z],
-            };
-            (mesh, truth)
-        };
-
-        let mut actors = Vec::new();
-        // Parked cars: both sides, gaps, none in the junction.
-        let junction = (road.crossing_s - 14.0, road.crossing_s + 14.0);
-        for side in [-1.0f64, 1.0] {
-            let mut s = s_begin + rng.random_range(0.0..6.0);
-            let mut placed = 0;
-            let want = config.parked / 2 + if side > 0.0 { config.parked % 2 } else { 0 };
-            while placed < want && s < s_end {
-                if s > junction.0 && s < junction.1 {
-                    s = junction.1 + 1.0;
-                    continue;
-                }
-                let (mesh, mut truth) = make_body(&mut rng);
-                let len = truth.size[0];
-                let (c, h) = road.centre(s + len / 2.0);
-                let d = side * (PARKING_CENTRE + rng.random_range(-0.15..0.15));
-                let at = c + Vector2::new(-h.sin(), h.cos()) * d;
-                let yaw = if side < 0.0 {
-                    h
-                } else {
-                    h + std::f64::consts::PI
-                } + rng.random_range(-0.05..0.05);
-                truth.role = CarRole::Parked;
-                actors.push((mesh, truth, Motion::Parked { at, yaw }));
-                placed += 1;
-                s += len + rng.random_range(0.6..1.6);
-                if rng.random_bool(0.2) {
-                    s += rng.random_range(5.0..12.0);
-                }
-            }
-        }
-        // Moving cars, by role.
-        let ego_v = v0.max(v1);
-        let cx = road.crossing_x();
-        let mut drivers: Vec<(usize, f64, Drive)> = Vec::new();
-        let roles = [
-            CarRole::Oncoming,
-            CarRole::Overtaking,
-            CarRole::Turning,
-            CarRole::StopAndGo,
-            CarRole::OncomingFast,
-            CarRole::Crossing,
-            CarRole::Leading,
-            CarRole::OncomingLate,
-        ];
-        for k in 0..config.moving {
-            let role = roles[k % roles.len()];
-            let round = (k / roles.len()) as f64;
-            let (mesh, mut truth) = make_body(&mut rng);
-            let jitter = rng.random_range(-5.0..5.0) + round * 25.0;
-            // Main-road lanes are keyed by their offset (followers keep their distance);
-            // other paths by NaN.
-            let (lane_d, path, drive) = match role {
-                CarRole::Oncoming | CarRole::OncomingFast | CarRole::OncomingLate => {
-                    let v = if role == CarRole::OncomingFast {
-                        rng.random_range(11.0..14.0)
-                    } else {
-                        rng.random_range(7.0..11.0)
-                    };
-                    let s_start = if role == CarRole::OncomingLate {
-                        s_end + 90.0
-                    } else {
-                        s_end - 10.0
-                    } + jitter;
-                    (
-                        1.75,
-                        road.lane(1.75),
-                        Drive {
-                            q0: road.length() - s_start,
-                            v,
-                            stop: None,
-                        },
-                    )
-                }
-                CarRole::Overtaking => {
-                    let v = ego_v + rng.random_range(3.0..5.0);
-                    (
-                        -1.75,
-                        road.lane(-1.75),
-                        Drive {
-                            q0: ego_q[0] - 25.0 + jitter.min(0.0),
-                            v,
-                            stop: None,
-                        },
-                    )
-                }
-                CarRole::Leading => (
-                    -1.75,
-                    road.lane(-1.75),
-                    Drive {
-                        q0: ego_q[0] + 30.0 + jitter,
-                        v: rng.random_range(9.0..12.0),
-                        stop: None,
-                    },
-                ),
-                CarRole::StopAndGo => {
-                    let t0 = rng.random_range(3.0..6.0) + round * 3.0;
-                    let v = rng.random_range(6.5..8.0);
-                    (
-                        -5.25,
-                        road.lane(-5.25),
-                        Drive {
-                            q0: ego_q[0] + 28.0 + jitter.abs(),
-                            v,
-                            stop: Some((t0, 3.0)),
-                        },
-                    )
-                }
-                CarRole::Turning => {
-                    // From the north on the crossing road, turning right into the westbound
-                    // outer lane.
-                    let a = Point2::new(cx - 5.25, 12.0);
-                    let c = Point2::new(cx - 5.25, 5.25);
-                    let b = Point2::new(cx - 12.0, 5.25);
-                    let path =
-                        Path::bezier(a, c, b, Vector2::new(0.0, -60.0), Vector2::new(-220.0, 0.0));
-                    let v = rng.random_range(6.0..8.0);
-                    // Reach the junction roughly when the ego car is 30–50 m before it.
-                    let t_ego = ego_q
-                        .iter()
-                        .position(|&q| q > road.crossing_s - 45.0)
-                        .unwrap_or(0) as f64
-                        * DT;
-                    (
-                        f64::NAN,
-                        path,
-                        Drive {
-                            q0: 60.0 - v * t_ego + jitter,
-                            v,
-                            stop: None,
-                        },
-                    )
-                }
-                CarRole::Crossing | CarRole::Parked => {
-                    // Crossing: south to north straight through the junction.
-                    let x = cx + 1.75;
-                    let path = Path::new(vec![Point2::new(x, -250.0), Point2::new(x, 250.0)]);
-                    let v = rng.random_range(7.0..10.0);
-                    let t_ego = ego_q
-                        .iter()
-                        .position(|&q| q > road.crossing_s - 30.0)
-                        .unwrap_or(0) as f64
-                        * DT;
-                    (
-                        f64::NAN,
-                        path,
-                        Drive {
-                            q0: 250.0 - v * t_ego + jitter,
-                            v,
-                            stop: None,
-                        },
-                    )
-                }
-            };
-            let q = speed_profile(config.frames, drive, None);
-            drivers.push((actors.len(), lane_d, drive));
-            truth.role = role;
-            truth.moving = true;
-            actors.push((mesh, truth, Motion::Driving { path, q }));
-        }
-        // Car following on shared lanes, front to back; the ego car follows whoever is
-        // ahead of it in its lane.
-        let mut lanes: Vec<f64> = drivers
-            .iter()
-            .map(|d| d.1)
-            .filter(|d| !d.is_nan())
-            .collect();
-        lanes.sort_by(f64::total_cmp);
-        lanes.dedup();
-        let mut ego_leader: Option<Vec<f64>> = None;
-        for lane in lanes {
-            let mut group: Vec<(usize, Drive)> = drivers
-                .iter()
-                .filter(|d| d.1 == lane)
-                .map(|d| (d.0, d.2))
-                .collect();
-            group.sort_by(|a, b| b.1.q0.total_cmp(&a.1.q0));
-            let mut leader: Option<Vec<f64>> = None;
-            for (idx, drive) in group {
-                if lane == ego_lane_d && ego_leader.is_none() && drive.q0 < ego_q[0] {
-                    ego_leader = leader.clone();
-                }
-                let q = speed_profile(config.frames, drive, leader.as_deref());
-                if let Motion::Driving { q: slot, .. } = &mut actors[idx].2 {
-                    *slot = q.clone();
-                }
-                leader = Some(q);
-            }
-            if lane == ego_lane_d && ego_leader.is_none() {
-                ego_leader = leader;
-            }
-        }
-        let ego_q = ego_profile(
-            config.frames,
-            35.0,
-            v0,
-            v1,
-            stop_q,
-            stops,
-            ego_leader.as_deref(),
-        );
-        let ego: Vec<(Point2<f64>, f64)> = ego_q.iter().map(|&q| ego_path.at(q)).collect();
-        let actors = actors
-            .into_iter()
-            .map(|(mesh, truth, motion)| {
-                let h = truth.size[2];
-                let glass = mesh
-                    .triangles
-                    .iter()
-                    .map(|t| {
-                        let [a, b, c] = t.map(|i| mesh.vertices[i as usize]);
-                        let n = (b - a).cross(&(c - a)).normalize();
-                        let z = (a.z + b.z + c.z) / 3.0;
-                        z > 0.64 * h && n.z.abs() < 0.9
-                    })
-                    .collect();
-                Actor {
-                    id: truth.id,
-                    colour: colour_for(truth.id),
-                    mesh,
-                    glass,
-                    motion,
-                    truth,
-                }
-            })
-            .collect();
-
-        // Occluders: poles on both sidewalks, walls behind them, a few kiosks.
-        let mut occluders = Vec::new();
-        let mut s = s_begin;
-        while s < s_end + 40.0 {
-            for side in [-1.0f64, 1.0] {
-                let (c, h) = road.centre(s + side * 4.0);
-                let d = side * (SIDEWALK_OUTER - 1.2);
-                let p = c + Vector2::new(-h.sin(), h.cos()) * d;
-                if (p.x - cx).abs() > 12.0 {
-                    occluders.push(Occluder {
-                        centre: p,
-                        yaw: h,
-                        size: Vector3::new(0.22, 0.22, 4.5),
-                        colour: [120, 120, 125],
-                    });
-                }
-            }
-            s += rng.random_range(18.0..30.0);
-        }
-        let mut s = s_begin;
-        while s < s_end + 60.0 {
-            let len = rng.random_range(10.0..30.0);
-            for side in [-1.0f64, 1.0] {
-                if rng.random_bool(0.7) {
-                    let (c, h) = road.centre(s + len / 2.0);
-                    let d = side * (SIDEWALK_OUTER + 1.5);
-                    let p = c + Vector2::new(-h.sin(), h.cos()) * d;
-                    if (p.x - cx).abs() > len / 2.0 + 12.0 {
-                        let height = rng.random_range(2.0..3.5);
-                        occluders.push(Occluder {
-                            centre: p,
-                            yaw: h,
-                            size: Vector3::new(len, 0.4, height),
-                            colour: [170, 150, 130],
-                        });
-                    }
-                }
-            }
-            s += len + rng.random_range(4.0..15.0);
-        }
-        for _ in 0..3 {
-            let s = rng.random_range(s_begin + 20.0..s_end);
-            let side = if rng.random_bool(0.5) { -1.0 } else { 1.0 };
-            let (c, h) = road.centre(s);
-            let p = c + Vector2::new(-h.sin(), h.cos()) * side * (SIDEWALK_OUTER - 2.2);
-            if (p.x - cx).abs() > 14.0 {
-                occluders.push(Occluder {
-                    centre: p,
-                    yaw: h,
-                    size: Vector3::new(2.0, 1.2, 1.8),
-                    colour: [90, 110, 140],
-                });
-            }
-        }
+        let plan = EgoPlan::draw(&mut rng, &road, config.frames);
+        let mut bodies = Bodies::new(space)?;
+        let mut actors = place_parked(&mut rng, &road, config, &plan, &mut bodies);
+        let drivers = place_moving(&mut rng, &road, config, &plan, &mut bodies, &mut actors);
+        let leader = follow_in_lanes(&drivers, &mut actors, config.frames, plan.free[0]);
+        let ego = plan.drive(&road, config.frames, leader.as_deref());
+        let actors = actors.into_iter().map(Actor::new).collect();
+        let occluders = place_occluders(&mut rng, &road, &plan);
         Ok(Self {
             config: config.clone(),
             road,
@@ -529,25 +211,25 @@ impl Scene {
     }
 
     /// World ← rectified camera at `frame`.
-    pub fn t_world_cam(&self, frame: usize) -> Result<Matrix4<f64>> {
+    pub fn world_from_cam(&self, frame: usize) -> Result<Matrix4<f64>> {
         let cam_from_imu = self
             .calib
             .cam_from_imu()
-            .ok_or_else(|| Error::Usage("demo calibration lacks IMU".into()))?;
+            .ok_or_else(|| Error::Internal("demo calibration lacks IMU".into()))?;
         let imu_from_cam = cam_from_imu
             .try_inverse()
-            .ok_or_else(|| Error::Usage("singular demo calibration".into()))?;
+            .ok_or_else(|| Error::Internal("singular demo calibration".into()))?;
         Ok(self.world_from_imu(frame) * imu_from_cam)
     }
 
     /// The true camera-to-first-camera poses `T_{i,0}`.
     pub fn true_camera_poses(&self) -> Result<Vec<Matrix4<f64>>> {
-        let w0 = self.t_world_cam(0)?;
+        let w0 = self.world_from_cam(0)?;
         let w0_inv = w0
             .try_inverse()
-            .ok_or_else(|| Error::Usage("singular pose".into()))?;
+            .ok_or_else(|| Error::Internal("singular pose".into()))?;
         (0..self.config.frames)
-            .map(|f| Ok(w0_inv * self.t_world_cam(f)?))
+            .map(|f| Ok(w0_inv * self.world_from_cam(f)?))
             .collect()
     }
 
@@ -724,14 +406,14 @@ impl Scene {
         let velo_from_imu = self
             .calib
             .velo_from_imu
-            .ok_or_else(|| Error::Usage("demo calibration lacks IMU".into()))?;
+            .ok_or_else(|| Error::Internal("demo calibration lacks IMU".into()))?;
         let world_from_velo = world_from_imu
             * velo_from_imu
                 .try_inverse()
-                .ok_or_else(|| Error::Usage("singular calibration".into()))?;
-        let t_velo_world = world_from_velo
+                .ok_or_else(|| Error::Internal("singular calibration".into()))?;
+        let velo_from_world = world_from_velo
             .try_inverse()
-            .ok_or_else(|| Error::Usage("singular pose".into()))?;
+            .ok_or_else(|| Error::Internal("singular pose".into()))?;
         let mut rng = ChaCha8Rng::seed_from_u64(
             self.config
                 .seed
@@ -740,11 +422,11 @@ impl Scene {
         );
 
         // Lidar.
-        let velo_tris = Self::transform(&world, &t_velo_world, 120.0);
+        let velo_tris = Self::transform(&world, &velo_from_world, 120.0);
         let mut lidar = LidarTarget::new(64, 2.0, -24.9, 2000);
         lidar.draw(&velo_tris);
         let h_velo = world_from_velo[(2, 3)];
-        let noise = Normal::new(0.0, 0.02).map_err(|e| Error::Usage(e.to_string()))?;
+        let noise = Normal::new(0.0, 0.02).map_err(|e| Error::Internal(e.to_string()))?;
         let mut points = Vec::with_capacity(lidar.range.len());
         for b in 0..lidar.elevations.len() {
             for s in 0..lidar.steps {
@@ -775,10 +457,10 @@ impl Scene {
         }
 
         // Camera.
-        let t_world_cam = self.t_world_cam(frame)?;
-        let t_cam_world = t_world_cam
+        let world_from_cam = self.world_from_cam(frame)?;
+        let cam_from_world = world_from_cam
             .try_inverse()
-            .ok_or_else(|| Error::Usage("singular pose".into()))?;
+            .ok_or_else(|| Error::Internal("singular pose".into()))?;
         let size = ImageSize::KITTI;
         let (w, h) = (size.width as usize, size.height as usize);
         let p2 = *self.calib.p2();
@@ -787,10 +469,10 @@ impl Scene {
         let k = p2.fixed_view::<3, 3>(0, 0).into_owned();
         let k_inv = k
             .try_inverse()
-            .ok_or_else(|| Error::Usage("singular camera".into()))?;
+            .ok_or_else(|| Error::Internal("singular camera".into()))?;
         let centre_cam = -(k_inv * p2.column(3));
-        let r_wc = t_world_cam.fixed_view::<3, 3>(0, 0).into_owned();
-        let origin = t_world_cam.transform_point(&Point3::from(centre_cam));
+        let r_wc = world_from_cam.fixed_view::<3, 3>(0, 0).into_owned();
+        let origin = world_from_cam.transform_point(&Point3::from(centre_cam));
         for y in 0..h {
             for x in 0..w {
                 let dir = r_wc * (k_inv * Vector3::new(x as f64 + 0.5, y as f64 + 0.5, 1.0));
@@ -814,7 +496,7 @@ impl Scene {
                 ];
             }
         }
-        let cam_tris = Self::transform(&world, &t_cam_world, 150.0);
+        let cam_tris = Self::transform(&world, &cam_from_world, 150.0);
         cam.draw(&p2, &cam_tris);
         let visible = cam.visible();
 
@@ -831,7 +513,7 @@ impl Scene {
                 p.y + s * mid.x + c * mid.y,
                 0.0,
             );
-            let loc = t_cam_world.transform_point(&bottom_w);
+            let loc = cam_from_world.transform_point(&bottom_w);
             let dist = (loc.x * loc.x + loc.z * loc.z).sqrt();
             if loc.z < 0.5 || dist > 80.0 {
                 continue;

@@ -70,11 +70,11 @@ fn lidar_points_lie_on_surfaces_and_thin_out_with_distance() {
     assert!(checked > 1000);
     assert!(worst < 0.08, "a point is {worst} m from every surface");
     // Points per car fall with distance.
-    let t_velo_world = world_from_velo.try_inverse().unwrap();
+    let velo_from_world = world_from_velo.try_inverse().unwrap();
     let mut per_car: Vec<(f64, usize)> = Vec::new();
     for a in &scene.actors {
         let (c, yaw) = scene.actor_pose(a, frame);
-        let cv = t_velo_world.transform_point(&Point3::new(c.x, c.y, 0.8));
+        let cv = velo_from_world.transform_point(&Point3::new(c.x, c.y, 0.8));
         let d = (cv.x * cv.x + cv.y * cv.y).sqrt();
         let (s, co) = yaw.sin_cos();
         let n = out
