@@ -86,6 +86,28 @@ pub struct TrackerConfig {
     /// association). See [`CodeSigma`].
     #[serde(with = "code_sigma_json")]
     pub code_sigma: CodeSigma,
+    /// Offline fragment linking ([`super::link`]): the longest gap bridged, frames
+    /// (0: off, as AB3DMOT).
+    pub link_gap_frames: u32,
+    /// The linking gate: the two extrapolations' mean squared Mahalanobis distance (χ², 2
+    /// dof).
+    pub link_gate_chi2: f64,
+    /// Linked fragments' median length, width and height differ by at most this share.
+    pub link_size_ratio: f64,
+    /// Acceleration σ across a linking gap (m/s²): how far a car may stray from its
+    /// fragment's line while unseen.
+    pub link_accel_sigma: f64,
+    /// Link fragments in sequences whose positions the lidar fitted too (default: only in
+    /// sequences without lidar; on the demo's dev seeds 21–25 linking there called
+    /// neighbouring parked cars one moving car: moving precision 90–98 % against
+    /// 98–100 % without).
+    pub link_with_lidar: bool,
+    /// σ of a 2D box edge, pixels: the 2D boxes' ranges ([`super::track::WorldDet::range_2d`])
+    /// take part in fragment linking with this σ (0: not used).
+    pub box2d_sigma_px: f64,
+    /// Whether the 2D boxes' range factors take part in association too (their agreement
+    /// with the track's added to the cost, and gated).
+    pub box2d_in_association: bool,
 }
 
 /// How the detectors' shape codes take part in association. Where both a detection and a
@@ -168,6 +190,13 @@ impl Default for TrackerConfig {
             min_score: f64::NEG_INFINITY,
             lidar_sigma: 0.3,
             code_sigma: CodeSigma::Auto,
+            link_gap_frames: 20,
+            link_gate_chi2: 13.8,
+            link_size_ratio: 0.25,
+            link_accel_sigma: 0.5,
+            link_with_lidar: false,
+            box2d_sigma_px: 3.0,
+            box2d_in_association: false,
         }
     }
 }
@@ -227,6 +256,9 @@ pub struct RobustRuleConfig {
     pub confidence_sigmas: f64,
     /// A moving car must cover at least this far over the track (m).
     pub min_displacement: f64,
+    /// A track that passes neither confident test is still static when P(static) is at
+    /// least this and P(moving) under ½ (above 1: never; such tracks stay undecided).
+    pub static_lean: f64,
 }
 
 impl Default for RobustRuleConfig {
@@ -234,9 +266,10 @@ impl Default for RobustRuleConfig {
         Self {
             moving_speed: 1.5,
             static_speed: 0.3,
-            depth_bias: 0.08,
+            depth_bias: 0.10,
             confidence_sigmas: 2.0,
             min_displacement: 3.0,
+            static_lean: 0.6,
         }
     }
 }
@@ -277,6 +310,9 @@ pub struct RefineConfig {
     pub propagate_frames: u32,
     /// Propagate only while the car is nearer than this (m).
     pub propagate_max_distance: f64,
+    /// With `propagate`, also fill a moving track's gaps (up to `propagate_frames`) with
+    /// boxes on its path between the targets either side (beyond the paper).
+    pub interpolate_moving: bool,
     /// Time between frames (s).
     pub frame_dt: f64,
     /// Fuse the motion direction of moving tracks with the detected yaws, each weighted
@@ -340,6 +376,7 @@ impl Default for RefineConfig {
             propagate: true,
             propagate_frames: 20,
             propagate_max_distance: 70.0,
+            interpolate_moving: true,
             frame_dt: 0.1,
             fuse_detected_yaw: true,
             detected_yaw_sigma: 0.15,
@@ -381,11 +418,15 @@ impl RefineConfig {
                     fuse_detected_yaw: false,
                     smooth_size: false,
                     lidar_prepass: false,
+                    interpolate_moving: false,
                     track_score: false,
                     tracker: TrackerConfig {
                         min_hits: 3,
                         max_age: 2,
                         code_sigma: CodeSigma::Off,
+                        link_gap_frames: 0,
+                        box2d_sigma_px: 0.0,
+                        box2d_in_association: false,
                         ..d.tracker.clone()
                     },
                     ..d

@@ -6,6 +6,7 @@ pub mod chamfer;
 pub mod config;
 pub mod fingerprint;
 pub mod kdtree;
+pub mod link;
 pub mod motion;
 pub mod points;
 pub mod refine;

@@ -430,6 +430,11 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
                     MotionState::Moving
                 } else if slow && near && !strayed {
                     MotionState::Static
+                } else if p_static >= r.static_lean && p_moving < 0.5 && !strayed {
+                    // Leaning static: the moving tests failed, the static ones nearly
+                    // passed. (No such lean to moving: a parked car called moving is
+                    // smeared along a path, the costlier mistake.)
+                    MotionState::Static
                 } else {
                     MotionState::Undecided
                 }

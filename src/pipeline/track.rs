@@ -37,6 +37,28 @@ pub struct WorldDet<'a> {
     /// The detector's shape code (empty: none). With `code_sigma` set, a detection whose
     /// code is surely not the track's (another car's) is not associated with it.
     pub code: &'a [f64],
+    /// What the 2D box says of the range: the factor `s` by which the box moved along its
+    /// viewing ray projects to the detected 2D box's height, and σ of `s` (`None`: no
+    /// usable 2D box). A monocular detector's 2D box is accurate where its depth is not,
+    /// and carries none of its per-car depth bias.
+    pub range_2d: Option<(f64, f64)>,
+}
+
+impl WorldDet<'_> {
+    /// The ground position the 2D box implies (`p` moved along the ray by `s`), and its
+    /// covariance (σ `s`·range along the ray, `sigma_lateral` across); `None` without one.
+    pub fn ground_2d(&self, sigma_lateral: f64) -> Option<(Point2<f64>, nalgebra::Matrix2<f64>)> {
+        let (s, ss) = self.range_2d?;
+        let p = Point2::new(self.p.x, self.p.z);
+        let q = self.cam + (p - self.cam) * s;
+        let range = (q - self.cam).norm().max(0.5);
+        let r = (q - self.cam) / range;
+        let rr = r * r.transpose();
+        let along = ss / s.max(1e-3) * range;
+        let c = rr * along * along
+            + (nalgebra::Matrix2::identity() - rr) * sigma_lateral * sigma_lateral;
+        Some((q, c))
+    }
 }
 
 /// A finished track: its id and the indices of its detections (time order).
@@ -58,14 +80,19 @@ struct Live {
     /// Σ of its detections' shape codes, and how many there were.
     code_sum: Vec<f64>,
     codes: usize,
+    /// Σ ln s and Σ (σ_s / s)² of its detections' 2D-box range factors
+    /// ([`WorldDet::range_2d`]), and how many there were.
+    ratio: (f64, f64, usize),
 }
 
 fn measurement(d: &WorldDet, yaw: f64) -> SVector<f64, 7> {
     SVector::<f64, 7>::from_column_slice(&[d.p.x, d.p.y, d.p.z, yaw, d.lwh[0], d.lwh[1], d.lwh[2]])
 }
 
-fn meas_cov(d: &WorldDet, cfg: &TrackerConfig) -> M7 {
-    let g = match d.lidar_sigma {
+/// A detection's ground-plane (x, z) covariance: isotropic for a lidar fit, else
+/// ray-aligned and growing with depth.
+pub(super) fn ground_cov(d: &WorldDet, cfg: &TrackerConfig) -> nalgebra::Matrix2<f64> {
+    match d.lidar_sigma {
         Some(s) => nalgebra::Matrix2::identity() * s * s,
         None => ray_covariance(
             Point2::new(d.p.x, d.p.z),
@@ -74,7 +101,23 @@ fn meas_cov(d: &WorldDet, cfg: &TrackerConfig) -> M7 {
             cfg.sigma_ray_min,
             cfg.sigma_lateral,
         ),
-    };
+    }
+}
+
+/// Whether two mean shape codes (of `na` and `nb` codes, σ per component) may be one
+/// car's: Σ (a − b)² / (σ² (1/na + 1/nb)) under the 99.9 % χ² gate; true without codes of
+/// one length on both sides.
+pub(super) fn code_gate(a: &[f64], na: usize, b: &[f64], nb: usize, sigma: f64) -> bool {
+    if a.is_empty() || a.len() != b.len() || na == 0 || nb == 0 {
+        return true;
+    }
+    let scale = sigma * sigma * (1.0 / na as f64 + 1.0 / nb as f64);
+    let d: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / scale;
+    d < chi2_999(a.len())
+}
+
+fn meas_cov(d: &WorldDet, cfg: &TrackerConfig) -> M7 {
+    let g = ground_cov(d, cfg);
     let mut r = M7::zeros();
     r[(0, 0)] = g[(0, 0)];
     r[(0, 2)] = g[(0, 1)];
@@ -115,7 +158,40 @@ impl Live {
             dets: vec![idx],
             code_sum: d.code.to_vec(),
             codes: usize::from(!d.code.is_empty()),
+            ratio: (0.0, 0.0, 0),
         }
+        .with_ratio(d)
+    }
+
+    fn with_ratio(mut self, d: &WorldDet) -> Self {
+        self.add_ratio(d);
+        self
+    }
+
+    /// Adds a detection's 2D-box range factor.
+    fn add_ratio(&mut self, d: &WorldDet) {
+        if let Some((s, ss)) = d.range_2d {
+            self.ratio.0 += s.ln();
+            self.ratio.1 += (ss / s).powi(2);
+            self.ratio.2 += 1;
+        }
+    }
+
+    /// Squared distance (1 dof) of a detection's 2D-box range factor to the track's mean
+    /// log factor. One car's 3D depth and 2D box disagree by its own bias, frame after
+    /// frame; another car's by another: the factor tells two cars at one (biased) depth
+    /// apart. `None` without factors on both sides.
+    fn ratio_distance(&self, d: &WorldDet, cfg: &TrackerConfig) -> Option<f64> {
+        let (s, ss) = d.range_2d?;
+        let (sum, var_sum, n) = self.ratio;
+        if n == 0 {
+            return None;
+        }
+        let n = n as f64;
+        // Per frame: the 2D edges' σ and the 3D depth's own per-frame σ.
+        let per_frame = |v: f64| v + cfg.sigma_ray_frac.powi(2) + RATIO_SLACK.powi(2);
+        let var = per_frame((ss / s).powi(2)) + per_frame(var_sum / n) / n;
+        Some((s.ln() - sum / n).powi(2) / var)
     }
 
     /// Squared Mahalanobis distance of a detection's shape code to the mean of the track's,
@@ -176,6 +252,7 @@ impl Live {
         self.last_frame = d.frame;
         self.hits += 1;
         self.dets.push(idx);
+        self.add_ratio(d);
         if !d.code.is_empty() {
             if self.codes == 0 {
                 self.code_sum = vec![0.0; d.code.len()];
@@ -189,6 +266,10 @@ impl Live {
         }
     }
 }
+
+/// What else moves a car's 2D-box range factor from frame to frame (its projection's
+/// shape changes with the viewpoint), relative.
+const RATIO_SLACK: f64 = 0.05;
 
 /// Squared Mahalanobis distance of a detection to a predicted track, ground plane.
 fn ground_mahalanobis(x: &S10, p: &M10, d: &WorldDet, cfg: &TrackerConfig) -> f64 {
@@ -230,9 +311,18 @@ fn association_cost(
     cfg: &TrackerConfig,
     code_sigma: Option<f64>,
 ) -> Option<f64> {
-    let m = ground_mahalanobis(x, p, d, cfg);
+    let mut m = ground_mahalanobis(x, p, d, cfg);
     if m >= cfg.gate_chi2 {
         return None;
+    }
+    if cfg.box2d_in_association
+        && let Some(r) = t.ratio_distance(d, cfg)
+    {
+        // χ² (1 dof) at 0.999.
+        if r >= 10.828 {
+            return None;
+        }
+        m += r;
     }
     match code_sigma.and_then(|s| t.code_distance(d, s)) {
         Some(c) if c >= chi2_999(d.code.len()) => None,
@@ -287,7 +377,18 @@ pub fn track_and_code_sigma(
         }
         CodeSigma::Auto => None,
     };
-    (track_with(dets, cfg, frame_dt, sigma), sigma)
+    let tracks = track_with(dets, cfg, frame_dt, sigma);
+    // Linking joins monocular fragments; where the lidar fitted positions, the online
+    // tracker keeps its tracks, and linking only joined far monocular fragments of
+    // neighbouring parked cars (`link_with_lidar`).
+    if cfg.link_with_lidar || dets.iter().all(|d| d.lidar_sigma.is_none()) {
+        (
+            super::link::link_fragments(tracks, dets, cfg, frame_dt, sigma),
+            sigma,
+        )
+    } else {
+        (tracks, sigma)
+    }
 }
 
 /// The σ of the detections' shape codes around their track's mean code: 1.4826 × the
@@ -412,6 +513,7 @@ mod tests {
             cam: Point2::new(0.0, 0.0),
             lidar_sigma: None,
             code: &[],
+            range_2d: None,
         }
     }
 
@@ -576,7 +678,8 @@ mod tests {
     #[test]
     fn birth_needs_hits_and_death_follows_misses() {
         // A single detection is never confirmed; a car seen in frames 0–4, unseen 5–9,
-        // seen again 10–14 becomes two tracks with max_age 3 (one with max_age 5).
+        // seen again 10–14 becomes two tracks with max_age 3 (one with max_age 5) — and
+        // one again when fragments are linked afterwards.
         let mut dets = vec![det(0, 30.0, 30.0, 0.0)];
         for f in (0..5).chain(10..15) {
             dets.push(det(f, 0.0, 20.0, 0.0));
@@ -588,10 +691,32 @@ mod tests {
         assert_eq!(track(&dets, &cfg, 0.1).len(), 1);
         let cfg = TrackerConfig {
             max_age: 3,
+            link_gap_frames: 0,
             ..TrackerConfig::default()
         };
         let tracks = track(&dets, &cfg, 0.1);
         assert_eq!(tracks.len(), 2, "{tracks:?}");
         assert!(tracks.iter().all(|t| !t.dets.contains(&0)));
+        let linked = TrackerConfig {
+            max_age: 3,
+            ..TrackerConfig::default()
+        };
+        let tracks = track(&dets, &linked, 0.1);
+        assert_eq!(tracks.len(), 1, "{tracks:?}");
+        assert_eq!(tracks[0].dets, (1..11).collect::<Vec<_>>());
+        // Lidar-fitted positions: not linked unless `link_with_lidar`.
+        let fitted: Vec<WorldDet> = dets
+            .iter()
+            .map(|d| WorldDet {
+                lidar_sigma: Some(0.3),
+                ..*d
+            })
+            .collect();
+        assert_eq!(track(&fitted, &linked, 0.1).len(), 2);
+        let with_lidar = TrackerConfig {
+            link_with_lidar: true,
+            ..linked
+        };
+        assert_eq!(track(&fitted, &with_lidar, 0.1).len(), 1);
     }
 }

@@ -516,3 +516,172 @@ pub fn perturb_path(
     }
     Ok(written)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Rect;
+    use crate::kitti::labels::TrackId;
+
+    /// One car per track, `tracks` of them side by side 20–35 m ahead, on `frames` frames.
+    fn truth(tracks: u32, frames: u32) -> Vec<Label> {
+        let mut gt = Vec::new();
+        for f in 0..frames {
+            for t in 0..tracks {
+                let z = 20.0 + f64::from(t) * 5.0;
+                gt.push(Label::new(
+                    Some(FrameIdx(f)),
+                    Some(TrackId(t)),
+                    ObjectClass::Car,
+                    0.0,
+                    0,
+                    0.0,
+                    Rect {
+                        x1: 600.0,
+                        y1: 170.0,
+                        x2: 650.0,
+                        y2: 200.0,
+                    },
+                    Box3d {
+                        location: Point3::new(-2.0 + f64::from(t), 1.65, z),
+                        dims: Dimensions {
+                            h: 1.5,
+                            w: 1.7,
+                            l: 4.2,
+                        },
+                        rotation_y: 0.0,
+                    },
+                    None,
+                ));
+            }
+        }
+        gt
+    }
+
+    /// The frames of each track that were missed, as runs (start, length).
+    fn miss_runs(gt: &[Label], dets: &[Label], frames: u32) -> Vec<u32> {
+        let mut runs = Vec::new();
+        for t in 0..(gt.len() as u32 / frames) {
+            let z = 20.0 + f64::from(t) * 5.0;
+            let mut run = 0;
+            for f in 0..frames {
+                let seen = dets.iter().any(|d| {
+                    d.frame == Some(FrameIdx(f))
+                        && (d.box3d.location.z - z).abs() < 2.4
+                        && d.score.is_some_and(|s| s > 0.3)
+                });
+                if seen {
+                    if run > 0 {
+                        runs.push(run);
+                    }
+                    run = 0;
+                } else {
+                    run += 1;
+                }
+            }
+        }
+        runs
+    }
+
+    #[test]
+    fn the_runs_model_misses_in_runs_and_keeps_the_share_of_misses() {
+        let gt = truth(4, 400);
+        let runs_model = NoiseModel {
+            false_positive_ratio: 0.0,
+            outlier_probability: 0.0,
+            ..NoiseModel::preset(NoisePreset::Runs)
+        };
+        let independent = NoiseModel {
+            miss_run_frames: None,
+            ..runs_model.clone()
+        };
+        let r = miss_runs(&gt, &perturb(&gt, &runs_model, 3, None, None), 400);
+        let i = miss_runs(&gt, &perturb(&gt, &independent, 3, None, None), 400);
+        let missed = |v: &[u32]| v.iter().sum::<u32>();
+        let mean = |v: &[u32]| f64::from(missed(v)) / v.len().max(1) as f64;
+        // Runs of 3–15 frames (mean 9; two runs may touch), against ~1 frame each.
+        assert!(mean(&r) >= 6.0, "mean run {} ({r:?})", mean(&r));
+        assert!(mean(&i) < 2.0, "mean run {}", mean(&i));
+        // About the same share of missed frames either way (within a factor 1.5).
+        let (a, b) = (f64::from(missed(&r)), f64::from(missed(&i)));
+        assert!(a > b / 1.5 && a < b * 1.5, "{a} vs {b} missed frames");
+    }
+
+    #[test]
+    fn biases_in_a_range_outliers_and_false_positives_per_detection() {
+        let gt = truth(40, 50);
+        let model = NoiseModel {
+            depth_sigma: 0.0,
+            lateral_sigma: 0.0,
+            depth_bias_range: Some([0.05, 0.10]),
+            miss_base: 0.0,
+            miss_far: 0.0,
+            false_positives_per_frame: 0.0,
+            false_positive_ratio: 0.0,
+            ..NoiseModel::default()
+        };
+        let dets = perturb(&gt, &model, 5, None, None);
+        assert_eq!(dets.len(), gt.len());
+        // Every relative depth error is a per-track bias of 5–10 % either way (with no
+        // misses and no false positives, the detections come in the truth's order).
+        let mut per_track: BTreeMap<u32, Vec<f64>> = BTreeMap::new();
+        for (d, t) in dets.iter().zip(&gt) {
+            let rel = d.box3d.location.z / t.box3d.location.z - 1.0;
+            assert!((0.049..=0.101).contains(&rel.abs()), "{rel}");
+            per_track
+                .entry(t.track_id.unwrap().0)
+                .or_default()
+                .push(rel);
+        }
+        assert!(
+            per_track
+                .values()
+                .all(|v| v.iter().all(|r| (r - v[0]).abs() < 1e-9))
+        );
+        assert!(per_track.values().any(|v| v[0] < 0.0) && per_track.values().any(|v| v[0] > 0.0));
+        // 5 % false positives per detection: about 0.05 × 2000 = 100.
+        let fp = NoiseModel {
+            false_positive_ratio: 0.05,
+            ..model.clone()
+        };
+        let extra = perturb(&gt, &fp, 5, None, None).len() - gt.len();
+        assert!((60..=140).contains(&extra), "{extra} false positives");
+        // Outliers: with probability 1, errors far beyond the bias appear.
+        let wild = NoiseModel {
+            outlier_probability: 1.0,
+            outlier_scale: 0.15,
+            ..model
+        };
+        let far = perturb(&gt, &wild, 5, None, None)
+            .iter()
+            .zip(&gt)
+            .filter(|(d, g)| {
+                (g.box3d.location.z - d.box3d.location.z).abs() > 0.2 * g.box3d.location.z
+            })
+            .count();
+        // P(|0.15 c| beyond 0.1–0.15 more than the bias) for a standard Cauchy c: ≈ 0.3–0.45.
+        assert!((500..=1000).contains(&far), "{far} of 2000 far off");
+    }
+
+    #[test]
+    fn a_json_over_a_preset_replaces_only_its_fields() {
+        let d = tempfile::tempdir().unwrap();
+        let f = d.path().join("n.json");
+        std::fs::write(&f, r#"{"bbox_sigma": 7.5}"#).unwrap();
+        let m = NoiseModel::read_over(&f, NoisePreset::Runs).unwrap();
+        assert_eq!(m.bbox_sigma, 7.5);
+        assert_eq!(m.miss_run_frames, Some([3, 15]));
+        assert_eq!(NoiseModel::read(&f).unwrap().miss_run_frames, None);
+        std::fs::write(&f, r#"{"bbox_sigm": 7.5}"#).unwrap();
+        let e = NoiseModel::read_over(&f, NoisePreset::Runs)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bbox_sigm") && e.contains("n.json"), "{e}");
+        // The default model serialises as before (the new fields absent).
+        let j = serde_json::to_string(&NoiseModel::default()).unwrap();
+        assert!(
+            !j.contains("miss_run_frames") && !j.contains("outlier"),
+            "{j}"
+        );
+    }
+}

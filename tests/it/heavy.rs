@@ -88,11 +88,11 @@ fn row(seed: u64) -> Row {
 fn heavy_lidar_table_on_demo_seeds_11_to_15() {
     // seed, AP BEV none / chamfer / temporal, AP 3D temporal, moving precision (measured).
     let measured: [(u64, [f64; 3], f64, f64); 5] = [
-        (11, [28.4, 61.2, 72.5], 53.7, 99.5),
-        (12, [21.3, 69.2, 81.4], 78.7, 98.6),
-        (13, [23.9, 72.4, 83.1], 77.8, 97.7),
-        (14, [26.4, 67.0, 74.9], 73.1, 96.7),
-        (15, [25.1, 66.9, 84.9], 84.1, 100.0),
+        (11, [28.4, 61.2, 74.3], 56.6, 100.0),
+        (12, [21.3, 69.2, 85.0], 82.3, 98.4),
+        (13, [23.9, 72.5, 85.2], 81.6, 96.2),
+        (14, [26.4, 67.0, 75.5], 73.9, 95.8),
+        (15, [25.1, 66.8, 88.5], 87.5, 100.0),
     ];
     let mut failures = Vec::new();
     for (seed, bev, d3, moving) in measured {
@@ -137,34 +137,34 @@ fn heavy_lidar_table_on_demo_seeds_11_to_15() {
             r.temporal.1 >= d3 - 2.0,
             format!("temporal AP 3D {:.1} < {d3} − 2", r.temporal.1),
         );
-        // The ordering the table states: temporal > chamfer by ≥ 7.9, chamfer > none by
+        // The ordering the table states: temporal > chamfer by ≥ 8.5, chamfer > none by
         // ≥ 32.8 on every seed (bounds 1 point under).
         check(
-            r.temporal.0 >= r.chamfer.0 + 6.9,
+            r.temporal.0 >= r.chamfer.0 + 7.5,
             format!("temporal {:.1} vs chamfer {:.1}", r.temporal.0, r.chamfer.0),
         );
         check(
             r.chamfer.0 >= r.none.0 + 31.8,
             format!("chamfer {:.1} vs none {:.1}", r.chamfer.0, r.none.0),
         );
-        // Measured: static 100 % of 1284–1414 boxes, moving 391–416 boxes.
+        // Measured: static 100 % of 1350–1561 boxes, moving 475–510 boxes.
         check(
-            r.static_precision >= 99.5 && r.static_boxes >= 1200,
+            r.static_precision >= 99.5 && r.static_boxes >= 1300,
             format!(
                 "static {:.2} % of {} boxes",
                 r.static_precision, r.static_boxes
             ),
         );
         check(
-            r.moving_precision >= moving - 1.5 && r.moving_boxes >= 360,
+            r.moving_precision >= moving - 1.5 && r.moving_boxes >= 450,
             format!(
                 "moving {:.2} % of {} boxes, measured {moving}",
                 r.moving_precision, r.moving_boxes
             ),
         );
-        // The paper preset loses to the defaults by far (≥ 51.8 points measured).
+        // The paper preset loses to the defaults by far (≥ 53.2 points measured).
         check(
-            r.paper_temporal.0 <= r.temporal.0 - 48.0 && r.paper_chamfer.0 <= r.chamfer.0 - 40.0,
+            r.paper_temporal.0 <= r.temporal.0 - 50.0 && r.paper_chamfer.0 <= r.chamfer.0 - 40.0,
             format!(
                 "paper chamfer {:.1}, temporal {:.1}",
                 r.paper_chamfer.0, r.paper_temporal.0

@@ -711,8 +711,8 @@ fn sweep_chamfer_fits_on_object_samples() {
 
 /// docs/benchmarks.md's table of the real KITTI tracks (all 21 training sequences, no
 /// lidar; oxts on 0000, ORB-SLAM3 poses elsewhere), each figure with a bound just under
-/// it: the robust rule's AP and motion precision under both noise models, and the tracker
-/// on the PointRCNN detections. `tools/real-tracks.sh` prints the whole table.
+/// it: the robust rule's AP and motion precision under the three noise models, and the tracker
+/// on the PointRCNN detections. `tools/held-out-tracks.sh` prints the held-out table.
 #[test]
 #[cfg_attr(
     not(shared_kitti),
@@ -733,17 +733,18 @@ fn real_tracks_figures() {
             .r40[1]
     };
     let truth = eval::tracking_truth(&gt, &[]).unwrap();
-    let noise = t.path().join("per-frame.json");
-    std::fs::write(&noise, r#"{"depth_sigma":0.04,"depth_bias_sigma":0.0}"#).unwrap();
-    // (noise, input AP, refined AP, static precision and boxes, moving precision and boxes)
+    // (noise model, input AP, refined AP, static precision and boxes, moving precision and
+    // boxes), measured with the defaults (fragment linking, moving gaps filled, static
+    // lean 0.6, depth bias 0.10).
     let expect = [
-        ("default", 28.20, 33.20, (97.15, 7535), (95.40, 6146)),
-        ("per-frame", 43.54, 60.42, (97.68, 9672), (98.86, 7134)),
+        ("default", 28.20, 35.15, (96.65, 10791), (96.39, 7780)),
+        ("runs", 22.69, 27.03, (96.55, 8512), (93.10, 6786)),
+        ("per-frame", 43.54, 67.94, (96.56, 12898), (98.91, 9187)),
     ];
     for (name, ap_in, ap_out, st, mv) in expect {
         let det = t.path().join(format!("{name}-det"));
         let out = t.path().join(format!("{name}-out"));
-        let mut args: Vec<&std::ffi::OsStr> = vec![
+        ttl(&[
             "perturb".as_ref(),
             "--gt".as_ref(),
             gt.as_os_str(),
@@ -751,11 +752,9 @@ fn real_tracks_figures() {
             det.as_os_str(),
             "--seed".as_ref(),
             "1".as_ref(),
-        ];
-        if name == "per-frame" {
-            args.extend(["--noise".as_ref(), noise.as_os_str()]);
-        }
-        ttl(&args);
+            "--noise-model".as_ref(),
+            name.as_ref(),
+        ]);
         ttl(&[
             "refine".as_ref(),
             k.join("tracking").as_os_str(),
@@ -773,10 +772,16 @@ fn real_tracks_figures() {
         );
         assert!((a_in - ap_in).abs() < 0.05, "{name}: input {a_in}");
         assert!(a_out >= ap_out - 0.5, "{name}: refined {a_out}");
-        assert!(table.static_.precision >= st.0 - 0.3 && table.static_.boxes >= st.1 * 97 / 100);
-        assert!(table.moving.precision >= mv.0 - 0.3 && table.moving.boxes >= mv.1 * 97 / 100);
+        assert!(
+            table.static_.precision >= st.0 - 0.3 && table.static_.boxes >= st.1 * 97 / 100,
+            "{name}: {table:?}"
+        );
+        assert!(
+            table.moving.precision >= mv.0 - 0.3 && table.moving.boxes >= mv.1 * 97 / 100,
+            "{name}: {table:?}"
+        );
     }
-    // The tracker on PointRCNN: 450 of 579 Cars mostly tracked, 232 identity switches.
+    // The tracker on PointRCNN: 456 of 579 Cars mostly tracked, 220 identity switches.
     let out = t.path().join("pointrcnn");
     ttl(&[
         "refine".as_ref(),
@@ -794,9 +799,15 @@ fn real_tracks_figures() {
     println!("PointRCNN: {}", s.format().trim());
     assert_eq!(s.gt_tracks, 579);
     assert!(
-        s.mostly_tracked >= 445,
+        s.mostly_tracked >= 451,
         "{} mostly tracked",
         s.mostly_tracked
     );
-    assert!(s.id_switches <= 240, "{} identity switches", s.id_switches);
+    assert!(s.id_switches <= 228, "{} identity switches", s.id_switches);
+    // Measured: 1.26 tracks per car.
+    assert!(
+        s.tracks_per_gt_track() <= 1.29,
+        "{:.2}",
+        s.tracks_per_gt_track()
+    );
 }

@@ -64,14 +64,17 @@ fn temporal_refinement_on_real_tracks_default_noise() {
         "default noise: AP BEV@0.5 Moderate R40 {noisy:.2} → {refined:.2}; {}",
         table.format().replace('\n', " | ")
     );
-    // Measured: 28.20 → 33.20, static 97.15 % of 7535, moving 95.40 % of 6146.
-    assert!(refined - noisy >= 4.5, "{noisy} → {refined}");
+    // Measured: 28.20 → 35.15, static 96.65 % of 10791, moving 96.39 % of 7780 (the
+    // defaults link fragments, fill moving gaps and call tracks leaning static static:
+    // more boxes get a state, a little less surely; before, 33.20, 97.15 % of 7535 and
+    // 95.40 % of 6146).
+    assert!(refined - noisy >= 6.5, "{noisy} → {refined}");
     assert!(
-        table.static_.boxes >= 1000 && table.moving.boxes >= 1000,
+        table.static_.boxes >= 10400 && table.moving.boxes >= 7500,
         "{table:?}"
     );
     assert!(
-        table.static_.precision >= 97.0 && table.moving.precision >= 93.0,
+        table.static_.precision >= 96.3 && table.moving.precision >= 96.0,
         "{table:?}"
     );
 }
@@ -87,11 +90,7 @@ fn temporal_refinement_on_real_tracks() {
     let gt = root.join("training/label_02");
     let t = tempfile::tempdir().unwrap();
     // Monocular-like noise as measured in the tracks issue: depth σ 4 %, per frame.
-    let noise = NoiseModel {
-        depth_sigma: 0.04,
-        depth_bias_sigma: 0.0,
-        ..NoiseModel::default()
-    };
+    let noise = NoiseModel::preset(time_to_label::scene::noise::NoisePreset::PerFrame);
     perturb_path(&gt, &t.path().join("det"), 1, &noise, Default::default()).unwrap();
     let ds = Dataset::open(&root).unwrap();
     let seqs = with_detections(select_sequences(&ds, "all").unwrap(), &t.path().join("det"))
@@ -126,13 +125,14 @@ fn temporal_refinement_on_real_tracks() {
             table.format().replace('\n', " | ")
         );
         if rule == MotionRule::Robust {
-            assert!(refined - noisy >= 5.0, "{noisy} → {refined}");
+            // Measured: 43.54 → 67.94, static 96.56 % of 12898, moving 98.91 % of 9187.
+            assert!(refined - noisy >= 24.0, "{noisy} → {refined}");
             assert!(
-                table.static_.boxes >= 1000 && table.moving.boxes >= 1000,
+                table.static_.boxes >= 12500 && table.moving.boxes >= 8900,
                 "{table:?}"
             );
             assert!(
-                table.static_.precision >= 97.0 && table.moving.precision >= 93.0,
+                table.static_.precision >= 96.2 && table.moving.precision >= 98.6,
                 "{table:?}"
             );
         }
@@ -485,7 +485,8 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         "--out".as_ref(),
         chamfer.as_os_str(),
     ]);
-    // AP BEV@0.5 Moderate R40 (docs/benchmarks.md: 13.40 → 49.24 → 79.78).
+    // AP BEV@0.5 Moderate R40 (docs/benchmarks.md: 13.40 → 49.24 → 81.38; 79.78 before
+    // the static lean, the allowance 0.10 and filled moving gaps).
     let (ap_in, ap_ch, ap_t) = (
         bev_mod(&drive, &det),
         bev_mod(&drive, &chamfer),
@@ -494,7 +495,7 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
     println!("raw drive 0001: input {ap_in:.2}, chamfer {ap_ch:.2}, temporal {ap_t:.2}");
     assert!((ap_in - 13.40).abs() < 0.5, "input {ap_in}");
     assert!(ap_ch >= 47.5, "chamfer {ap_ch}");
-    assert!(ap_t >= 77.5, "temporal {ap_t}");
+    assert!(ap_t >= 79.5, "temporal {ap_t}");
     let labels = out.join("label_02/2011_09_26_drive_0001_sync.txt");
     assert!(std::fs::metadata(&labels).unwrap().len() > 0);
     let ev = ttl(&[
@@ -550,43 +551,45 @@ fn demo_label_quality_with_the_defaults() {
         table.format().replace('\n', " | "),
         tracks.format().replace('\n', " ")
     );
-    // Measured: none 31.98, chamfer 66.92, temporal 79.44; static 521 boxes at 100 %,
-    // moving 145 at 96.55 %; of 25 cars 10 mostly and 19 half tracked, 57 identity switches.
+    // Measured: none 31.98, chamfer 66.49, temporal 82.42; static 568 boxes at 100 %,
+    // moving 176 at 96.02 %; of 25 cars 12 mostly and 19 half tracked, 64 identity
+    // switches (moving gaps filled and the static lean: more boxes, more matches, a few
+    // more switches; before: 79.44, 521, 145 at 96.55 %, 10 / 19, 57).
     assert!(
-        ap[1] >= ap[0] + 30.0,
+        ap[1] >= ap[0] + 32.0,
         "chamfer {:.2} vs none {:.2}",
         ap[1],
         ap[0]
     );
     assert!(
-        ap[2] >= ap[1] + 10.0,
+        ap[2] >= ap[1] + 14.0,
         "temporal {:.2} vs chamfer {:.2}",
         ap[2],
         ap[1]
     );
     assert!(
-        table.static_.boxes >= 480 && table.static_.precision >= 99.5,
+        table.static_.boxes >= 540 && table.static_.precision >= 99.5,
         "{table:?}"
     );
     assert!(
-        table.moving.boxes >= 130 && table.moving.precision >= 95.5,
+        table.moving.boxes >= 165 && table.moving.precision >= 95.0,
         "{table:?}"
     );
     assert_eq!(tracks.gt_tracks, 25);
     assert!(
-        tracks.mostly_tracked >= 9 && tracks.half_tracked >= 18,
+        tracks.mostly_tracked >= 11 && tracks.half_tracked >= 18,
         "{} mostly, {} half tracked of 25",
         tracks.mostly_tracked,
         tracks.half_tracked
     );
     assert!(
-        tracks.id_switches <= 62,
+        tracks.id_switches <= 68,
         "{} identity switches",
         tracks.id_switches
     );
-    // Measured: 1.72 tracks per car.
+    // Measured: 1.68 tracks per car.
     assert!(
-        tracks.tracks_per_gt_track() <= 1.85,
+        tracks.tracks_per_gt_track() <= 1.8,
         "{:.2} tracks per car",
         tracks.tracks_per_gt_track()
     );

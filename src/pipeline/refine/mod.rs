@@ -12,9 +12,7 @@ use super::temporal::{Target, median, moving_targets, static_target, temporal_lo
 use super::track::{TrackOut, WorldDet, track_and_code_sigma};
 use crate::ego::EgoPoses;
 use crate::error::{Error, Result};
-use crate::geometry::{
-    Box3d, Dimensions, ImageSize, project_box, project_box_unclipped, wrap_angle,
-};
+use crate::geometry::{Box3d, Dimensions, ImageSize, project_box_unclipped, wrap_angle};
 use crate::kitti::labels::{FrameIdx, Label, ObjectClass, TrackId};
 use nalgebra::{Matrix3x4, Matrix4, Point2, Point3, Vector3};
 use rayon::prelude::*;
@@ -272,6 +270,13 @@ pub fn refine_sequence_progress(
                 .unwrap_or(false)
                 .then_some(cfg.tracker.lidar_sigma),
             code: if cfg.ignore_codes { &[] } else { &d.extra },
+            range_2d: if fitted.get(i).copied().unwrap_or(false) {
+                None
+            } else {
+                input.p2.as_ref().and_then(|p2| {
+                    range_from_box2d(p2, d, input.image_size, cfg.tracker.box2d_sigma_px)
+                })
+            },
         });
         world_idx.push(i);
     }
@@ -416,9 +421,16 @@ fn refine_track(
         .collect();
     let (mut labels, mut observations): (Vec<Label>, Vec<ObservationReport>) =
         per_obs.into_iter().unzip();
-    if state == MotionState::Static && cfg.propagate && cfg.mode == Mode::Temporal {
+    if cfg.propagate && cfg.mode == Mode::Temporal {
         let frames: Vec<u32> = ds.iter().map(|d| d.frame).collect();
-        if let Some(extra) = track.propagate_static(&frames, dets[0]) {
+        let extra = match state {
+            MotionState::Static => track.propagate_static(&frames, dets[0]),
+            MotionState::Moving if cfg.interpolate_moving => {
+                track.interpolate_moving(&frames, dets[0])
+            }
+            _ => None,
+        };
+        if let Some(extra) = extra {
             for (l, o) in extra {
                 labels.push(l);
                 observations.push(o);
@@ -435,6 +447,50 @@ fn refine_track(
         },
         labels,
     )
+}
+
+/// The factor `s` by which a detection's 3D box, moved along its viewing ray, projects to
+/// the height of its 2D box (bisection: the projected height falls with `s`), and σ of
+/// `s` for 2D edges of σ `sigma_px`. `None` for boxes under 12 px tall, touching the top or
+/// bottom of the image (cut off), or when `sigma_px` is 0.
+pub fn range_from_box2d(
+    p2: &Matrix3x4<f64>,
+    d: &Label,
+    size: crate::geometry::ImageSize,
+    sigma_px: f64,
+) -> Option<(f64, f64)> {
+    let h = d.bbox.height();
+    if sigma_px <= 0.0
+        || h < 12.0
+        || d.bbox.y1 <= 1.0
+        || d.bbox.y2 >= f64::from(size.height) - 1.0
+        || d.box3d.location.z < 2.0
+    {
+        return None;
+    }
+    let height_at = |s: f64| {
+        let b = Box3d {
+            location: d.box3d.location * s,
+            ..d.box3d
+        };
+        project_box_unclipped(p2, &b).map(|r| r.height())
+    };
+    let (mut lo, mut hi) = (0.25, 4.0);
+    // Out of range at either end: the 3D and 2D boxes disagree beyond use.
+    if height_at(lo)? < h || height_at(hi)? > h {
+        return None;
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if height_at(mid)? > h {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let s = 0.5 * (lo + hi);
+    // The height ∝ 1/s: σ_s / s = σ_h / h, with σ_h = √2 σ_px (two edges).
+    Some((s, s * std::f64::consts::SQRT_2 * sigma_px / h))
 }
 
 /// A track's detections as ground-plane observations (world x, z; time from the frame).
@@ -615,81 +671,6 @@ impl TrackFit<'_> {
             rotation_y: wrap_angle(camera_yaw(&pose, g.yaw)),
         };
         (losses(before), losses(0.0), refined)
-    }
-
-    /// A static track's pose propagated into the nearby frames where the car was missed
-    /// (within `propagate_frames` of its ends, in front of the camera, within range, at
-    /// least half inside the image and 10 px tall), scored 0.8 × the track's mean score.
-    /// `None` without targets or a camera projection.
-    fn propagate_static(
-        &self,
-        frames: &[u32],
-        template: &Label,
-    ) -> Option<Vec<(Label, ObservationReport)>> {
-        let (input, cfg) = (self.input, self.cfg);
-        let (tg, p2) = (self.targets.as_ref()?, input.p2.as_ref()?);
-        let poses = &input.poses.cam0_from_cami;
-        let g = tg[0];
-        let target_w = Point3::new(g.p.x, g.y, g.p.y);
-        let score = 0.8 * self.mean_score;
-        let first = frames[0].saturating_sub(cfg.propagate_frames);
-        let last = (frames[frames.len() - 1] + cfg.propagate_frames)
-            .min(poses.len().saturating_sub(1) as u32);
-        let mut out = Vec::new();
-        for f in first..=last {
-            if frames.contains(&f) {
-                continue;
-            }
-            let pose = poses[f as usize];
-            let loc = rigid_inverse(&pose).transform_point(&target_w);
-            let dist = (loc.x * loc.x + loc.z * loc.z).sqrt();
-            if loc.z < 1.0 || dist > cfg.propagate_max_distance {
-                continue;
-            }
-            let ry = wrap_angle(camera_yaw(&pose, g.yaw));
-            let b = Box3d {
-                location: loc,
-                dims: self.med_dims,
-                rotation_y: ry,
-            };
-            let Some(bbox) = project_box(p2, &b, input.image_size) else {
-                continue;
-            };
-            let full = project_box_unclipped(p2, &b).map_or(f64::INFINITY, |r| r.area());
-            if bbox.area() < 0.5 * full || bbox.height() < 10.0 {
-                continue;
-            }
-            let alpha = wrap_angle(ry - loc.x.atan2(loc.z));
-            let mut l = Label::new(
-                Some(FrameIdx(f)),
-                Some(TrackId(self.id)),
-                ObjectClass::Car,
-                -1.0,
-                -1,
-                alpha,
-                bbox,
-                b,
-                Some(score),
-            );
-            l.extra = template.extra.clone();
-            out.push((
-                l,
-                ObservationReport {
-                    frame: FrameIdx(f),
-                    detection: None,
-                    initial: None,
-                    refined: b,
-                    score,
-                    propagated: true,
-                    loss_before: NO_LOSS,
-                    loss_after: NO_LOSS,
-                    points: 0,
-                    point_path: None,
-                    lidar_fallback: false,
-                },
-            ));
-        }
-        Some(out)
     }
 }
 
@@ -881,3 +862,8 @@ pub fn chamfer_single(
     let model = track_model(space, &[det], &det.box3d.dims, seed, !cfg.ignore_codes)?;
     Some(chamfer_refine(&model, pts, calib, image, &det.box3d, None, cfg).0)
 }
+
+mod fill;
+
+#[cfg(test)]
+mod tests;
