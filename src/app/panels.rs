@@ -191,7 +191,7 @@ impl TtlApp {
                     |n| n.to_string_lossy().into_owned(),
                 );
                 ui.label(name).on_hover_text(root.display().to_string());
-                egui::ComboBox::from_id_salt("sequence")
+                let combo = egui::ComboBox::from_id_salt("sequence")
                     .selected_text(format!("sequence {cur}"))
                     .show_ui(ui, |ui| {
                         for n in names {
@@ -205,6 +205,10 @@ impl TtlApp {
                             }
                         }
                     });
+                // Its accessible name (screen readers, egui_kittest's queries and check).
+                combo.response.widget_info(|| {
+                    egui::WidgetInfo::labeled(egui::Role::ComboBox, true, "sequence")
+                });
             }
         });
         if refine {

@@ -168,7 +168,7 @@ impl TableView {
                     .desired_width(50.0)
                     .hint_text("id"),
             );
-            egui::ComboBox::from_id_salt("state-filter")
+            let combo = egui::ComboBox::from_id_salt("state-filter")
                 .selected_text(self.state.map_or("all states", state_word))
                 .show_ui(ui, |ui| {
                     ui.selectable_value(&mut self.state, None, "all states");
@@ -180,6 +180,10 @@ impl TableView {
                         ui.selectable_value(&mut self.state, Some(s), state_word(s));
                     }
                 });
+            // Its accessible name (screen readers, egui_kittest's queries and check).
+            combo.response.widget_info(|| {
+                egui::WidgetInfo::labeled(egui::Role::ComboBox, true, "state filter")
+            });
         });
         let rows = rows(m, self);
         let mut event = None;

@@ -120,6 +120,9 @@ pub fn settle(h: &mut Harness<'static, TtlApp>) {
     );
     assert!(h.state().failure().is_none(), "{:?}", h.state().failure());
     h.run_steps(3);
+    // The harness checks accessible names on its first frame only, which may come before
+    // or after the data opened (a race); check the opened app every time.
+    h.check_accessibility();
 }
 
 /// Steps until autosave has written the session (a timer: the edit's delay).

@@ -811,3 +811,95 @@ fn real_tracks_figures() {
         s.tracks_per_gt_track()
     );
 }
+
+/// docs/benchmarks.md's held-out table (KITTI tracking 0011–0020, on which no setting was
+/// chosen; no lidar), default and `runs` noise, each figure with a bound just under it: AP
+/// BEV, motion precision and boxes, the share of boxes undecided or in no track, tracks per
+/// ground-truth car. `tools/held-out-tracks.sh` prints it.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn held_out_tracks_figures() {
+    use time_to_label::eval::{self, input::LoadOptions};
+    let k = common::kitti();
+    let gt = k.join("tracking/training/label_02");
+    let t = tempfile::tempdir().unwrap();
+    let held: Vec<String> = (11..=20).map(|s| format!("{s:04}")).collect();
+    let opts = LoadOptions {
+        sequences: held.clone(),
+        ..Default::default()
+    };
+    let truth = eval::tracking_truth(&gt, &held).unwrap();
+    // (noise model, refined AP, static precision and boxes, moving precision and boxes,
+    // undecided %, tracks per car), measured.
+    let expect = [
+        ("default", 38.71, (92.34, 4594), (97.59, 4695), 13.7, 1.39),
+        ("runs", 26.38, (91.98, 3664), (96.04, 4095), 14.7, 1.62),
+    ];
+    for (name, ap, st, mv, und, tpg) in expect {
+        let det = t.path().join(format!("{name}-det"));
+        let out = t.path().join(format!("{name}-out"));
+        common::ttl_ok(&[
+            "perturb".as_ref(),
+            "--gt".as_ref(),
+            gt.as_os_str(),
+            "--out".as_ref(),
+            det.as_os_str(),
+            "--seed".as_ref(),
+            "1".as_ref(),
+            "--noise-model".as_ref(),
+            std::ffi::OsStr::new(name),
+        ]);
+        common::ttl_ok(&[
+            "refine".as_ref(),
+            k.join("tracking").as_os_str(),
+            "--detections".as_ref(),
+            det.as_os_str(),
+            "--seq".as_ref(),
+            std::ffi::OsStr::new(&held.join(",")),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        let labels = out.join("label_02");
+        let a = eval::evaluate_dirs(&gt, &labels, "Car", &opts)
+            .unwrap()
+            .settings[1]
+            .1
+            .bev
+            .r40[1];
+        let table =
+            eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
+        let (mut boxes, mut untracked) = (0usize, 0usize);
+        for s in &held {
+            let text = std::fs::read_to_string(labels.join(format!("{s}.txt"))).unwrap();
+            for l in text.lines() {
+                boxes += 1;
+                untracked += usize::from(l.split_whitespace().nth(1) == Some("-1"));
+            }
+        }
+        let undecided = 100.0 * (table.undecided + untracked) as f64 / boxes as f64;
+        let tracks = eval::tracking_stats(&gt, &labels, "Car", &opts).unwrap();
+        println!(
+            "{name}, held out: AP BEV {a:.2}; {}; undecided {undecided:.1} %; {:.2} tracks per car",
+            table.format().replace('\n', " | "),
+            tracks.tracks_per_gt_track()
+        );
+        assert!(a >= ap - 0.5, "{name}: AP {a}");
+        assert!(
+            table.static_.precision >= st.0 - 0.4 && table.static_.boxes >= st.1 * 97 / 100,
+            "{name}: {table:?}"
+        );
+        assert!(
+            table.moving.precision >= mv.0 - 0.4 && table.moving.boxes >= mv.1 * 97 / 100,
+            "{name}: {table:?}"
+        );
+        assert!(undecided <= und + 0.5, "{name}: {undecided:.1} % undecided");
+        assert!(
+            tracks.tracks_per_gt_track() <= tpg + 0.04,
+            "{name}: {:.2} tracks per car",
+            tracks.tracks_per_gt_track()
+        );
+    }
+}
