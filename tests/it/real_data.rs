@@ -709,6 +709,46 @@ fn sweep_chamfer_fits_on_object_samples() {
     }
 }
 
+/// The real tracking ground truth perturbed by `ttl perturb --seed 1 --noise-model NAME`
+/// into `dir/NAME-det`, refined by `ttl refine` (the sequences `seqs`, else all) into
+/// `dir/NAME-out`; returns both folders.
+fn perturb_and_refine(
+    dir: &std::path::Path,
+    name: &str,
+    seqs: Option<&str>,
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let k = common::kitti();
+    let gt = k.join("tracking/training/label_02");
+    let det = dir.join(format!("{name}-det"));
+    let out = dir.join(format!("{name}-out"));
+    let os = std::ffi::OsStr::new;
+    common::ttl_ok(&[
+        os("perturb"),
+        os("--gt"),
+        gt.as_os_str(),
+        os("--out"),
+        det.as_os_str(),
+        os("--seed"),
+        os("1"),
+        os("--noise-model"),
+        os(name),
+    ]);
+    let tracking = k.join("tracking");
+    let mut refine = vec![
+        os("refine"),
+        tracking.as_os_str(),
+        os("--detections"),
+        det.as_os_str(),
+        os("--out"),
+        out.as_os_str(),
+    ];
+    if let Some(s) = seqs {
+        refine.extend([os("--seq"), os(s)]);
+    }
+    common::ttl_ok(&refine);
+    (det, out)
+}
+
 /// docs/benchmarks.md's table of the real KITTI tracks (all 21 training sequences, no
 /// lidar; oxts on 0000, ORB-SLAM3 poses elsewhere), each figure with a bound just under
 /// it: the robust rule's AP and motion precision under the three noise models, and the tracker
@@ -742,27 +782,7 @@ fn real_tracks_figures() {
         ("per-frame", 43.54, 67.94, (96.56, 12898), (98.91, 9187)),
     ];
     for (name, ap_in, ap_out, st, mv) in expect {
-        let det = t.path().join(format!("{name}-det"));
-        let out = t.path().join(format!("{name}-out"));
-        ttl(&[
-            "perturb".as_ref(),
-            "--gt".as_ref(),
-            gt.as_os_str(),
-            "--out".as_ref(),
-            det.as_os_str(),
-            "--seed".as_ref(),
-            "1".as_ref(),
-            "--noise-model".as_ref(),
-            name.as_ref(),
-        ]);
-        ttl(&[
-            "refine".as_ref(),
-            k.join("tracking").as_os_str(),
-            "--detections".as_ref(),
-            det.as_os_str(),
-            "--out".as_ref(),
-            out.as_os_str(),
-        ]);
+        let (det, out) = perturb_and_refine(t.path(), name, None);
         let (a_in, a_out) = (bev_mod(&det), bev_mod(&out.join("label_02")));
         let table =
             eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
@@ -839,29 +859,7 @@ fn held_out_tracks_figures() {
         ("runs", 26.38, (91.98, 3664), (96.04, 4095), 14.7, 1.62),
     ];
     for (name, ap, st, mv, und, tpg) in expect {
-        let det = t.path().join(format!("{name}-det"));
-        let out = t.path().join(format!("{name}-out"));
-        common::ttl_ok(&[
-            "perturb".as_ref(),
-            "--gt".as_ref(),
-            gt.as_os_str(),
-            "--out".as_ref(),
-            det.as_os_str(),
-            "--seed".as_ref(),
-            "1".as_ref(),
-            "--noise-model".as_ref(),
-            std::ffi::OsStr::new(name),
-        ]);
-        common::ttl_ok(&[
-            "refine".as_ref(),
-            k.join("tracking").as_os_str(),
-            "--detections".as_ref(),
-            det.as_os_str(),
-            "--seq".as_ref(),
-            std::ffi::OsStr::new(&held.join(",")),
-            "--out".as_ref(),
-            out.as_os_str(),
-        ]);
+        let (_, out) = perturb_and_refine(t.path(), name, Some(&held.join(",")));
         let labels = out.join("label_02");
         let a = eval::evaluate_dirs(&gt, &labels, "Car", &opts)
             .unwrap()
