@@ -510,6 +510,28 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         ev.contains("Car AP_R40@0.50") && ev.contains("12 ground-truth tracks"),
         "{ev}"
     );
+    // docs/benchmarks.md's motion and track rows for the default run: 273 static boxes at
+    // 100 %, none moving; 10 of 12 Cars covered ≥ 80 % by one track, 3 identity switches.
+    let truth = eval::tracking_truth(&drive, &[]).unwrap();
+    let table =
+        eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
+    assert!(
+        table.static_.boxes >= 265 && table.static_.precision >= 99.5 && table.moving.boxes == 0,
+        "{table:?}"
+    );
+    let tracks = eval::tracking_stats(
+        &drive,
+        &out.join("label_02"),
+        "Car",
+        &LoadOptions::default(),
+    )
+    .unwrap();
+    assert!(
+        tracks.mostly_tracked >= 10 && tracks.id_switches <= 4,
+        "{} mostly tracked, {} switches",
+        tracks.mostly_tracked,
+        tracks.id_switches
+    );
 }
 
 /// Label quality on a demo no other test uses (seed 41, 80 frames, masks): the default
