@@ -280,20 +280,16 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
             moving,
             seq,
             noise,
-            noise_model,
             output,
         } => {
-            use time_to_label::scene::{DemoConfig, NoiseModel, write_demo};
+            use time_to_label::scene::{DemoConfig, write_demo};
             time_to_label::guard::claim(
                 &out,
                 time_to_label::guard::OutputKind::Demo,
                 &[],
                 output.allow(),
             )?;
-            let noise = match noise {
-                Some(p) => NoiseModel::read_over(&p, noise_model)?,
-                None => NoiseModel::preset(noise_model),
-            };
+            let noise = noise.model()?;
             let config = DemoConfig {
                 seed,
                 frames,
@@ -322,14 +318,9 @@ pub(crate) fn run(cli: Cli) -> Result<ExitCode> {
             out,
             seed,
             noise,
-            noise_model,
             output,
         } => {
-            use time_to_label::scene::NoiseModel;
-            let noise = match noise {
-                Some(p) => NoiseModel::read_over(&p, noise_model)?,
-                None => NoiseModel::preset(noise_model),
-            };
+            let noise = noise.model()?;
             for (p, n) in
                 time_to_label::scene::noise::perturb_path(&gt, &out, seed, &noise, output.allow())?
             {

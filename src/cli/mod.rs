@@ -86,13 +86,8 @@ enum Command {
         /// Sequence name.
         #[arg(long, default_value = "0000")]
         seq: String,
-        /// A noise-model JSON for the detections (the fields it names replace those of
-        /// `--noise-model`).
-        #[arg(long)]
-        noise: Option<PathBuf>,
-        /// The built-in noise model the detections start from.
-        #[arg(long, value_enum, default_value_t = NoisePreset::Default)]
-        noise_model: NoisePreset,
+        #[command(flatten)]
+        noise: NoiseArgs,
         #[command(flatten)]
         output: OutputArgs,
     },
@@ -108,13 +103,8 @@ enum Command {
         /// Random seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// A noise-model JSON (the fields it names replace those of `--noise-model`).
-        #[arg(long)]
-        noise: Option<PathBuf>,
-        /// The built-in noise model: `default`, `runs` (per-track bias uniform in ±10 %, misses in
-        /// runs, outliers, false positives) or `per-frame` (4 % per-frame depth noise).
-        #[arg(long, value_enum, default_value_t = NoisePreset::Default)]
-        noise_model: NoisePreset,
+        #[command(flatten)]
+        noise: NoiseArgs,
         #[command(flatten)]
         output: OutputArgs,
     },
@@ -395,6 +385,29 @@ struct EvalArgs {
     /// The overlap setting of the several-sets table.
     #[arg(long, value_enum, default_value = "iou-0.5")]
     table_setting: time_to_label::eval::OverlapSetting,
+}
+
+/// The detector noise model of `ttl demo` and `ttl perturb`.
+#[derive(clap::Args, Clone)]
+struct NoiseArgs {
+    /// A noise-model JSON (the fields it names replace those of `--noise-model`).
+    #[arg(long)]
+    noise: Option<PathBuf>,
+    /// The built-in noise model: `default`, `runs` (per-track bias uniform in ±10 %, misses
+    /// in runs, outliers, false positives) or `per-frame` (4 % per-frame depth noise).
+    #[arg(long, value_enum, default_value_t = NoisePreset::Default)]
+    noise_model: NoisePreset,
+}
+
+impl NoiseArgs {
+    /// The model: the built-in one, with the JSON's fields over it.
+    fn model(&self) -> Result<time_to_label::scene::NoiseModel> {
+        use time_to_label::scene::NoiseModel;
+        match &self.noise {
+            Some(p) => NoiseModel::read_over(p, self.noise_model),
+            None => Ok(NoiseModel::preset(self.noise_model)),
+        }
+    }
 }
 
 /// What a writer may write into beyond the output guard's rules (see `ttl --help`).

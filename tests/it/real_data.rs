@@ -709,6 +709,23 @@ fn sweep_chamfer_fits_on_object_samples() {
     }
 }
 
+/// A motion table's static and moving rows against their measured (precision, boxes):
+/// the precision at most `margin` points under, at least 97 % of the boxes.
+fn assert_motion(
+    name: &str,
+    table: &time_to_label::eval::motion::MotionTable,
+    st: (f64, usize),
+    mv: (f64, usize),
+    margin: f64,
+) {
+    for (row, (precision, boxes)) in [(&table.static_, st), (&table.moving, mv)] {
+        assert!(
+            row.precision >= precision - margin && row.boxes >= boxes * 97 / 100,
+            "{name}: {table:?}"
+        );
+    }
+}
+
 /// The real tracking ground truth perturbed by `ttl perturb --seed 1 --noise-model NAME`
 /// into `dir/NAME-det`, refined by `ttl refine` (the sequences `seqs`, else all) into
 /// `dir/NAME-out`; returns both folders.
@@ -792,14 +809,7 @@ fn real_tracks_figures() {
         );
         assert!((a_in - ap_in).abs() < 0.05, "{name}: input {a_in}");
         assert!(a_out >= ap_out - 0.5, "{name}: refined {a_out}");
-        assert!(
-            table.static_.precision >= st.0 - 0.3 && table.static_.boxes >= st.1 * 97 / 100,
-            "{name}: {table:?}"
-        );
-        assert!(
-            table.moving.precision >= mv.0 - 0.3 && table.moving.boxes >= mv.1 * 97 / 100,
-            "{name}: {table:?}"
-        );
+        assert_motion(name, &table, st, mv, 0.3);
     }
     // The tracker on PointRCNN: 456 of 579 Cars mostly tracked, 220 identity switches.
     let out = t.path().join("pointrcnn");
@@ -885,14 +895,7 @@ fn held_out_tracks_figures() {
             tracks.tracks_per_gt_track()
         );
         assert!(a >= ap - 0.5, "{name}: AP {a}");
-        assert!(
-            table.static_.precision >= st.0 - 0.4 && table.static_.boxes >= st.1 * 97 / 100,
-            "{name}: {table:?}"
-        );
-        assert!(
-            table.moving.precision >= mv.0 - 0.4 && table.moving.boxes >= mv.1 * 97 / 100,
-            "{name}: {table:?}"
-        );
+        assert_motion(name, &table, st, mv, 0.4);
         assert!(undecided <= und + 0.5, "{name}: {undecided:.1} % undecided");
         assert!(
             tracks.tracks_per_gt_track() <= tpg + 0.04,
