@@ -32,7 +32,6 @@ pub struct Calib {
     pub velo_from_cam: Matrix4<f64>,
 }
 
-/// Key spellings accepted for each calibration entry (object style first).
 /// A typical KITTI left colour camera's projection P2 (row-major 3×4; tracking sequence
 /// 0000's): the demo's camera, and the projection of a detector's noise model when a
 /// sequence has no calibration of its own.
@@ -51,6 +50,26 @@ pub const KITTI_P2: [f64; 12] = [
     0.002745884,
 ];
 
+/// The demo's calibration file (tracking key style): [`KITTI_P2`] for the colour camera, the
+/// velodyne 1.73 m above the ground, the camera 0.27 m ahead and 0.08 m below it, the IMU
+/// 0.81 m behind, 0.32 m right and 0.80 m below it.
+pub fn demo_calib_text() -> String {
+    let p = |name: &str, tx: f64| {
+        format!(
+            "{name}: 7.215377e+02 0.000000e+00 6.095593e+02 {tx:e} 0.000000e+00 7.215377e+02 1.728540e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00\n"
+        )
+    };
+    let p2: Vec<String> = KITTI_P2.iter().map(|v| format!("{v:e}")).collect();
+    format!(
+        "{}{}P2: {}\n{}R_rect 1 0 0 0 1 0 0 0 1\nTr_velo_cam 0 -1 0 0 0 0 -1 -0.08 1 0 0 -0.27\nTr_imu_velo 1 0 0 -0.81 0 1 0 0.32 0 0 1 -0.80\n",
+        p("P0", 0.0),
+        p("P1", -3.875744e2),
+        p2.join(" "),
+        p("P3", -3.395242e2)
+    )
+}
+
+/// Key spellings accepted for each calibration entry (object style first).
 const P_KEYS: [&[&str]; 4] = [&["P0"], &["P1"], &["P2"], &["P3"]];
 const R_RECT_KEYS: &[&str] = &["R0_rect", "R_rect", "R_rect_00"];
 const VELO_KEYS: &[&str] = &["Tr_velo_to_cam", "Tr_velo_cam"];

@@ -394,7 +394,7 @@ mod tests {
     fn calib() -> Calib {
         Calib::parse(
             Path::new("demo calib"),
-            &crate::scene::generate::calib_text(),
+            &crate::kitti::calib::demo_calib_text(),
         )
         .unwrap()
     }

@@ -1,6 +1,6 @@
-//! `RefineConfig`: every setting of the refinement, with the paper's defaults. Shown in the
-//! app, written into every report and export, loadable from JSON (missing fields take the
-//! defaults, unknown fields are an error).
+//! `RefineConfig`: every setting of the refinement, the measured-best defaults and the
+//! paper's preset (`Preset::Paper`). Shown in the app, written into every report and export,
+//! loadable from JSON (missing fields take the defaults, unknown fields are an error).
 
 use serde::{Deserialize, Serialize};
 

@@ -664,7 +664,7 @@ mod tests {
     fn a_scan_kept_within_its_detections_region_gives_each_the_same_points() {
         let calib = Calib::parse(
             std::path::Path::new("demo calib"),
-            &crate::scene::generate::calib_text(),
+            &crate::kitti::calib::demo_calib_text(),
         )
         .unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -748,7 +748,7 @@ mod tests {
     fn car_behind_a_mask() -> (Calib, Vec<VeloPoint>, Mask, Rect) {
         let calib = Calib::parse(
             std::path::Path::new("demo calib"),
-            &crate::scene::generate::calib_text(),
+            &crate::kitti::calib::demo_calib_text(),
         )
         .unwrap();
         let mut scan = Vec::new();

@@ -264,8 +264,7 @@ fn running_the_refinement_changes_the_refined_layer() {
 fn render_under_a_cjk_path_draws_the_fallback_glyph() {
     let t = tempfile::tempdir().unwrap();
     let root = t.path().join("数据集 ドライブ");
-    let bin = env!("CARGO_BIN_EXE_ttl");
-    let demo = std::process::Command::new(bin)
+    let demo = common::ttl()
         .arg("demo")
         .arg(&root)
         .args([
@@ -279,7 +278,7 @@ fn render_under_a_cjk_path_draws_the_fallback_glyph() {
         String::from_utf8_lossy(&demo.stderr)
     );
     let png = t.path().join("shot.png");
-    let o = std::process::Command::new(bin)
+    let o = common::ttl()
         .arg("render")
         .arg(&root)
         .arg("--out")
@@ -306,7 +305,7 @@ fn render_exits_at_once_when_the_refinement_fails() {
     let (root, det) = common::refinable_root(t.path(), 6);
     std::fs::remove_file(root.join("training/oxts/0000.txt")).unwrap();
     let t0 = std::time::Instant::now();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .arg("render")
         .arg(&root)
         .arg("--detections")
@@ -331,7 +330,7 @@ fn render_exits_at_once_when_the_refinement_fails() {
 /// `ttl` without a display says how to work headless instead of winit's message.
 #[test]
 fn no_display_says_how_to_work_headless() {
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .env_remove("DISPLAY")
         .env_remove("WAYLAND_DISPLAY")
         .output()
@@ -355,7 +354,7 @@ fn render_of_real_lidar_without_oxts_uses_lidar_poses() {
     let t = tempfile::tempdir().unwrap();
     let png = t.path().join("shot.png");
     let t0 = std::time::Instant::now();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .arg("render")
         .arg(k.join("tracking/testing"))
         .args(["--seq", "0000", "--detections"])

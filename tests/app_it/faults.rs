@@ -74,7 +74,7 @@ fn cli_reports_injected_faults_and_writes_nothing_partial() {
     let root = common::demo_sequence(5, 20);
     for (fault, says) in [("error", "injected fault"), ("panic", "panicked")] {
         let out = tempfile::tempdir().unwrap();
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        let o = common::ttl()
             .env("TTL_INJECT_FAULT", fault)
             .args([
                 "refine",
@@ -124,7 +124,7 @@ fn a_killed_export_is_complete_or_absent() {
     // One export uninterrupted, timed: the kills are drawn over 1.5 times its length, so
     // some land before it is done and some after, however loaded the machine is.
     let t0 = std::time::Instant::now();
-    let timed = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let timed = common::ttl()
         .args(["export", path.to_str().unwrap(), "--out"])
         .arg(dir.path().join("timed"))
         .output()
@@ -135,7 +135,7 @@ fn a_killed_export_is_complete_or_absent() {
     let (mut complete, mut absent) = (0, 0);
     for i in 0..100 {
         let out = dir.path().join(format!("export{i}"));
-        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        let mut child = common::ttl()
             .args([
                 "export",
                 path.to_str().unwrap(),

@@ -308,7 +308,7 @@ fn export_writes_exactly_the_accepted_boxes() {
     let (s, path) = saved_session(sessions.path());
     let out = tempfile::tempdir().unwrap();
     let dest = out.path().join("export");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .args([
             "export",
             path.to_str().unwrap(),
@@ -462,7 +462,7 @@ fn killing_ttl_during_autosave_keeps_the_last_good_session() {
     let mut rng: u64 = 0x9e37_79b9_7f4a_7c15;
     let mut killed_mid_run = 0;
     for i in 0..100 {
-        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        let mut child = common::ttl()
             .arg("decide")
             .arg(&path)
             .args(&script)
@@ -542,7 +542,7 @@ fn killing_ttl_during_autosave_keeps_the_last_good_session() {
     assert_eq!(leftovers, 1);
     assert!(last_len > s.decisions.history().len(), "the loops did save");
     // `ttl sessions` lists it.
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .args(["sessions", "--dir", sessions.path().to_str().unwrap()])
         .output()
         .unwrap();
@@ -562,7 +562,7 @@ fn two_writers_on_one_session_never_lose_decisions() {
     let before = s.decisions.history().len();
     let (a, b) = (s.tracks[1].id().0, s.tracks[2].id().0);
     let spawn = |t: u32| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        common::ttl()
             .arg("decide")
             .arg(&path)
             .args([format!("static:{t}"), format!("moving:{t}")])
@@ -603,7 +603,7 @@ fn a_symlinked_session_is_saved_through_the_link() {
     let link = dir.path().join("link.json");
     std::os::unix::fs::symlink(&real, &link).unwrap();
     let t = s.tracks[0].id();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .arg("decide")
         .arg(&link)
         .arg(format!("moving:{}", t.0))
@@ -634,7 +634,7 @@ fn the_first_key_on_open_decides_the_first_queued_track() {
         Verdict::Accepted
     );
     h.state_mut().save_now().unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .arg("sessions")
         .arg("--dir")
         .arg(sessions.path())
@@ -721,7 +721,7 @@ fn decide_accept_confident_is_one_step() {
     let want = s.confident_tracks(0.99).len();
     assert!(want > 0);
     let ttl = |args: &[&str]| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        common::ttl()
             .arg("decide")
             .arg(&path)
             .args(args)

@@ -151,13 +151,20 @@ pub fn refinable_root(d: &std::path::Path, frames: usize) -> (PathBuf, PathBuf) 
     (d.join("ds"), d.join("det"))
 }
 
+/// The `ttl` binary this test build made, ready for arguments: the one way the tests run it.
+pub fn ttl() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+}
+
+/// Runs `ttl ARGS…` to the end and returns what it did (status, standard output and error).
+pub fn ttl_out<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> std::process::Output {
+    ttl().args(args).output().unwrap()
+}
+
 /// Runs `ttl ARGS…`, requires success (the message names the arguments and the error), and
 /// returns its standard output.
 pub fn ttl_ok<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> String {
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
-        .args(args)
-        .output()
-        .unwrap();
+    let o = ttl_out(args);
     let shown: Vec<_> = args.iter().map(|a| a.as_ref().to_string_lossy()).collect();
     assert!(
         o.status.success(),

@@ -8,7 +8,7 @@ use crate::common;
 use std::path::{Path, PathBuf};
 use time_to_label::kitti::labels::{read_label_02, read_label_2};
 
-use common::{CALIB, LINE, refinable_root};
+use common::{CALIB, LINE, refinable_root, ttl_ok};
 const OBJ: &str =
     "Car 0.00 0 -1.79 296.74 161.75 455.22 292.37 2.00 1.82 4.43 -4.55 1.85 13.41 -2.11";
 const OXTS: &str = "49.011 8.4228 112.8 0.02 0.00001 -1.22 -3.3 1.1 3.5 0.03 -0.03 -0.29 0.03 9.99 -0.30 -0.19 9.99 -0.01 0.02 0.14 -0.01 0.02 0.14 0.49 0.06 4 10 4 4 0";
@@ -32,10 +32,7 @@ fn err<T: std::fmt::Debug>(r: time_to_label::Result<T>) -> String {
 type Case = (&'static str, Box<dyn Fn(&Path) -> String>);
 
 fn ttl_err(args: &[&str]) -> String {
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
-        .args(args)
-        .output()
-        .unwrap();
+    let o = common::ttl_out(args);
     assert_eq!(o.status.code(), Some(2), "{args:?}");
     String::from_utf8_lossy(&o.stderr)
         .trim()
@@ -58,18 +55,6 @@ fn tracking_root(d: &Path, frames: usize) -> PathBuf {
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap_or("(not UTF-8)")
-}
-
-fn ttl_ok(args: &[&str]) {
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
 }
 
 /// A valid session of [`refinable_root`]'s sequence (one track, boxes on frames 0–5),
@@ -832,7 +817,7 @@ fn cases() -> Vec<Case> {
                 use std::os::unix::ffi::OsStrExt;
                 let odd = d.join(std::ffi::OsStr::from_bytes(b"caf\xe9"));
                 let (r, det) = refinable_root(&odd, 6);
-                let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+                let o = common::ttl()
                     .arg("refine")
                     .arg(&r)
                     .arg("--detections")

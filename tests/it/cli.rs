@@ -1,13 +1,7 @@
 //! The `ttl` binary end to end.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use crate::common;
-
-use std::process::Command;
-
-fn ttl() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_ttl"))
-}
+use crate::common::{self, ttl};
 
 #[test]
 #[cfg_attr(

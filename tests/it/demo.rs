@@ -1,7 +1,7 @@
 //! `ttl demo` output as a KITTI tracking dataset, checked by the project's own readers.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use std::process::Command;
+use crate::common;
 use time_to_label::ego::PoseSource;
 use time_to_label::geometry::{ImageSize, project_box};
 use time_to_label::kitti::{Dataset, FrameIdx};
@@ -9,7 +9,7 @@ use time_to_label::scene::{DemoConfig, Scene};
 use time_to_label::shape::ShapeSpace;
 
 fn demo(dir: &std::path::Path, seed: u64, frames: usize) {
-    let out = Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let out = common::ttl()
         .args(["demo"])
         .arg(dir)
         .args(["--seed", &seed.to_string(), "--frames", &frames.to_string()])
@@ -139,7 +139,7 @@ fn perturb_turns_real_kitti_ground_truth_into_detections() {
         .join("../shared/data/kitti/tracking/training/label_02");
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("0000.txt");
-    let status = Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let status = common::ttl()
         .args(["perturb", "--gt"])
         .arg(k.join("0000.txt"))
         .arg("--out")
@@ -163,7 +163,7 @@ fn perturb_turns_real_kitti_ground_truth_into_detections() {
     assert!(bev > 5.0 && bev < 60.0, "{bev}");
     // Same seed, same output.
     let again = t.path().join("again.txt");
-    Command::new(env!("CARGO_BIN_EXE_ttl"))
+    common::ttl()
         .args(["perturb", "--gt"])
         .arg(k.join("0000.txt"))
         .arg("--out")
@@ -204,7 +204,7 @@ fn lidar_odometry_follows_the_oxts_path() {
     );
     // The same through the command line.
     let json = dir.path().join("poses.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let out = common::ttl()
         .args(["poses", dir.path().to_str().unwrap(), "--seq", "0000"])
         .args(["--source", "lidar", "--against", "oxts", "--json"])
         .arg(&json)

@@ -262,7 +262,7 @@ fn not_a_dataset() {
 #[test]
 fn a_closed_stdout_ends_quietly() {
     let sample = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sample");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let mut child = common::ttl()
         .args(["info", sample.to_str().unwrap()])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -305,13 +305,6 @@ fn a_byte_order_mark_is_accepted() {
         }
         other => panic!("{other:?}"),
     }
-}
-
-fn ttl(args: &[&std::ffi::OsStr]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 fn os(p: &Path) -> &std::ffi::OsStr {
@@ -390,7 +383,7 @@ fn a_resume_skips_only_what_the_same_inputs_made() {
     let with = |extra: &[&str]| {
         let mut a: Vec<&std::ffi::OsStr> = base.to_vec();
         a.extend(extra.iter().map(|s| std::ffi::OsStr::new(*s)));
-        ttl(&a)
+        common::ttl_out(&a)
     };
     assert!(with(&["--mode", "none"]).status.success());
     let again = with(&["--mode", "none"]);
@@ -424,7 +417,7 @@ fn merge_checks_the_inputs_and_leaves_nothing_behind() {
     std::fs::create_dir_all(&det2).unwrap();
     std::fs::copy(det.join("0000.txt"), det2.join("0000.txt")).unwrap();
     let shard = |d: &Path, i: &str, out: &Path| {
-        let o = ttl(&[
+        let o = common::ttl_out(&[
             os(Path::new("refine")),
             os(&root),
             "--detections".as_ref(),
@@ -442,7 +435,7 @@ fn merge_checks_the_inputs_and_leaves_nothing_behind() {
     shard(&det, "0/2", &a);
     shard(&det2, "1/2", &b);
     let merged = t.path().join("m");
-    let o = ttl(&[
+    let o = common::ttl_out(&[
         "merge".as_ref(),
         os(&a),
         os(&b),
@@ -458,7 +451,7 @@ fn merge_checks_the_inputs_and_leaves_nothing_behind() {
     // The same detections: merged, with nothing else left beside it.
     let b2 = t.path().join("b2");
     shard(&det, "1/2", &b2);
-    let o = ttl(&[
+    let o = common::ttl_out(&[
         "merge".as_ref(),
         os(&a),
         os(&b2),
@@ -495,11 +488,11 @@ fn a_calibration_that_cannot_project_is_reported() {
         .collect::<Vec<_>>()
         .join("\n");
     std::fs::write(&calib, zero).unwrap();
-    let info = ttl(&["info".as_ref(), os(&root)]);
+    let info = common::ttl_out(&["info".as_ref(), os(&root)]);
     let out = String::from_utf8_lossy(&info.stdout);
     assert_eq!(info.status.code(), Some(1), "{out}");
     assert_eq!(out.matches("the camera cannot project").count(), 1, "{out}");
-    let refine = ttl(&[
+    let refine = common::ttl_out(&[
         "refine".as_ref(),
         os(&root),
         "--detections".as_ref(),

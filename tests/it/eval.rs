@@ -3,7 +3,6 @@
 
 use crate::common;
 
-use std::process::Command;
 use time_to_label::eval::{evaluate_dirs, input::LoadOptions};
 
 fn assert_json_close(a: &serde_json::Value, b: &serde_json::Value, path: &str) {
@@ -81,9 +80,8 @@ fn cli_json_shape_missing_files_and_several_sets() {
     let car = "Car 0.00 0 -1.50 100.00 100.00 200.00 200.00 1.50 1.80 4.00 1.00 1.60 20.00 0.00";
     write_frames(&gt, &[car, car, ""]);
     write_frames(&det, &[&format!("{car} 0.9"), &format!("{car} 0.8")]);
-    let ttl = env!("CARGO_BIN_EXE_ttl");
     // Frame 2 has no detection file: an error naming it.
-    let out = Command::new(ttl)
+    let out = common::ttl()
         .args(["eval", "--gt"])
         .arg(&gt)
         .arg("--det")
@@ -98,7 +96,7 @@ fn cli_json_shape_missing_files_and_several_sets() {
     );
     // With --missing-as-empty it runs; the JSON has the documented shape.
     let json = t.path().join("r.json");
-    let out = Command::new(ttl)
+    let out = common::ttl()
         .args(["eval", "--missing-as-empty", "--gt"])
         .arg(&gt)
         .arg("--det")
@@ -133,7 +131,7 @@ fn cli_json_shape_missing_files_and_several_sets() {
     // Two perfect cars: R11 2/11 → 9.09 (one threshold per sample point: 0 and 0.025).
     assert!((v["Car"]["iou_0.7"]["3d"]["r40"][0].as_f64().unwrap() - 2.5).abs() < 1e-9);
     // Several sets: one row each.
-    let out = Command::new(ttl)
+    let out = common::ttl()
         .args(["eval", "--missing-as-empty", "--gt"])
         .arg(&gt)
         .arg("--det")
@@ -237,7 +235,7 @@ fn motion_table_and_stratified_ap_on_real_tracks() {
         .unwrap();
     }
     let json = tmp.path().join("m.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let out = common::ttl()
         .args(["eval", "--gt"])
         .arg(&gt_dir)
         .arg("--det")
@@ -253,7 +251,7 @@ fn motion_table_and_stratified_ap_on_real_tracks() {
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("sequence 0005"), "{err}");
     std::fs::remove_file(rep.join("0005.json")).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let out = common::ttl()
         .args(["eval", "--gt"])
         .arg(&gt_dir)
         .arg("--det")

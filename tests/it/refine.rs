@@ -315,7 +315,7 @@ fn auto_poses_fall_back_to_lidar_and_partial_detections_are_left_out() {
     let k = common::kitti();
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("o");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .arg("refine")
         .arg(k.join("tracking/testing"))
         .args(["--seq", "0000", "--detections"])
@@ -638,7 +638,7 @@ fn shape_codes_of_another_space_are_refused_or_named() {
         .collect();
     std::fs::write(det_dir.join("0000.txt"), five).unwrap();
     let ttl = |extra: &[&str], out: &str| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+        common::ttl()
             .arg("refine")
             .arg(t.path())
             .arg("--detections")
@@ -661,7 +661,7 @@ fn shape_codes_of_another_space_are_refused_or_named() {
     let o = ttl(&["--ignore-codes"], "o2");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s5 = t.path().join("space5.json");
-    let b = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let b = common::ttl()
         .args(["shape-space", "build", "--components", "5", "--out"])
         .arg(&s5)
         .output()
@@ -698,7 +698,7 @@ fn a_gap_in_the_scans_ends_the_lidar_poses_and_leaves_the_rest_out() {
     std::fs::remove_file(root.join("training/oxts/0000.txt")).unwrap();
     std::fs::remove_file(root.join("training/velodyne/0000/000008.bin")).unwrap();
     let out = t.path().join("o");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .arg("refine")
         .arg(&root)
         .arg("--detections")

@@ -5,14 +5,6 @@
 use crate::common;
 
 use std::path::Path;
-use std::process::Command;
-
-fn ttl(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_ttl"))
-        .args(args)
-        .output()
-        .unwrap()
-}
 
 fn refine(root: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     let det = root.join("training/detections");
@@ -27,7 +19,7 @@ fn refine(root: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
         out.to_str().unwrap(),
     ];
     a.extend_from_slice(extra);
-    ttl(&a)
+    common::ttl_out(&a)
 }
 
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
@@ -66,7 +58,7 @@ fn shard_merge_round_trip_equals_one_run() {
     let mut a: Vec<&str> = vec!["merge"];
     a.extend(shard_dirs.iter().map(|d| d.to_str().unwrap()));
     a.extend(["--out", merged.to_str().unwrap()]);
-    let o = ttl(&a);
+    let o = common::ttl_out(&a);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(
         files(&merged.join("label_02")),
@@ -74,7 +66,7 @@ fn shard_merge_round_trip_equals_one_run() {
     );
     assert_eq!(files(&merged.join("report")).len(), 5);
     // A missing shard, a doubled shard, an existing merge: refused.
-    let o = ttl(&[
+    let o = common::ttl_out(&[
         "merge",
         shard_dirs[0].to_str().unwrap(),
         shard_dirs[1].to_str().unwrap(),
@@ -82,7 +74,7 @@ fn shard_merge_round_trip_equals_one_run() {
         tmp.path().join("m2").to_str().unwrap(),
     ]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("shards missing: 2/3"));
-    let o = ttl(&[
+    let o = common::ttl_out(&[
         "merge",
         shard_dirs[0].to_str().unwrap(),
         shard_dirs[0].to_str().unwrap(),
@@ -92,13 +84,13 @@ fn shard_merge_round_trip_equals_one_run() {
         tmp.path().join("m3").to_str().unwrap(),
     ]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("given twice"));
-    let o = ttl(&a);
+    let o = common::ttl_out(&a);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
     // An unfinished sequence in a shard is caught.
     std::fs::remove_file(shard_dirs[2].join("report/0002.json")).unwrap();
     let mut a2 = a.clone();
     a2.push("--force");
-    let o = ttl(&a2);
+    let o = common::ttl_out(&a2);
     assert!(String::from_utf8_lossy(&o.stderr).contains("0002 of shard 2/3 is not finished"));
 }
 
@@ -133,7 +125,7 @@ fn a_killed_refine_leaves_each_sequence_complete_or_absent() {
     // land before any sequence is finished and some after, however loaded the machine is.
     let timed = tempfile::tempdir().unwrap();
     let t0 = std::time::Instant::now();
-    let o = Command::new(env!("CARGO_BIN_EXE_ttl"))
+    let o = common::ttl()
         .args([
             "refine",
             root.to_str().unwrap(),
@@ -151,7 +143,7 @@ fn a_killed_refine_leaves_each_sequence_complete_or_absent() {
     for i in 0..100 {
         let tmp = tempfile::tempdir().unwrap();
         let out = tmp.path().join("out");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_ttl"))
+        let mut child = common::ttl()
             .args([
                 "refine",
                 root.to_str().unwrap(),
@@ -227,7 +219,7 @@ fn the_slurm_array_script_shards_and_merges() {
     );
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/slurm-refine.sh");
     for i in 0..2 {
-        let o = Command::new("bash")
+        let o = std::process::Command::new("bash")
             .arg(&script)
             .args([
                 root.to_str().unwrap(),
@@ -242,7 +234,7 @@ fn the_slurm_array_script_shards_and_merges() {
             .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
-    let o = ttl(&[
+    let o = common::ttl_out(&[
         "merge",
         tmp.path().join("shard-0-of-2").to_str().unwrap(),
         tmp.path().join("shard-1-of-2").to_str().unwrap(),

@@ -69,25 +69,6 @@ pub const DT: f64 = 0.1;
 /// KITTI's P2, used for the demo camera ([`crate::kitti::calib::KITTI_P2`]).
 pub const P2: [f64; 12] = crate::kitti::calib::KITTI_P2;
 
-/// The demo's calibration file (tracking key style): velodyne 1.73 m above the ground, the
-/// camera 0.27 m ahead and 0.08 m below it, the IMU 0.81 m behind, 0.32 m right and
-/// 0.80 m below it.
-pub fn calib_text() -> String {
-    let p = |name: &str, tx: f64| {
-        format!(
-            "{name}: 7.215377e+02 0.000000e+00 6.095593e+02 {tx:e} 0.000000e+00 7.215377e+02 1.728540e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00\n"
-        )
-    };
-    let p2: Vec<String> = P2.iter().map(|v| format!("{v:e}")).collect();
-    format!(
-        "{}{}P2: {}\n{}R_rect 1 0 0 0 1 0 0 0 1\nTr_velo_cam 0 -1 0 0 0 0 -1 -0.08 1 0 0 -0.27\nTr_imu_velo 1 0 0 -0.81 0 1 0 0.32 0 0 1 -0.80\n",
-        p("P0", 0.0),
-        p("P1", -3.875744e2),
-        p2.join(" "),
-        p("P3", -3.395242e2)
-    )
-}
-
 /// The IMU's height above the ground, metres.
 pub const IMU_HEIGHT: f64 = 0.93;
 
@@ -181,7 +162,10 @@ impl Scene {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let road = Road::default();
-        let calib = Calib::parse(FsPath::new("demo calib"), &calib_text())?;
+        let calib = Calib::parse(
+            FsPath::new("demo calib"),
+            &crate::kitti::calib::demo_calib_text(),
+        )?;
         let plan = EgoPlan::draw(&mut rng, &road, config.frames);
         let mut bodies = Bodies::new(space)?;
         let mut actors = place_parked(&mut rng, &road, config, &plan, &mut bodies);

@@ -98,7 +98,7 @@ pub fn write_demo_with(
     let seq = &config.sequence;
     write_atomic(
         &split.join("calib").join(format!("{seq}.txt")),
-        calib_text().as_bytes(),
+        crate::kitti::calib::demo_calib_text().as_bytes(),
     )?;
     let oxts = scene.oxts_lines().join("\n") + "\n";
     write_atomic(

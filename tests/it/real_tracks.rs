@@ -1,0 +1,554 @@
+//! docs/benchmarks.md's tables of the real KITTI tracks, as checks: all 21 training
+//! sequences, no lidar (oxts on 0000, ORB-SLAM3 poses elsewhere), detections from the ground
+//! truth by `ttl perturb --seed 1` under the three noise models, refined by `ttl refine`.
+//! Settings were chosen on the tune split (0000–0010) and are reported on the held-out split
+//! (0011–0020). Every figure has a bound just under it (the margins are in [`Bounds`]); a
+//! bound moves only with a reason in the commit. `tools/held-out-tracks.sh` prints the same
+//! rows.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use crate::common;
+
+use std::collections::BTreeMap;
+use std::ffi::OsStr;
+use std::path::{Path, PathBuf};
+use time_to_label::eval::motion::{MotionReport, MotionTable};
+use time_to_label::eval::{self, SequenceTruth, input::LoadOptions};
+use time_to_label::state::MotionState;
+
+/// The split every setting was chosen on.
+const TUNE: std::ops::RangeInclusive<u32> = 0..=10;
+/// The split nothing was chosen on.
+const HELD: std::ops::RangeInclusive<u32> = 11..=20;
+
+fn names(r: std::ops::RangeInclusive<u32>) -> Vec<String> {
+    r.map(|s| format!("{s:04}")).collect()
+}
+
+/// How far under (or over) its figure a check lets a result go.
+struct Bounds;
+impl Bounds {
+    /// AP points.
+    const AP: f64 = 0.5;
+    /// Precision points.
+    const PRECISION: f64 = 0.4;
+    /// Share of the boxes counted, at least.
+    const BOXES: f64 = 0.97;
+    /// Undecided share, points over.
+    const UNDECIDED: f64 = 0.5;
+    /// Tracks per ground-truth track, over.
+    const TRACKS: f64 = 0.04;
+    /// Mostly-tracked share, points under.
+    const MOSTLY: f64 = 1.0;
+}
+
+/// What docs/benchmarks.md reports for one refinement on one split. `None` where a table
+/// does not report it.
+#[derive(Clone, Copy)]
+struct Expect {
+    ap_in: Option<f64>,
+    ap: f64,
+    static_: (f64, Option<usize>),
+    moving: (f64, Option<usize>),
+    undecided: Option<f64>,
+    /// Boxes in undecided tracks (the all-21 table's column), at most 3 % over.
+    undecided_boxes: Option<usize>,
+    tracks: Option<f64>,
+    mostly: Option<f64>,
+}
+
+/// One refinement's figures on one split.
+#[derive(Debug, Clone, PartialEq)]
+struct Measured {
+    ap_in: f64,
+    ap: f64,
+    table: MotionTable,
+    undecided: f64,
+    tracks: f64,
+    mostly: f64,
+}
+
+impl Measured {
+    fn line(&self) -> String {
+        format!(
+            "AP BEV {:.2} → {:.2} | static {:.2} % ({}) | moving {:.2} % ({}) | undecided {:.1} % | {:.2} tracks/GT | {:.1} % mostly tracked",
+            self.ap_in,
+            self.ap,
+            self.table.static_.precision,
+            self.table.static_.boxes,
+            self.table.moving.precision,
+            self.table.moving.boxes,
+            self.undecided,
+            self.tracks,
+            self.mostly
+        )
+    }
+
+    /// Every reported figure within its bound; the message names the row.
+    fn check(&self, row: &str, e: &Expect) {
+        let m = format!("{row}: {}", self.line());
+        if let Some(a) = e.ap_in {
+            // The input is not refined: it matches to rounding.
+            assert!((self.ap_in - a).abs() < 0.05, "{m}: input AP, reported {a}");
+        }
+        assert!(self.ap >= e.ap - Bounds::AP, "{m}: AP, reported {}", e.ap);
+        for (what, got, (p, n)) in [
+            ("static", &self.table.static_, e.static_),
+            ("moving", &self.table.moving, e.moving),
+        ] {
+            assert!(
+                got.precision >= p - Bounds::PRECISION,
+                "{m}: {what} precision, reported {p}"
+            );
+            if let Some(n) = n {
+                assert!(
+                    got.boxes as f64 >= n as f64 * Bounds::BOXES,
+                    "{m}: {what} boxes, reported {n}"
+                );
+            }
+        }
+        if let Some(u) = e.undecided {
+            assert!(
+                self.undecided <= u + Bounds::UNDECIDED,
+                "{m}: undecided, reported {u} %"
+            );
+        }
+        if let Some(u) = e.undecided_boxes {
+            assert!(
+                self.table.undecided as f64 <= u as f64 * (2.0 - Bounds::BOXES),
+                "{m}: boxes in undecided tracks, reported {u}"
+            );
+        }
+        if let Some(tr) = e.tracks {
+            assert!(
+                self.tracks <= tr + Bounds::TRACKS,
+                "{m}: tracks per GT track, reported {tr}"
+            );
+        }
+        if let Some(p) = e.mostly {
+            assert!(
+                self.mostly >= p - Bounds::MOSTLY,
+                "{m}: mostly tracked, reported {p} %"
+            );
+        }
+    }
+}
+
+/// The ground truth of all 21 sequences with their poses, read once.
+struct Truth {
+    gt: PathBuf,
+    tracks: BTreeMap<String, SequenceTruth>,
+}
+
+impl Truth {
+    fn read() -> Self {
+        let gt = common::kitti().join("tracking/training/label_02");
+        let tracks = eval::tracking_truth(&gt, &[]).unwrap();
+        assert_eq!(tracks.len(), 21, "the 21 training sequences' ground truth");
+        Truth { gt, tracks }
+    }
+
+    fn opts(seqs: &[String]) -> LoadOptions {
+        LoadOptions {
+            sequences: seqs.to_vec(),
+            ..Default::default()
+        }
+    }
+
+    /// AP BEV@0.5, Moderate, R40 of a detection folder on `seqs`.
+    fn ap(&self, det: &Path, seqs: &[String]) -> f64 {
+        eval::evaluate_dirs(&self.gt, det, "Car", &Self::opts(seqs))
+            .unwrap()
+            .settings[1]
+            .1
+            .bev
+            .r40[1]
+    }
+
+    /// AP BEV@0.5, Moderate, R40 over the ground-truth tracks in `state` only (`ttl eval
+    /// --only`).
+    fn ap_only(&self, det: &Path, seqs: &[String], state: MotionState) -> f64 {
+        eval::evaluate_dirs_stratified(&self.gt, det, "Car", &Self::opts(seqs), state, &self.tracks)
+            .unwrap()
+            .settings[1]
+            .1
+            .bev
+            .r40[1]
+    }
+
+    /// A refinement's figures on `seqs`: `det` its input, `out` its output folder.
+    fn measure(&self, det: &Path, out: &Path, seqs: &[String]) -> Measured {
+        let labels = out.join("label_02");
+        let reports: Vec<MotionReport> = eval::motion::read_reports(out)
+            .unwrap()
+            .into_iter()
+            .filter(|r| seqs.contains(&r.sequence))
+            .collect();
+        assert_eq!(reports.len(), seqs.len(), "a report per sequence");
+        let table = eval::motion_table(&reports, &self.tracks, "Car").unwrap();
+        let (mut boxes, mut untracked) = (0usize, 0usize);
+        for s in seqs {
+            let text = std::fs::read_to_string(labels.join(format!("{s}.txt"))).unwrap();
+            for l in text.lines() {
+                boxes += 1;
+                untracked += usize::from(l.split_whitespace().nth(1) == Some("-1"));
+            }
+        }
+        let tracks = eval::tracking_stats(&self.gt, &labels, "Car", &Self::opts(seqs)).unwrap();
+        Measured {
+            ap_in: self.ap(det, seqs),
+            ap: self.ap(&labels, seqs),
+            undecided: 100.0 * (table.undecided + untracked) as f64 / boxes as f64,
+            table,
+            tracks: tracks.tracks_per_gt_track(),
+            mostly: 100.0 * tracks.mostly_tracked as f64 / tracks.gt_tracks as f64,
+        }
+    }
+}
+
+/// `ttl perturb --seed 1 --noise-model NAME` of the 21 sequences' ground truth into
+/// `dir/NAME-det`.
+fn perturb(dir: &Path, name: &str) -> PathBuf {
+    let det = dir.join(format!("{name}-det"));
+    let gt = common::kitti().join("tracking/training/label_02");
+    common::ttl_ok(&[
+        OsStr::new("perturb"),
+        "--gt".as_ref(),
+        gt.as_os_str(),
+        "--out".as_ref(),
+        det.as_os_str(),
+        "--seed".as_ref(),
+        "1".as_ref(),
+        "--noise-model".as_ref(),
+        name.as_ref(),
+    ]);
+    det
+}
+
+/// `ttl refine` of `seqs` from `det` into `out`, with `extra` arguments.
+fn refine(det: &Path, out: &Path, seqs: &[String], extra: &[&OsStr]) {
+    let tracking = common::kitti().join("tracking");
+    let seq = seqs.join(",");
+    let mut a = vec![
+        OsStr::new("refine"),
+        tracking.as_os_str(),
+        "--detections".as_ref(),
+        det.as_os_str(),
+        "--seq".as_ref(),
+        seq.as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ];
+    a.extend_from_slice(extra);
+    common::ttl_ok(&a);
+}
+
+/// "Refinement on the real KITTI tracks": per noise model one refinement of all 21
+/// sequences with the defaults, measured on the tune split, the held-out split and all 21;
+/// the moving-only AP of the held-out half (piecewise linear, the default); and the
+/// tracker on the PointRCNN detections per split.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn real_tracks_figures() {
+    let truth = Truth::read();
+    let t = tempfile::tempdir().unwrap();
+    let (tune, held) = (names(TUNE), names(HELD));
+    let all: Vec<String> = tune.iter().chain(&held).cloned().collect();
+    let e = |ap_in, ap, st, sn, mv, mn, und, tr, mostly| Expect {
+        ap_in: Some(ap_in),
+        ap,
+        static_: (st, Some(sn)),
+        moving: (mv, Some(mn)),
+        undecided: Some(und),
+        undecided_boxes: None,
+        tracks: Some(tr),
+        mostly: Some(mostly),
+    };
+    // All 21: the table reports the boxes in undecided tracks, not the share or the tracks.
+    let e21 = |ap_in, ap, st, sn, mv, mn, und_boxes| Expect {
+        ap_in: Some(ap_in),
+        ap,
+        static_: (st, Some(sn)),
+        moving: (mv, Some(mn)),
+        undecided: None,
+        undecided_boxes: Some(und_boxes),
+        tracks: None,
+        mostly: None,
+    };
+    // (noise, tune, held out, all 21, held-out moving-only AP input → refined).
+    let rows = [
+        (
+            "default",
+            e(26.77, 31.82, 99.84, 6197, 94.55, 3085, 14.0, 1.21, 47.5),
+            e(28.69, 38.71, 92.34, 4594, 97.59, 4695, 13.7, 1.39, 37.6),
+            e21(28.20, 35.15, 96.65, 10791, 96.39, 7780, 2199),
+            Some((31.80, 38.58)),
+        ),
+        (
+            "runs",
+            e(22.54, 26.86, 100.00, 4848, 88.63, 2691, 14.9, 1.33, 41.6),
+            e(22.89, 26.38, 91.98, 3664, 96.04, 4095, 14.7, 1.62, 31.2),
+            e21(22.69, 27.03, 96.55, 8512, 93.10, 6786, 2899),
+            Some((28.19, 33.32)),
+        ),
+        (
+            "per-frame",
+            e(41.14, 66.55, 100.00, 7622, 97.84, 3702, 10.5, 1.14, 71.8),
+            e(44.63, 69.31, 91.58, 5276, 99.64, 5485, 12.0, 1.23, 57.9),
+            e21(43.54, 67.94, 96.56, 12898, 98.91, 9187, 1481),
+            None,
+        ),
+    ];
+    for (noise, e_tune, e_held, e_all, moving_only) in rows {
+        let det = perturb(t.path(), noise);
+        let out = t.path().join(noise);
+        refine(&det, &out, &all, &[]);
+        for (split, seqs, e) in [
+            ("tune", &tune, e_tune),
+            ("held out", &held, e_held),
+            ("all 21", &all, e_all),
+        ] {
+            let m = truth.measure(&det, &out, seqs);
+            println!("{noise}, {split}: {}", m.line());
+            m.check(&format!("{noise}, {split}"), &e);
+        }
+        if let Some((a_in, a_out)) = moving_only {
+            let labels = out.join("label_02");
+            let (got_in, got) = (
+                truth.ap_only(&det, &held, MotionState::Moving),
+                truth.ap_only(&labels, &held, MotionState::Moving),
+            );
+            println!("{noise}, held out, moving only: AP BEV {got_in:.2} → {got:.2}");
+            assert!(
+                (got_in - a_in).abs() < 0.05,
+                "{noise}: moving-only input {got_in}"
+            );
+            assert!(got >= a_out - Bounds::AP, "{noise}: moving-only {got}");
+        }
+    }
+    // The tracker on PointRCNN (`--mode none`): 456 of 579 Cars mostly tracked (tune
+    // 81.3 %, held out 74.7 %), 545 half tracked, 1.26 tracks per car, 220 switches.
+    let k = common::kitti();
+    let out = t.path().join("pointrcnn");
+    refine(
+        &k.join("detections/pointrcnn_ab3dmot/training/Car"),
+        &out,
+        &all,
+        &["--mode".as_ref(), "none".as_ref()],
+    );
+    let labels = out.join("label_02");
+    let stats = |seqs: &[String]| {
+        eval::tracking_stats(&truth.gt, &labels, "Car", &Truth::opts(seqs)).unwrap()
+    };
+    let s = stats(&all);
+    println!("PointRCNN: {}", s.format().trim());
+    assert_eq!(s.gt_tracks, 579);
+    assert!(
+        s.mostly_tracked >= 451,
+        "{} mostly tracked",
+        s.mostly_tracked
+    );
+    assert!(s.half_tracked >= 540, "{} half tracked", s.half_tracked);
+    assert!(s.id_switches <= 228, "{} identity switches", s.id_switches);
+    assert!(
+        s.tracks_per_gt_track() <= 1.29,
+        "{:.2}",
+        s.tracks_per_gt_track()
+    );
+    for (split, seqs, share) in [("tune", &tune, 81.3), ("held out", &held, 74.7)] {
+        let s = stats(seqs);
+        let got = 100.0 * s.mostly_tracked as f64 / s.gt_tracks as f64;
+        println!("PointRCNN, {split}: {got:.1} % mostly tracked");
+        assert!(
+            got >= share - Bounds::MOSTLY,
+            "PointRCNN, {split}: {got:.1} % mostly tracked"
+        );
+    }
+}
+
+/// One change from the defaults, in `ttl refine` arguments (a config file's JSON, or flags).
+enum Change {
+    Config(&'static str),
+    Flags(&'static [&'static str]),
+}
+
+/// "Each default beside the paper's setting": one change at a time on the held-out half,
+/// default and runs noise; the moving-only AP of the other motion models; the paper preset
+/// under the three noise models. The rows whose change touches neither tracks nor states
+/// (yaw fusion, size smoothing) must leave the tracks and the states as the defaults have
+/// them.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn held_out_one_change_at_a_time() {
+    let truth = Truth::read();
+    let t = tempfile::tempdir().unwrap();
+    let held = names(HELD);
+    let x = |ap, st, mv, und, tr| Expect {
+        ap_in: None,
+        ap,
+        static_: (st, None),
+        moving: (mv, None),
+        undecided: Some(und),
+        undecided_boxes: None,
+        tracks: Some(tr),
+        mostly: None,
+    };
+    // The paper preset's rows, as the held-out table reports them (boxes, mostly tracked).
+    let paper = |ap_in, ap, st, sn, mv, mn, und, tr, mostly| Expect {
+        ap_in: Some(ap_in),
+        ap,
+        static_: (st, Some(sn)),
+        moving: (mv, Some(mn)),
+        undecided: Some(und),
+        undecided_boxes: None,
+        tracks: Some(tr),
+        mostly: Some(mostly),
+    };
+    // (change, its row for default noise, for runs noise).
+    type Row = (&'static str, Change, Expect, Expect);
+    let rows: Vec<Row> = vec![
+        (
+            "the defaults",
+            Change::Flags(&[]),
+            x(38.71, 92.33, 97.59, 13.7, 1.39),
+            x(26.38, 91.97, 96.04, 14.7, 1.62),
+        ),
+        (
+            "no fragment linking",
+            Change::Config(r#"{"tracker": {"link_gap_frames": 0}}"#),
+            x(38.69, 92.21, 96.70, 14.7, 1.45),
+            x(26.11, 93.27, 95.07, 23.5, 2.17),
+        ),
+        (
+            "moving gaps not filled",
+            Change::Config(r#"{"interpolate_moving": false}"#),
+            x(37.30, 92.24, 97.78, 15.4, 1.40),
+            x(25.05, 91.94, 96.32, 16.2, 1.67),
+        ),
+        (
+            "no static lean",
+            Change::Config(r#"{"robust": {"static_lean": 2}}"#),
+            x(37.38, 92.84, 97.36, 18.6, 1.41),
+            x(26.31, 93.16, 95.41, 21.3, 1.68),
+        ),
+        (
+            "depth-bias allowance 0.08",
+            Change::Config(r#"{"robust": {"depth_bias": 0.08}}"#),
+            x(39.27, 92.04, 97.40, 14.1, 1.40),
+            x(26.43, 92.43, 94.65, 15.5, 1.63),
+        ),
+        (
+            "no yaw fusion",
+            Change::Config(r#"{"fuse_detected_yaw": false}"#),
+            x(37.87, 92.33, 97.59, 13.7, 1.39),
+            x(25.11, 91.97, 96.04, 14.7, 1.62),
+        ),
+        (
+            "no size smoothing",
+            Change::Config(r#"{"smooth_size": false}"#),
+            x(38.61, 92.33, 97.59, 13.7, 1.39),
+            x(26.30, 91.97, 96.04, 14.7, 1.62),
+        ),
+        (
+            "death after 2 misses",
+            Change::Config(r#"{"tracker": {"max_age": 2}}"#),
+            x(36.23, 92.72, 97.31, 14.4, 1.29),
+            x(25.53, 91.06, 93.92, 14.0, 1.28),
+        ),
+        (
+            "2D boxes in association",
+            Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
+            x(38.60, 93.08, 97.47, 14.1, 1.48),
+            x(25.55, 92.66, 96.25, 15.8, 1.78),
+        ),
+        (
+            "the paper's motion rule",
+            Change::Flags(&["--motion-rule", "paper"]),
+            x(13.38, 72.14, 97.88, 8.2, 1.49),
+            x(15.91, 77.70, 99.38, 6.9, 1.55),
+        ),
+        (
+            "all of the paper",
+            Change::Flags(&["--preset", "paper"]),
+            paper(28.69, 15.24, 71.91, 6789, 100.0, 500, 9.2, 1.90, 30.3),
+            paper(22.89, 16.55, 73.35, 6054, 99.71, 1752, 7.5, 2.00, 27.1),
+        ),
+    ];
+    let same_as_defaults = ["no yaw fusion", "no size smoothing"];
+    for (n, noise) in ["default", "runs"].into_iter().enumerate() {
+        let det = perturb(t.path(), noise);
+        let mut defaults: Option<Measured> = None;
+        for (i, (name, change, e_default, e_runs)) in rows.iter().enumerate() {
+            let out = t.path().join(format!("{noise}-{i}"));
+            let cfg = t.path().join(format!("{noise}-{i}.json"));
+            let flags: Vec<&OsStr> = match change {
+                Change::Config(json) => {
+                    std::fs::write(&cfg, json).unwrap();
+                    vec!["--config".as_ref(), cfg.as_os_str()]
+                }
+                Change::Flags(f) => f.iter().map(OsStr::new).collect(),
+            };
+            refine(&det, &out, &held, &flags);
+            let m = truth.measure(&det, &out, &held);
+            println!("{noise}, {name}: {}", m.line());
+            m.check(
+                &format!("{noise}, {name}"),
+                if n == 0 { e_default } else { e_runs },
+            );
+            if let Some(d) = &defaults
+                && same_as_defaults.contains(name)
+            {
+                // The same tracks and states; a filled gap's box may land on another side of
+                // the 2 m match (one box of 9000 did, measured).
+                let near = |a: usize, b: usize| a.abs_diff(b) <= 1 + b / 1000;
+                assert!(
+                    m.tracks == d.tracks
+                        && m.table.gt_tracks == d.table.gt_tracks
+                        && m.table.undecided == d.table.undecided
+                        && near(m.table.static_.boxes, d.table.static_.boxes)
+                        && near(m.table.moving.boxes, d.table.moving.boxes),
+                    "{noise}, {name}: tracks and states as the defaults': {} against {}",
+                    m.line(),
+                    d.line()
+                );
+            }
+            if i == 0 {
+                defaults = Some(m);
+            }
+        }
+        // Moving cars only: piecewise linear (the defaults, in real_tracks_figures) beats
+        // one line and the spline.
+        for (model, default_ap, runs_ap) in [("linear", 25.52, 15.52), ("spline", 23.29, 10.81)] {
+            let out = t.path().join(format!("{noise}-{model}"));
+            refine(
+                &det,
+                &out,
+                &held,
+                &["--motion-model".as_ref(), model.as_ref()],
+            );
+            let got = truth.ap_only(&out.join("label_02"), &held, MotionState::Moving);
+            let want = if n == 0 { default_ap } else { runs_ap };
+            println!("{noise}, moving only, {model}: AP BEV {got:.2}");
+            assert!(
+                got >= want - Bounds::AP,
+                "{noise}, {model}: moving-only {got}"
+            );
+        }
+    }
+    // The paper preset under per-frame noise (the other two are rows above).
+    let det = perturb(t.path(), "per-frame");
+    let out = t.path().join("per-frame-paper");
+    refine(&det, &out, &held, &["--preset".as_ref(), "paper".as_ref()]);
+    let m = truth.measure(&det, &out, &held);
+    println!("per-frame, --preset paper: {}", m.line());
+    m.check(
+        "per-frame, --preset paper",
+        &paper(44.63, 27.48, 73.98, 7355, 98.98, 684, 9.3, 1.90, 35.7),
+    );
+}
