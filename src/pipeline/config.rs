@@ -108,6 +108,14 @@ pub struct TrackerConfig {
     /// Whether the 2D boxes' range factors take part in association too (their agreement
     /// with the track's added to the cost, and gated).
     pub box2d_in_association: bool,
+    /// Splitting a track that hops between two cars ([`super::split`]): the fewest
+    /// switches back and forth between its two places (0: off, as AB3DMOT).
+    pub split_min_switches: u32,
+    /// The split's gate: each position's squared Mahalanobis distance from the other place
+    /// (χ², 2 dof; all but a tenth of the positions must clear it).
+    pub split_gate_chi2: f64,
+    /// The split's two places stand at least this far apart (metres): a car.
+    pub split_min_distance: f64,
 }
 
 /// How the detectors' shape codes take part in association. Where both a detection and a
@@ -197,6 +205,9 @@ impl Default for TrackerConfig {
             link_with_lidar: false,
             box2d_sigma_px: 3.0,
             box2d_in_association: false,
+            split_min_switches: 0,
+            split_gate_chi2: 13.8,
+            split_min_distance: 3.0,
         }
     }
 }
@@ -427,6 +438,7 @@ impl RefineConfig {
                         link_gap_frames: 0,
                         box2d_sigma_px: 0.0,
                         box2d_in_association: false,
+                        split_min_switches: 0,
                         ..d.tracker.clone()
                     },
                     ..d

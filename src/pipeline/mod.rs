@@ -10,6 +10,7 @@ pub mod link;
 pub mod motion;
 pub mod points;
 pub mod refine;
+pub mod split;
 pub mod temporal;
 pub mod track;
 

@@ -378,10 +378,11 @@ pub fn track_and_code_sigma(
         CodeSigma::Auto => None,
     };
     let tracks = track_with(dets, cfg, frame_dt, sigma);
-    // Linking joins monocular fragments; where the lidar fitted positions, the online
-    // tracker keeps its tracks, and linking only joined far monocular fragments of
+    // Splitting and linking mend monocular tracks; where the lidar fitted positions, the
+    // online tracker keeps its tracks, and linking only joined far monocular fragments of
     // neighbouring parked cars (`link_with_lidar`).
     if cfg.link_with_lidar || dets.iter().all(|d| d.lidar_sigma.is_none()) {
+        let tracks = super::split::split_alternating(tracks, dets, cfg);
         (
             super::link::link_fragments(tracks, dets, cfg, frame_dt, sigma),
             sigma,

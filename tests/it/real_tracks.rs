@@ -468,6 +468,12 @@ fn held_out_one_change_at_a_time() {
             x(25.55, 92.66, 96.25, 15.8, 1.78),
         ),
         (
+            "hopping tracks split",
+            Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
+            x(38.34, 90.82, 97.50, 14.2, 1.41),
+            x(26.37, 91.98, 96.12, 14.7, 1.62),
+        ),
+        (
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
             x(13.38, 72.14, 97.88, 8.2, 1.49),
