@@ -9,7 +9,7 @@
 
 use super::config::TrackerConfig;
 use super::temporal::median;
-use super::track::{TrackOut, WorldDet, code_gate, ground_cov, hungarian};
+use super::track::{TrackOut, WorldDet, code_gate, ground_cov, hungarian, renumbered};
 use nalgebra::{Matrix2, Vector2};
 
 /// Detections fitted at each end of a fragment.
@@ -316,11 +316,7 @@ pub fn link_fragments(
             dets: dets_of,
         });
     }
-    out.sort_by_key(|t| t.id);
-    for (k, t) in out.iter_mut().enumerate() {
-        t.id = k as u32;
-    }
-    out
+    renumbered(out)
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@
 //! its car afterwards).
 
 use super::config::TrackerConfig;
-use super::track::{TrackOut, WorldDet, ground_cov};
+use super::track::{TrackOut, WorldDet, ground_cov, renumbered};
 use nalgebra::{Matrix2, Vector2};
 
 /// Fewest detections in each part of a split.
@@ -164,12 +164,8 @@ pub fn split_alternating(
             None => out.push(t),
         }
     }
-    // A stable sort: each split's first-seen part stays ahead of the other.
-    out.sort_by_key(|t| t.id);
-    for (k, t) in out.iter_mut().enumerate() {
-        t.id = k as u32;
-    }
-    out
+    // Each split's first-seen part stays ahead of the other.
+    renumbered(out)
 }
 
 #[cfg(test)]

@@ -104,6 +104,16 @@ pub(super) fn ground_cov(d: &WorldDet, cfg: &TrackerConfig) -> nalgebra::Matrix2
     }
 }
 
+/// Tracks in order of their ids (a stable sort: tracks sharing an id keep their order),
+/// renumbered 0, 1, …: what splitting and linking leave.
+pub(super) fn renumbered(mut tracks: Vec<TrackOut>) -> Vec<TrackOut> {
+    tracks.sort_by_key(|t| t.id);
+    for (k, t) in tracks.iter_mut().enumerate() {
+        t.id = k as u32;
+    }
+    tracks
+}
+
 /// Whether two mean shape codes (of `na` and `nb` codes, σ per component) may be one
 /// car's: Σ (a − b)² / (σ² (1/na + 1/nb)) under the 99.9 % χ² gate; true without codes of
 /// one length on both sides.
