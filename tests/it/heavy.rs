@@ -173,3 +173,61 @@ fn heavy_lidar_table_on_demo_seeds_11_to_15() {
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// `docs/benchmarks.md`, "Review effort on the default demo": `ttl demo --seed 1` (200
+/// frames, 32 cars) refined with the defaults has 49 tracks, of which 37 have an automatic
+/// state at least [`BULK_ACCEPT_CONFIDENCE`] sure (24 static, 13 moving) and 12 are
+/// undecided; the key presses the table counts follow from these.
+///
+/// [`BULK_ACCEPT_CONFIDENCE`]: time_to_label::review::queue::BULK_ACCEPT_CONFIDENCE
+#[test]
+#[ignore = "heavy (a 200-frame demo refined with lidar, about 1 min in a debug build): run by the README's test command"]
+fn heavy_review_effort_on_the_default_demo() {
+    use time_to_label::pipeline::refine::RefineReport;
+    use time_to_label::review::queue::BULK_ACCEPT_CONFIDENCE;
+    use time_to_label::state::MotionState;
+    let t = tempfile::tempdir().unwrap();
+    common::write_demo_at(t.path(), 1, 200);
+    let ds = Dataset::open(t.path()).unwrap();
+    let out = t.path().join("refined");
+    refine_dataset(
+        &ds,
+        &["0000".to_string()],
+        &t.path().join("training/detections"),
+        &PosesChoice::Oxts,
+        &RefineConfig::default(),
+        &out,
+        false,
+        None,
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(out.join("report/0000.json")).unwrap();
+    let report: RefineReport = serde_json::from_str(&text).unwrap();
+    let sure = |state| {
+        report
+            .tracks
+            .iter()
+            .filter(|t| t.state == state && t.evidence.confidence() >= BULK_ACCEPT_CONFIDENCE)
+            .count()
+    };
+    let (tracks, sure_static, sure_moving) = (
+        report.tracks.len(),
+        sure(MotionState::Static),
+        sure(MotionState::Moving),
+    );
+    let undecided = report
+        .tracks
+        .iter()
+        .filter(|t| t.state == MotionState::Undecided)
+        .count();
+    println!(
+        "{tracks} tracks: {sure_static} static and {sure_moving} moving ≥ {BULK_ACCEPT_CONFIDENCE} sure, {undecided} undecided"
+    );
+    // Measured: 49 tracks, 24 + 13 sure, 12 undecided. One track more or less of each.
+    assert!((48..=50).contains(&tracks), "{tracks} tracks");
+    assert!(
+        sure_static >= 23 && sure_moving >= 12,
+        "{sure_static} + {sure_moving} sure"
+    );
+    assert!(undecided <= 13, "{undecided} undecided");
+}
