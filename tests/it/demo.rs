@@ -197,9 +197,10 @@ fn lidar_odometry_follows_the_oxts_path() {
         d.rotation_deg_per_100m,
         d.final_error_m
     );
-    assert!(d.path_m > 30.0, "{d:?}");
+    // docs/benchmarks.md: a 51.2 m path, 5.62 % translation, 0.540°/100 m.
+    assert!((d.path_m - 51.2).abs() < 0.5, "{d:?}");
     assert!(
-        d.translation_pct < 8.0 && d.rotation_deg_per_100m < 3.0,
+        d.translation_pct < 5.62 + 0.5 && d.rotation_deg_per_100m < 0.54 + 0.25,
         "{d:?}"
     );
     // The same through the command line.
