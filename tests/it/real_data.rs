@@ -487,35 +487,71 @@ fn chamfer_only_on_real_object_lidar_improves_bev_iou() {
             rows.push((part, name, sel.len(), b, a));
         }
     }
-    let get = |part: &str, name: &str| {
-        rows.iter()
-            .find(|r| r.0 == part && r.1 == name)
-            .map(|r| (r.2, r.3, r.4))
-            .unwrap()
-    };
-    // Held out and over all: the default raises the median BEV IoU by ≥ 0.15 and does not
-    // worsen the median yaw error (docs/benchmarks.md).
-    for part in ["000003–000005", "all"] {
-        let (n, b, a) = get(part, "default");
-        assert!(n >= 100, "{part}: {n} fits");
-        assert!(
-            a[0] >= b[0] + 0.18,
-            "{part}: BEV IoU {:.3} → {:.3}",
-            b[0],
-            a[0]
-        );
-        assert!(a[2] <= b[2], "{part}: yaw {:.1} → {:.1}°", b[2], a[2]);
-        assert!(
-            a[1] < 0.5 * b[1],
-            "{part}: centre {:.2} → {:.2} m",
-            b[1],
-            a[1]
-        );
+    // docs/benchmarks.md, "Chamfer only on real object samples": (part, setting, fits,
+    // median BEV IoU, centre error (m), yaw error (°), before → after), measured.
+    type Figures = (&'static str, &'static str, usize, [f64; 3], [f64; 3]);
+    let table: [Figures; 6] = [
+        (
+            "000000–000002",
+            "default",
+            50,
+            [0.347, 1.81, 6.1],
+            [0.732, 0.29, 6.4],
+        ),
+        (
+            "000000–000002",
+            "paper",
+            50,
+            [0.347, 1.81, 6.1],
+            [0.279, 0.60, 55.3],
+        ),
+        (
+            "000003–000005",
+            "default",
+            128,
+            [0.507, 1.04, 4.6],
+            [0.737, 0.29, 3.8],
+        ),
+        (
+            "000003–000005",
+            "paper",
+            128,
+            [0.507, 1.04, 4.6],
+            [0.501, 0.63, 15.9],
+        ),
+        (
+            "all",
+            "default",
+            178,
+            [0.474, 1.16, 5.0],
+            [0.736, 0.29, 4.3],
+        ),
+        ("all", "paper", 178, [0.474, 1.16, 5.0], [0.454, 0.61, 21.6]),
+    ];
+    for (part, name, fits, before, after) in table {
+        let r = rows.iter().find(|r| r.0 == part && r.1 == name).unwrap();
+        let (n, b, a) = (r.2, r.3, r.4);
+        let row = format!("{part}, {name}: {n} fits, {b:.3?} → {a:.3?}");
+        // The input is the noise model's: to rounding.
+        assert_eq!(n, fits, "{row}");
+        for k in 0..3 {
+            assert!(
+                (b[k] - before[k]).abs() <= [0.0051, 0.051, 0.051][k],
+                "{row}"
+            );
+        }
+        if name == "default" {
+            // The default: BEV IoU at most 0.02 under, centre 5 cm and yaw 1° over.
+            assert!(a[0] >= after[0] - 0.02, "{row}: BEV IoU");
+            assert!(a[1] <= after[1] + 0.05, "{row}: centre");
+            assert!(a[2] <= after[2] + 1.0, "{row}: yaw");
+        } else {
+            // The paper's term, reproduced: within 0.02, 5 cm and 3° either way.
+            assert!((a[0] - after[0]).abs() <= 0.02, "{row}: BEV IoU");
+            assert!((a[1] - after[1]).abs() <= 0.05, "{row}: centre");
+            assert!((a[2] - after[2]).abs() <= 3.0, "{row}: yaw");
+        }
     }
-    // The paper's term on the same fits does not come near.
-    let (_, _, a_paper) = get("all", "paper");
-    let (_, _, a_default) = get("all", "default");
-    assert!(a_default[0] > a_paper[0] + 0.15);
 }
 
 /// Tracking testing sequence 0000: 21 consecutive scans, no oxts, no poses. The ego motion
