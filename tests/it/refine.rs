@@ -474,28 +474,27 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         out.as_os_str(),
     ]);
     assert!(refined.contains("1 sequences refined"), "{refined}");
-    let chamfer = t.path().join("chamfer");
-    ttl(&[
-        "refine".as_ref(),
-        drive.as_os_str(),
-        "--detections".as_ref(),
-        det.as_os_str(),
-        "--mode".as_ref(),
-        "chamfer".as_ref(),
-        "--out".as_ref(),
-        chamfer.as_os_str(),
-    ]);
-    // AP BEV@0.5 Moderate R40 (docs/benchmarks.md: 13.40 → 49.24 → 81.38; 79.78 before
-    // the static lean, the allowance 0.10 and filled moving gaps).
-    let (ap_in, ap_ch, ap_t) = (
-        bev_mod(&drive, &det),
-        bev_mod(&drive, &chamfer),
-        bev_mod(&drive, &out),
+    let run = |name: &str, extra: &[&str]| {
+        let dir = t.path().join(name);
+        let mut a = vec![
+            "refine".as_ref(),
+            drive.as_os_str(),
+            "--detections".as_ref(),
+            det.as_os_str(),
+            "--out".as_ref(),
+            dir.as_os_str(),
+        ];
+        a.extend(extra.iter().map(std::ffi::OsStr::new));
+        ttl(&a);
+        dir
+    };
+    let none = run("none", &["--mode", "none"]);
+    let chamfer = run("chamfer", &["--mode", "chamfer"]);
+    let paper_chamfer = run("paper-chamfer", &["--preset", "paper", "--mode", "chamfer"]);
+    let paper_temporal = run(
+        "paper-temporal",
+        &["--preset", "paper", "--mode", "temporal"],
     );
-    println!("raw drive 0001: input {ap_in:.2}, chamfer {ap_ch:.2}, temporal {ap_t:.2}");
-    assert!((ap_in - 13.40).abs() < 0.5, "input {ap_in}");
-    assert!(ap_ch >= 47.5, "chamfer {ap_ch}");
-    assert!(ap_t >= 79.5, "temporal {ap_t}");
     let labels = out.join("label_02/2011_09_26_drive_0001_sync.txt");
     assert!(std::fs::metadata(&labels).unwrap().len() > 0);
     let ev = ttl(&[
@@ -510,28 +509,128 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         ev.contains("Car AP_R40@0.50") && ev.contains("12 ground-truth tracks"),
         "{ev}"
     );
-    // docs/benchmarks.md's motion and track rows for the default run: 273 static boxes at
-    // 100 %, none moving; 10 of 12 Cars covered ≥ 80 % by one track, 3 identity switches.
-    let truth = eval::tracking_truth(&drive, &[]).unwrap();
-    let table =
-        eval::motion_table(&eval::motion::read_reports(&out).unwrap(), &truth, "Car").unwrap();
-    assert!(
-        table.static_.boxes >= 265 && table.static_.precision >= 99.5 && table.moving.boxes == 0,
-        "{table:?}"
+    // docs/benchmarks.md's raw-drive tables: AP R40 at IoU 0.5, Easy / Moderate / Hard, BEV
+    // and 3D; then static boxes (all at 100 %), Cars ≥ 80 % / ≥ 50 % covered by one track,
+    // identity switches. Measured.
+    type Row<'a> = (
+        &'a str,
+        &'a Path,
+        [f64; 3],
+        [f64; 3],
+        Option<(usize, usize, usize, usize)>,
     );
-    let tracks = eval::tracking_stats(
-        &drive,
-        &out.join("label_02"),
+    let table: [Row; 5] = [
+        (
+            "none",
+            &none,
+            [19.90, 13.40, 13.52],
+            [16.44, 10.51, 10.78],
+            Some((107, 1, 3, 11)),
+        ),
+        (
+            "chamfer",
+            &chamfer,
+            [63.83, 49.24, 43.80],
+            [62.27, 44.82, 39.95],
+            Some((165, 1, 7, 17)),
+        ),
+        (
+            "temporal",
+            &out,
+            [89.52, 81.38, 73.90],
+            [75.11, 63.03, 60.06],
+            Some((273, 10, 10, 3)),
+        ),
+        (
+            "paper chamfer",
+            &paper_chamfer,
+            [37.67, 23.39, 17.27],
+            [35.49, 21.59, 15.30],
+            None,
+        ),
+        (
+            "paper temporal",
+            &paper_temporal,
+            [32.18, 28.07, 22.20],
+            [28.97, 25.86, 19.56],
+            None,
+        ),
+    ];
+    let truth = eval::tracking_truth(&drive, &[]).unwrap();
+    for (name, dir, bev, box3d, motion) in table {
+        let r = eval::evaluate_dirs(
+            &drive,
+            &dir.join("label_02"),
+            "Car",
+            &LoadOptions::default(),
+        )
+        .unwrap();
+        let s = &r.settings[1].1;
+        let (got_bev, got_3d) = (s.bev.r40, s.box3d.r40);
+        println!("raw drive 0001, {name}: AP BEV {got_bev:.2?}, AP 3D {got_3d:.2?}");
+        for k in 0..3 {
+            if name == "none" || name.starts_with("paper") {
+                // The input as the noise model made it, and the paper's settings reproduced:
+                // to rounding, and within a point either way.
+                let tol = if name == "none" { 0.01 } else { 1.0 };
+                assert!(
+                    (got_bev[k] - bev[k]).abs() <= tol,
+                    "{name}: AP BEV {got_bev:?}"
+                );
+                assert!(
+                    (got_3d[k] - box3d[k]).abs() <= tol,
+                    "{name}: AP 3D {got_3d:?}"
+                );
+            } else {
+                // The tool's own modes: at most half a point under.
+                assert!(got_bev[k] >= bev[k] - 0.5, "{name}: AP BEV {got_bev:?}");
+                assert!(got_3d[k] >= box3d[k] - 0.5, "{name}: AP 3D {got_3d:?}");
+            }
+        }
+        let motion_table =
+            eval::motion_table(&eval::motion::read_reports(dir).unwrap(), &truth, "Car").unwrap();
+        let tracks = eval::tracking_stats(
+            &drive,
+            &dir.join("label_02"),
+            "Car",
+            &LoadOptions::default(),
+        )
+        .unwrap();
+        println!(
+            "raw drive 0001, {name}: {}; {}",
+            motion_table.format().replace('\n', " | "),
+            tracks.format().trim()
+        );
+        if let Some((static_boxes, mostly, half, switches)) = motion {
+            assert!(
+                motion_table.static_.boxes * 100 >= static_boxes * 97
+                    && motion_table.static_.precision >= 99.5
+                    && motion_table.moving.boxes == 0,
+                "{name}: {motion_table:?}"
+            );
+            assert!(
+                tracks.mostly_tracked >= mostly
+                    && tracks.half_tracked + 1 >= half
+                    && tracks.id_switches <= switches + 1,
+                "{name}: {} mostly, {} half tracked, {} switches",
+                tracks.mostly_tracked,
+                tracks.half_tracked,
+                tracks.id_switches
+            );
+        }
+    }
+    // The paper's temporal run: 244 static boxes at 100 %, 13 undecided.
+    let paper = eval::motion_table(
+        &eval::motion::read_reports(&paper_temporal).unwrap(),
+        &truth,
         "Car",
-        &LoadOptions::default(),
     )
     .unwrap();
     assert!(
-        tracks.mostly_tracked >= 10 && tracks.id_switches <= 4,
-        "{} mostly tracked, {} switches",
-        tracks.mostly_tracked,
-        tracks.id_switches
+        paper.static_.boxes * 100 >= 244 * 97 && paper.static_.precision >= 99.5,
+        "paper temporal: {paper:?}"
     );
+    assert!(paper.undecided <= 13 + 3, "paper temporal: {paper:?}");
 }
 
 /// Label quality on a demo no other test uses (seed 41, 80 frames, masks): the default
