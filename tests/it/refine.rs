@@ -676,6 +676,10 @@ fn demo_label_quality_with_the_defaults() {
     // moving 176 at 96.02 %; of 25 cars 12 mostly and 19 half tracked, 64 identity
     // switches (moving gaps filled and the static lean: more boxes, more matches, a few
     // more switches; before: 79.44, 521, 145 at 96.55 %, 10 / 19, 57).
+    // Each AP near its figure: the input to rounding, the refinements 0.5 under.
+    assert!((ap[0] - 31.98).abs() < 0.05, "none {:.2}", ap[0]);
+    assert!(ap[1] >= 66.49 - 0.5, "chamfer {:.2}", ap[1]);
+    assert!(ap[2] >= 82.42 - 0.5, "temporal {:.2}", ap[2]);
     assert!(
         ap[1] >= ap[0] + 32.0,
         "chamfer {:.2} vs none {:.2}",
@@ -710,7 +714,7 @@ fn demo_label_quality_with_the_defaults() {
     );
     // Measured: 1.68 tracks per car.
     assert!(
-        tracks.tracks_per_gt_track() <= 1.8,
+        tracks.tracks_per_gt_track() <= 1.72,
         "{:.2} tracks per car",
         tracks.tracks_per_gt_track()
     );
