@@ -8,6 +8,7 @@
 #   KITTI=DIR   the KITTI folder (default: shared/data/kitti beside the clone)
 #   TTL=BIN     a ttl binary (default: a release build of this checkout)
 #   SEEDS="1 2" perturb seeds (default 1)
+#   SPLITS=tune only the tune split: choose a setting without seeing the held-out rows
 # e.g. tools/held-out-tracks.sh /tmp/ho --preset paper
 # Needs jq.
 set -euo pipefail
@@ -44,7 +45,7 @@ for noise in default runs per-frame; do
   for seed in ${SEEDS:-1}; do
     det="$W/$noise-$seed/det"
     [ -d "$det" ] || $T perturb --gt "$GT" --out "$det" --seed "$seed" --noise-model "$noise" > /dev/null
-    for split in tune held; do
+    for split in ${SPLITS:-tune held}; do
       seqs=$TUNE; [ $split = held ] && seqs=$HELD
       out="$W/$noise-$seed/$split"
       rm -rf "$out"
@@ -63,7 +64,7 @@ for noise in default runs per-frame; do
   done
 done
 echo "== tracker on the PointRCNN (lidar) detections"
-for split in tune held; do
+for split in ${SPLITS:-tune held}; do
   seqs=$TUNE; [ $split = held ] && seqs=$HELD
   out="$W/pointrcnn/$split"
   rm -rf "$out"
