@@ -322,20 +322,7 @@ pub fn link_fragments(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Point2, Point3};
-
-    fn det(frame: u32, x: f64, z: f64) -> WorldDet<'static> {
-        WorldDet {
-            frame,
-            p: Point3::new(x, 1.6, z),
-            yaw: 0.0,
-            lwh: [4.2, 1.8, 1.5],
-            cam: Point2::new(0.0, 0.0),
-            lidar_sigma: None,
-            code: &[],
-            range_2d: None,
-        }
-    }
+    use crate::pipeline::track::tests::det;
 
     fn frag(
         dets: &mut Vec<WorldDet<'static>>,
@@ -347,7 +334,7 @@ mod tests {
         for f in frames {
             let (x, z) = at(f64::from(f) * 0.1);
             idx.push(dets.len());
-            dets.push(det(f, x, z));
+            dets.push(det(f, x, z, 0.0));
         }
         TrackOut { id, dets: idx }
     }

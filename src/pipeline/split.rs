@@ -89,8 +89,8 @@ pub fn alternating_parts(
     if cfg.split_min_switches == 0 || t.dets.len() < 2 * MIN_PART {
         return None;
     }
-    let mut order = t.dets.clone();
-    order.sort_by_key(|&k| dets[k].frame);
+    // A track's detections are in time order (`TrackOut`).
+    let order = &t.dets;
     let obs: Vec<Obs> = order
         .iter()
         .map(|&k| {
@@ -171,20 +171,7 @@ pub fn split_alternating(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Point2, Point3};
-
-    fn det(frame: u32, x: f64, z: f64) -> WorldDet<'static> {
-        WorldDet {
-            frame,
-            p: Point3::new(x, 1.6, z),
-            yaw: 0.0,
-            lwh: [4.0, 1.8, 1.5],
-            cam: Point2::new(0.0, 0.0),
-            lidar_sigma: None,
-            code: &[],
-            range_2d: None,
-        }
-    }
+    use crate::pipeline::track::tests::det;
 
     /// The defaults with splitting on (as `split_min_switches` 4 turns it on).
     fn cfg() -> TrackerConfig {
@@ -213,6 +200,7 @@ mod tests {
                     i,
                     4.0 + jitter(i),
                     20.0 + 6.0 * which as f64 + jitter(i + 5),
+                    0.0,
                 )
             })
             .collect();
@@ -234,7 +222,14 @@ mod tests {
     fn a_car_driving_from_one_place_to_another_is_kept() {
         // 12 m/s away from the camera for 20 frames: two clusters, one switch.
         let dets: Vec<WorldDet> = (0..20)
-            .map(|i| det(i, 3.0 + jitter(i), 15.0 + 1.2 * i as f64 + jitter(i + 3)))
+            .map(|i| {
+                det(
+                    i,
+                    3.0 + jitter(i),
+                    15.0 + 1.2 * i as f64 + jitter(i + 3),
+                    0.0,
+                )
+            })
             .collect();
         let t = TrackOut {
             id: 0,
@@ -254,6 +249,7 @@ mod tests {
                     i,
                     2.0 + jitter(i),
                     30.0 + if i % 3 == 0 { 1.5 } else { -1.5 },
+                    0.0,
                 )
             })
             .collect();
@@ -270,7 +266,7 @@ mod tests {
         let dets: Vec<WorldDet> = pattern
             .iter()
             .enumerate()
-            .map(|(i, &w)| det(i as u32, 4.0, 20.0 + 6.0 * w as f64))
+            .map(|(i, &w)| det(i as u32, 4.0, 20.0 + 6.0 * w as f64, 0.0))
             .collect();
         let t = TrackOut {
             id: 0,

@@ -511,11 +511,13 @@ fn track_with(
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    fn det(frame: u32, x: f64, z: f64, yaw: f64) -> WorldDet<'static> {
+    /// A monocular car detection at (x, z) on the ground, camera at the origin: the test
+    /// detection of the tracker, splitting and linking tests.
+    pub(in crate::pipeline) fn det(frame: u32, x: f64, z: f64, yaw: f64) -> WorldDet<'static> {
         WorldDet {
             frame,
             p: nalgebra::Point3::new(x, 1.6, z),

@@ -57,6 +57,32 @@ struct Expect {
     mostly: Option<f64>,
 }
 
+/// A row reported in full (the held-out table's columns): input and refined AP, static and
+/// moving precision with their boxes, undecided %, tracks per car, mostly tracked %.
+#[allow(clippy::too_many_arguments)]
+fn full_row(
+    ap_in: f64,
+    ap: f64,
+    st: f64,
+    sn: usize,
+    mv: f64,
+    mn: usize,
+    undecided: f64,
+    tracks: f64,
+    mostly: f64,
+) -> Expect {
+    Expect {
+        ap_in: Some(ap_in),
+        ap,
+        static_: (st, Some(sn)),
+        moving: (mv, Some(mn)),
+        undecided: Some(undecided),
+        undecided_boxes: None,
+        tracks: Some(tracks),
+        mostly: Some(mostly),
+    }
+}
+
 /// One refinement's figures on one split.
 #[derive(Debug, Clone, PartialEq)]
 struct Measured {
@@ -257,16 +283,6 @@ fn real_tracks_figures() {
     let t = tempfile::tempdir().unwrap();
     let (tune, held) = (names(TUNE), names(HELD));
     let all: Vec<String> = tune.iter().chain(&held).cloned().collect();
-    let e = |ap_in, ap, st, sn, mv, mn, und, tr, mostly| Expect {
-        ap_in: Some(ap_in),
-        ap,
-        static_: (st, Some(sn)),
-        moving: (mv, Some(mn)),
-        undecided: Some(und),
-        undecided_boxes: None,
-        tracks: Some(tr),
-        mostly: Some(mostly),
-    };
     // All 21: the table reports the boxes in undecided tracks, not the share or the tracks.
     let e21 = |ap_in, ap, st, sn, mv, mn, und_boxes| Expect {
         ap_in: Some(ap_in),
@@ -282,22 +298,22 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            e(26.77, 31.82, 99.84, 6197, 94.55, 3085, 14.0, 1.21, 47.5),
-            e(28.69, 38.71, 92.34, 4594, 97.59, 4695, 13.7, 1.39, 37.6),
+            full_row(26.77, 31.82, 99.84, 6197, 94.55, 3085, 14.0, 1.21, 47.5),
+            full_row(28.69, 38.71, 92.34, 4594, 97.59, 4695, 13.7, 1.39, 37.6),
             e21(28.20, 35.15, 96.65, 10791, 96.39, 7780, 2199),
             Some((31.80, 38.58)),
         ),
         (
             "runs",
-            e(22.54, 26.86, 100.00, 4848, 88.63, 2691, 14.9, 1.33, 41.6),
-            e(22.89, 26.38, 91.98, 3664, 96.04, 4095, 14.7, 1.62, 31.2),
+            full_row(22.54, 26.86, 100.00, 4848, 88.63, 2691, 14.9, 1.33, 41.6),
+            full_row(22.89, 26.38, 91.98, 3664, 96.04, 4095, 14.7, 1.62, 31.2),
             e21(22.69, 27.03, 96.55, 8512, 93.10, 6786, 2899),
             Some((28.19, 33.32)),
         ),
         (
             "per-frame",
-            e(41.14, 66.55, 100.00, 7622, 97.84, 3702, 10.5, 1.14, 71.8),
-            e(44.63, 69.31, 91.58, 5276, 99.64, 5485, 12.0, 1.23, 57.9),
+            full_row(41.14, 66.55, 100.00, 7622, 97.84, 3702, 10.5, 1.14, 71.8),
+            full_row(44.63, 69.31, 91.58, 5276, 99.64, 5485, 12.0, 1.23, 57.9),
             e21(43.54, 67.94, 96.56, 12898, 98.91, 9187, 1481),
             None,
         ),
@@ -399,17 +415,6 @@ fn held_out_one_change_at_a_time() {
         tracks: Some(tr),
         mostly: None,
     };
-    // The paper preset's rows, as the held-out table reports them (boxes, mostly tracked).
-    let paper = |ap_in, ap, st, sn, mv, mn, und, tr, mostly| Expect {
-        ap_in: Some(ap_in),
-        ap,
-        static_: (st, Some(sn)),
-        moving: (mv, Some(mn)),
-        undecided: Some(und),
-        undecided_boxes: None,
-        tracks: Some(tr),
-        mostly: Some(mostly),
-    };
     // (change, its row for default noise, for runs noise).
     type Row = (&'static str, Change, Expect, Expect);
     let rows: Vec<Row> = vec![
@@ -482,8 +487,8 @@ fn held_out_one_change_at_a_time() {
         (
             "all of the paper",
             Change::Flags(&["--preset", "paper"]),
-            paper(28.69, 15.24, 71.91, 6789, 100.0, 500, 9.2, 1.90, 30.3),
-            paper(22.89, 16.55, 73.35, 6054, 99.71, 1752, 7.5, 2.00, 27.1),
+            full_row(28.69, 15.24, 71.91, 6789, 100.0, 500, 9.2, 1.90, 30.3),
+            full_row(22.89, 16.55, 73.35, 6054, 99.71, 1752, 7.5, 2.00, 27.1),
         ),
     ];
     let same_as_defaults = ["no yaw fusion", "no size smoothing"];
@@ -555,6 +560,6 @@ fn held_out_one_change_at_a_time() {
     println!("per-frame, --preset paper: {}", m.line());
     m.check(
         "per-frame, --preset paper",
-        &paper(44.63, 27.48, 73.98, 7355, 98.98, 684, 9.3, 1.90, 35.7),
+        &full_row(44.63, 27.48, 73.98, 7355, 98.98, 684, 9.3, 1.90, 35.7),
     );
 }

@@ -601,6 +601,15 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
             motion_table.format().replace('\n', " | "),
             tracks.format().trim()
         );
+        if name == "paper temporal" {
+            // 244 static boxes at 100 %, 13 undecided.
+            assert!(
+                motion_table.static_.boxes * 100 >= 244 * 97
+                    && motion_table.static_.precision >= 99.5
+                    && motion_table.undecided <= 13 + 3,
+                "{name}: {motion_table:?}"
+            );
+        }
         if let Some((static_boxes, mostly, half, switches)) = motion {
             assert!(
                 motion_table.static_.boxes * 100 >= static_boxes * 97
@@ -619,18 +628,6 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
             );
         }
     }
-    // The paper's temporal run: 244 static boxes at 100 %, 13 undecided.
-    let paper = eval::motion_table(
-        &eval::motion::read_reports(&paper_temporal).unwrap(),
-        &truth,
-        "Car",
-    )
-    .unwrap();
-    assert!(
-        paper.static_.boxes * 100 >= 244 * 97 && paper.static_.precision >= 99.5,
-        "paper temporal: {paper:?}"
-    );
-    assert!(paper.undecided <= 13 + 3, "paper temporal: {paper:?}");
 }
 
 /// Label quality on a demo no other test uses (seed 41, 80 frames, masks): the default
