@@ -2,7 +2,8 @@
 # The real-track table that cannot overfit: settings are chosen on KITTI tracking training
 # sequences 0000–0010 ("tune") and reported on 0011–0020 ("held out"), under three noise
 # models (`ttl perturb --noise-model default|runs|per-frame`, seed 1) and on the PointRCNN
-# lidar detections (tracker only). No lidar; oxts on 0000, ORB-SLAM3 poses elsewhere.
+# lidar detections (the tracker alone, and the default refinement). No lidar; oxts on 0000,
+# ORB-SLAM3 poses elsewhere.
 #
 # Usage: tools/held-out-tracks.sh [WORKDIR [REFINE ARGS...]]
 #   KITTI=DIR   the KITTI folder (default: shared/data/kitti beside the clone)
@@ -63,12 +64,14 @@ for noise in default runs per-frame; do
     done
   done
 done
-echo "== tracker on the PointRCNN (lidar) detections"
-for split in ${SPLITS:-tune held}; do
-  seqs=$TUNE; [ $split = held ] && seqs=$HELD
-  out="$W/pointrcnn/$split"
-  rm -rf "$out"
-  $T refine "$K/tracking" --detections "$K/detections/pointrcnn_ab3dmot/training/Car" --seq "$seqs" \
-    --mode none --out "$out" "${EXTRA[@]}" > /dev/null
-  echo "$split: $($T eval --gt "$GT" --det "$out/label_02" --seq "$seqs" --tracks | tail -1)"
+for mode in none temporal; do
+  echo "== PointRCNN (lidar) detections, --mode $mode (none: the tracker alone; temporal: the default refinement)"
+  for split in ${SPLITS:-tune held}; do
+    seqs=$TUNE; [ $split = held ] && seqs=$HELD
+    out="$W/pointrcnn-$mode/$split"
+    rm -rf "$out"
+    $T refine "$K/tracking" --detections "$K/detections/pointrcnn_ab3dmot/training/Car" --seq "$seqs" \
+      --mode $mode --out "$out" "${EXTRA[@]}" > /dev/null
+    echo "$split: $($T eval --gt "$GT" --det "$out/label_02" --seq "$seqs" --tracks | tail -1)"
+  done
 done

@@ -45,14 +45,15 @@ pub enum MotionModel {
 pub enum Preset {
     /// The measured best: the robust motion rule, the visibility-aware Chamfer term with a
     /// prior on the detector's pose, yaw fusion, size smoothing, shape codes in
-    /// association, tracks that survive 5 missed frames.
+    /// association, tracks that survive 5 missed frames, the detector's position noise
+    /// estimated from its own tracks.
     #[default]
     Default,
     /// Every setting as the paper and AB3DMOT have it, to reproduce the paper and compare:
     /// the paper's motion rule, the symmetric Chamfer term without a detector prior, no yaw
     /// fusion, no size
     /// smoothing, no lidar pre-pass, no shape codes in association, AB3DMOT's birth and
-    /// death counts (3 hits, 2 missed frames).
+    /// death counts (3 hits, 2 missed frames), the tracker's fixed position noise.
     Paper,
 }
 
@@ -64,6 +65,10 @@ pub struct TrackerConfig {
     pub min_hits: u32,
     /// Frames a track survives without a match (AB3DMOT: 2; monocular input misses more).
     pub max_age: u32,
+    /// Estimate the three σ below from the detections' own frame-to-frame scatter
+    /// ([`super::noise`]: a lidar detector's is centimetres, a monocular one's metres);
+    /// false: as set.
+    pub estimate_noise: bool,
     /// Position σ along the viewing ray as a fraction of the depth.
     pub sigma_ray_frac: f64,
     /// Position σ along the viewing ray, constant part (m).
@@ -190,6 +195,7 @@ impl Default for TrackerConfig {
         Self {
             min_hits: 3,
             max_age: 5,
+            estimate_noise: true,
             sigma_ray_frac: 0.05,
             sigma_ray_min: 0.3,
             sigma_lateral: 0.3,
@@ -434,6 +440,7 @@ impl RefineConfig {
                     tracker: TrackerConfig {
                         min_hits: 3,
                         max_age: 2,
+                        estimate_noise: false,
                         code_sigma: CodeSigma::Off,
                         link_gap_frames: 0,
                         box2d_sigma_px: 0.0,

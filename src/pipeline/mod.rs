@@ -8,6 +8,7 @@ pub mod fingerprint;
 pub mod kdtree;
 pub mod link;
 pub mod motion;
+pub mod noise;
 pub mod points;
 pub mod refine;
 pub mod split;

@@ -431,7 +431,7 @@ pub fn code_sigma_within(dets: &[WorldDet<'_>], tracks: &[TrackOut]) -> Option<f
 }
 
 /// [`track`] with the shape codes' σ settled (`None`: codes unused).
-fn track_with(
+pub(super) fn track_with(
     dets: &[WorldDet<'_>],
     cfg: &TrackerConfig,
     frame_dt: f64,

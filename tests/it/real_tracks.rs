@@ -298,23 +298,23 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            full_row(26.77, 31.82, 99.84, 6197, 94.55, 3085, 14.0, 1.21, 47.5),
-            full_row(28.69, 38.71, 92.34, 4594, 97.59, 4695, 13.7, 1.39, 37.6),
-            e21(28.20, 35.15, 96.65, 10791, 96.39, 7780, 2199),
-            Some((31.80, 38.58)),
+            full_row(26.77, 31.43, 99.83, 6060, 95.35, 3052, 14.4, 1.23, 47.5),
+            full_row(28.69, 38.43, 92.31, 4577, 96.54, 4744, 13.3, 1.35, 38.5),
+            e21(28.20, 34.81, 96.60, 10637, 96.07, 7796, 2263),
+            Some((31.80, 38.32)),
         ),
         (
             "runs",
-            full_row(22.54, 26.86, 100.00, 4848, 88.63, 2691, 14.9, 1.33, 41.6),
-            full_row(22.89, 26.38, 91.98, 3664, 96.04, 4095, 14.7, 1.62, 31.2),
-            e21(22.69, 27.03, 96.55, 8512, 93.10, 6786, 2899),
-            Some((28.19, 33.32)),
+            full_row(22.54, 27.37, 100.00, 5342, 93.80, 2595, 12.6, 1.23, 45.8),
+            full_row(22.89, 25.60, 89.96, 4193, 97.50, 3999, 12.5, 1.48, 34.4),
+            e21(22.69, 26.09, 95.58, 9535, 96.04, 6594, 2236),
+            Some((28.20, 32.69)),
         ),
         (
             "per-frame",
-            full_row(41.14, 66.55, 100.00, 7622, 97.84, 3702, 10.5, 1.14, 71.8),
-            full_row(44.63, 69.31, 91.58, 5276, 99.64, 5485, 12.0, 1.23, 57.9),
-            e21(43.54, 67.94, 96.56, 12898, 98.91, 9187, 1481),
+            full_row(41.14, 66.54, 100.00, 7563, 97.03, 3732, 10.5, 1.14, 71.2),
+            full_row(44.63, 69.47, 91.75, 5381, 99.37, 5522, 11.3, 1.20, 60.6),
+            e21(43.54, 68.03, 96.57, 12944, 98.42, 9254, 1343),
             None,
         ),
     ];
@@ -345,44 +345,96 @@ fn real_tracks_figures() {
             assert!(got >= a_out - Bounds::AP, "{noise}: moving-only {got}");
         }
     }
-    // The tracker on PointRCNN (`--mode none`): 456 of 579 Cars mostly tracked (tune
-    // 81.3 %, held out 74.7 %), 545 half tracked, 1.26 tracks per car, 220 switches.
-    let k = common::kitti();
-    let out = t.path().join("pointrcnn");
+    // The tracker on PointRCNN (`--mode none`): 458 of 579 Cars mostly tracked (tune
+    // 81.3 %, held out 75.6 %), 549 half tracked, 1.15 tracks per car, 121 switches.
+    let s = pointrcnn_figures(
+        &truth,
+        t.path(),
+        "the tracker alone",
+        &["--mode", "none"],
+        PointRcnnRow {
+            mostly: 458,
+            half: 549,
+            switches: 121,
+            tracks: 1.15,
+            tune: 81.3,
+            held: 75.6,
+        },
+    );
+    // What the detections themselves cover (`--mode none` passes every one through): the
+    // bound on what any tracking of them can cover.
+    assert_eq!((s.detected, s.spanned), (482, 532), "{}", s.format());
+    // The default refinement (gaps filled, the detector's own noise estimated): 515 mostly
+    // tracked (tune 90.8 %, held out 86.0 %), 557 half, 1.12 tracks per car, 102 switches.
+    pointrcnn_figures(
+        &truth,
+        t.path(),
+        "the default refinement",
+        &[],
+        PointRcnnRow {
+            mostly: 515,
+            half: 557,
+            switches: 102,
+            tracks: 1.12,
+            tune: 90.8,
+            held: 86.0,
+        },
+    );
+}
+
+/// One PointRCNN row as measured: Cars mostly and half tracked of 579, identity switches,
+/// tracks per car, and the tune and held-out shares mostly tracked (%).
+struct PointRcnnRow {
+    mostly: usize,
+    half: usize,
+    switches: usize,
+    tracks: f64,
+    tune: f64,
+    held: f64,
+}
+
+/// Refines the PointRCNN detections of all 21 sequences with `flags` and checks the
+/// tracking figures against `e` (1 % of the cars, 5 % of the switches, 0.04 tracks per
+/// car, the split shares 1 point); returns the all-21 figures.
+fn pointrcnn_figures(
+    truth: &Truth,
+    dir: &Path,
+    name: &str,
+    flags: &[&str],
+    e: PointRcnnRow,
+) -> eval::tracking::TrackingStats {
+    let (tune, held) = (names(TUNE), names(HELD));
+    let all: Vec<String> = tune.iter().chain(&held).cloned().collect();
+    let out = dir.join(format!("pointrcnn-{}", flags.join("")));
+    let flags: Vec<&OsStr> = flags.iter().map(OsStr::new).collect();
     refine(
-        &k.join("detections/pointrcnn_ab3dmot/training/Car"),
+        &common::kitti().join("detections/pointrcnn_ab3dmot/training/Car"),
         &out,
         &all,
-        &["--mode".as_ref(), "none".as_ref()],
+        &flags,
     );
     let labels = out.join("label_02");
     let stats = |seqs: &[String]| {
         eval::tracking_stats(&truth.gt, &labels, "Car", &Truth::opts(seqs)).unwrap()
     };
     let s = stats(&all);
-    println!("PointRCNN: {}", s.format().trim());
+    println!("PointRCNN, {name}: {}", s.format().trim());
     assert_eq!(s.gt_tracks, 579);
-    assert!(
-        s.mostly_tracked >= 451,
-        "{} mostly tracked",
-        s.mostly_tracked
-    );
-    assert!(s.half_tracked >= 540, "{} half tracked", s.half_tracked);
-    assert!(s.id_switches <= 228, "{} identity switches", s.id_switches);
-    assert!(
-        s.tracks_per_gt_track() <= 1.29,
-        "{:.2}",
-        s.tracks_per_gt_track()
-    );
-    for (split, seqs, share) in [("tune", &tune, 81.3), ("held out", &held, 74.7)] {
+    let m = format!("PointRCNN, {name}: {}", s.format());
+    assert!(s.mostly_tracked * 100 >= e.mostly * 99, "{m}");
+    assert!(s.half_tracked * 100 >= e.half * 99, "{m}");
+    assert!(s.id_switches * 100 <= e.switches * 105, "{m}");
+    assert!(s.tracks_per_gt_track() <= e.tracks + Bounds::TRACKS, "{m}");
+    for (split, seqs, share) in [("tune", &tune, e.tune), ("held out", &held, e.held)] {
         let s = stats(seqs);
         let got = 100.0 * s.mostly_tracked as f64 / s.gt_tracks as f64;
-        println!("PointRCNN, {split}: {got:.1} % mostly tracked");
+        println!("PointRCNN, {name}, {split}: {got:.1} % mostly tracked");
         assert!(
             got >= share - Bounds::MOSTLY,
-            "PointRCNN, {split}: {got:.1} % mostly tracked"
+            "PointRCNN, {name}, {split}: {got:.1} % mostly tracked"
         );
     }
+    s
 }
 
 /// One change from the defaults, in `ttl refine` arguments (a config file's JSON, or flags).
@@ -421,68 +473,74 @@ fn held_out_one_change_at_a_time() {
         (
             "the defaults",
             Change::Flags(&[]),
-            x(38.71, 92.33, 97.59, 13.7, 1.39),
-            x(26.38, 91.97, 96.04, 14.7, 1.62),
+            x(38.43, 92.31, 96.54, 13.3, 1.35),
+            x(25.60, 89.96, 97.50, 12.5, 1.48),
+        ),
+        (
+            "the configured noise",
+            Change::Config(r#"{"tracker": {"estimate_noise": false}}"#),
+            x(38.71, 92.34, 97.59, 13.7, 1.39),
+            x(26.38, 91.98, 96.04, 14.7, 1.62),
         ),
         (
             "no fragment linking",
             Change::Config(r#"{"tracker": {"link_gap_frames": 0}}"#),
-            x(38.69, 92.21, 96.70, 14.7, 1.45),
-            x(26.11, 93.27, 95.07, 23.5, 2.17),
+            x(38.41, 92.43, 97.83, 13.5, 1.41),
+            x(26.13, 94.23, 97.03, 19.5, 2.00),
         ),
         (
             "moving gaps not filled",
             Change::Config(r#"{"interpolate_moving": false}"#),
-            x(37.30, 92.24, 97.78, 15.4, 1.40),
-            x(25.05, 91.94, 96.32, 16.2, 1.67),
+            x(37.04, 92.22, 96.96, 15.0, 1.38),
+            x(24.37, 89.90, 97.55, 13.5, 1.56),
         ),
         (
             "no static lean",
             Change::Config(r#"{"robust": {"static_lean": 2}}"#),
-            x(37.38, 92.84, 97.36, 18.6, 1.41),
-            x(26.31, 93.16, 95.41, 21.3, 1.68),
+            x(37.28, 92.82, 96.16, 18.4, 1.37),
+            x(25.82, 89.97, 97.23, 16.6, 1.54),
         ),
         (
             "depth-bias allowance 0.08",
             Change::Config(r#"{"robust": {"depth_bias": 0.08}}"#),
-            x(39.27, 92.04, 97.40, 14.1, 1.40),
-            x(26.43, 92.43, 94.65, 15.5, 1.63),
+            x(38.70, 92.08, 96.22, 13.7, 1.36),
+            x(25.89, 90.40, 97.45, 14.6, 1.49),
         ),
         (
             "no yaw fusion",
             Change::Config(r#"{"fuse_detected_yaw": false}"#),
-            x(37.87, 92.33, 97.59, 13.7, 1.39),
-            x(25.11, 91.97, 96.04, 14.7, 1.62),
+            x(37.26, 92.31, 96.54, 13.3, 1.35),
+            x(23.67, 89.96, 97.50, 12.5, 1.48),
         ),
         (
             "no size smoothing",
             Change::Config(r#"{"smooth_size": false}"#),
-            x(38.61, 92.33, 97.59, 13.7, 1.39),
-            x(26.30, 91.97, 96.04, 14.7, 1.62),
+            x(38.36, 92.31, 96.54, 13.3, 1.35),
+            x(25.61, 89.96, 97.50, 12.5, 1.48),
         ),
         (
             "death after 2 misses",
             Change::Config(r#"{"tracker": {"max_age": 2}}"#),
-            x(36.23, 92.72, 97.31, 14.4, 1.29),
-            x(25.53, 91.06, 93.92, 14.0, 1.28),
+            x(36.35, 93.05, 97.88, 14.9, 1.29),
+            x(25.23, 91.33, 98.90, 13.2, 1.24),
         ),
         (
             "2D boxes in association",
             Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
-            x(38.60, 93.08, 97.47, 14.1, 1.48),
-            x(25.55, 92.66, 96.25, 15.8, 1.78),
+            x(37.96, 92.81, 93.73, 13.7, 1.41),
+            x(25.25, 89.49, 97.56, 13.2, 1.74),
         ),
         (
             "hopping tracks split",
             Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
-            x(38.34, 90.82, 97.50, 14.2, 1.41),
-            x(26.37, 91.98, 96.12, 14.7, 1.62),
+            x(38.39, 92.29, 96.54, 13.7, 1.35),
+            x(25.60, 88.71, 97.47, 12.5, 1.49),
         ),
         (
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
-            x(13.38, 72.14, 97.88, 8.2, 1.49),
-            x(15.91, 77.70, 99.38, 6.9, 1.55),
+            x(13.02, 71.58, 99.34, 7.9, 1.48),
+            x(14.90, 75.54, 99.18, 7.7, 1.50),
         ),
         (
             "all of the paper",
@@ -535,7 +593,7 @@ fn held_out_one_change_at_a_time() {
         }
         // Moving cars only: piecewise linear (the defaults, in real_tracks_figures) beats
         // one line and the spline.
-        for (model, default_ap, runs_ap) in [("linear", 25.52, 15.52), ("spline", 23.29, 10.81)] {
+        for (model, default_ap, runs_ap) in [("linear", 25.46, 16.97), ("spline", 23.20, 12.98)] {
             let out = t.path().join(format!("{noise}-{model}"));
             refine(
                 &det,

@@ -124,6 +124,10 @@ pub struct RefineReport {
     /// configuration says `"auto"`); `null`: codes took no part in association.
     #[serde(default)]
     pub code_sigma: Option<f64>,
+    /// The detections' per-frame position noise estimated from them (`tracker.estimate_noise`),
+    /// which every step used in place of the configured σ; absent: the configured σ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detector_noise: Option<super::noise::NoiseEstimate>,
     /// The tracks.
     pub tracks: Vec<TrackReport>,
     /// Detections left out because their frame has no ego pose (absent when none).
@@ -280,6 +284,29 @@ pub fn refine_sequence_progress(
         });
         world_idx.push(i);
     }
+    // The detector's own noise, where the configuration asks for it: every later step
+    // (association, linking, the motion rule's fits, the temporal terms) uses it.
+    let noise = cfg
+        .tracker
+        .estimate_noise
+        .then(|| {
+            let first = super::track::track_with(&world, &cfg.tracker, cfg.frame_dt, None);
+            super::noise::estimate(&world, &first)
+        })
+        .flatten();
+    let (estimated, asked);
+    asked = cfg;
+    let cfg = match noise {
+        Some(n) => {
+            let mut c = cfg.clone();
+            c.tracker.sigma_ray_min = n.sigma_ray_min;
+            c.tracker.sigma_ray_frac = n.sigma_ray_frac;
+            c.tracker.sigma_lateral = n.sigma_lateral;
+            estimated = c;
+            &estimated
+        }
+        None => cfg,
+    };
     let (tracks, code_sigma) = track_and_code_sigma(&world, &cfg.tracker, cfg.frame_dt);
     let mut in_track = vec![false; input.detections.len()];
     for t in &tracks {
@@ -360,12 +387,13 @@ pub fn refine_sequence_progress(
             schema: REPORT_SCHEMA.into(),
             version: REPORT_VERSION,
             sequence: input.name.clone(),
-            config: cfg.clone(),
+            config: asked.clone(),
             poses: input.poses_source.clone(),
             detections: input.detections.len(),
             untracked_detections: n_untracked,
             tracks_per_state: per_state,
             code_sigma,
+            detector_noise: noise,
             tracks: reports,
             left_out: input.left_out.clone(),
             inputs: None,
