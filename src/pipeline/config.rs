@@ -330,6 +330,10 @@ pub struct RefineConfig {
     /// With `propagate`, also fill a moving track's gaps (up to `propagate_frames`) with
     /// boxes on its path between the targets either side (beyond the paper).
     pub interpolate_moving: bool,
+    /// With `propagate`, also extend a moving track this many frames past each end along
+    /// its path (its end targets' velocity), where the car was not detected yet or any
+    /// more (beyond the paper; 0: off).
+    pub extrapolate_moving: u32,
     /// Time between frames (s).
     pub frame_dt: f64,
     /// Fuse the motion direction of moving tracks with the detected yaws, each weighted
@@ -394,6 +398,7 @@ impl Default for RefineConfig {
             propagate_frames: 20,
             propagate_max_distance: 70.0,
             interpolate_moving: true,
+            extrapolate_moving: 0,
             frame_dt: 0.1,
             fuse_detected_yaw: true,
             detected_yaw_sigma: 0.15,
@@ -436,6 +441,7 @@ impl RefineConfig {
                     smooth_size: false,
                     lidar_prepass: false,
                     interpolate_moving: false,
+                    extrapolate_moving: 0,
                     track_score: false,
                     tracker: TrackerConfig {
                         min_hits: 3,

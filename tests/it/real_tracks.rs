@@ -353,6 +353,8 @@ fn real_tracks_figures() {
         "the tracker alone",
         &["--mode", "none"],
         PointRcnnRow {
+            ap: 95.09,
+            ap07: 92.40,
             mostly: 458,
             half: 549,
             switches: 121,
@@ -372,6 +374,8 @@ fn real_tracks_figures() {
         "the default refinement",
         &[],
         PointRcnnRow {
+            ap: 88.74,
+            ap07: 71.79,
             mostly: 515,
             half: 557,
             switches: 102,
@@ -380,11 +384,35 @@ fn real_tracks_figures() {
             held: 86.0,
         },
     );
+    // Moving tracks extended 6 frames past their ends (`extrapolate_moving`, off by
+    // default): 521 mostly tracked (tune 91.9 %, held out 86.9 %), 558 half, 1.11 tracks per
+    // car, 103 switches, AP 88.57.
+    let cfg = t.path().join("extrapolate.json");
+    std::fs::write(&cfg, r#"{"extrapolate_moving": 6}"#).unwrap();
+    pointrcnn_figures(
+        &truth,
+        t.path(),
+        "moving tracks extended",
+        &["--config", cfg.to_str().unwrap()],
+        PointRcnnRow {
+            ap: 88.57,
+            ap07: 71.67,
+            mostly: 521,
+            half: 558,
+            switches: 103,
+            tracks: 1.11,
+            tune: 91.9,
+            held: 86.9,
+        },
+    );
 }
 
-/// One PointRCNN row as measured: Cars mostly and half tracked of 579, identity switches,
-/// tracks per car, and the tune and held-out shares mostly tracked (%).
+/// One PointRCNN row as measured over all 21 sequences: AP BEV@0.5 and @0.7 Moderate R40, Cars
+/// mostly and half tracked of 579, identity switches, tracks per car, and the tune and
+/// held-out shares mostly tracked (%).
 struct PointRcnnRow {
+    ap: f64,
+    ap07: f64,
     mostly: usize,
     half: usize,
     switches: usize,
@@ -394,8 +422,8 @@ struct PointRcnnRow {
 }
 
 /// Refines the PointRCNN detections of all 21 sequences with `flags` and checks the
-/// tracking figures against `e` (1 % of the cars, 5 % of the switches, 0.04 tracks per
-/// car, the split shares 1 point); returns the all-21 figures.
+/// figures against `e` (AP 0.5 points, 1 % of the cars, 5 % of the switches, 0.04 tracks
+/// per car, the split shares 1 point); returns the all-21 tracking figures.
 fn pointrcnn_figures(
     truth: &Truth,
     dir: &Path,
@@ -405,7 +433,7 @@ fn pointrcnn_figures(
 ) -> eval::tracking::TrackingStats {
     let (tune, held) = (names(TUNE), names(HELD));
     let all: Vec<String> = tune.iter().chain(&held).cloned().collect();
-    let out = dir.join(format!("pointrcnn-{}", flags.join("")));
+    let out = dir.join(format!("pointrcnn-{}", name.replace(' ', "-")));
     let flags: Vec<&OsStr> = flags.iter().map(OsStr::new).collect();
     refine(
         &common::kitti().join("detections/pointrcnn_ab3dmot/training/Car"),
@@ -418,8 +446,23 @@ fn pointrcnn_figures(
         eval::tracking_stats(&truth.gt, &labels, "Car", &Truth::opts(seqs)).unwrap()
     };
     let s = stats(&all);
-    println!("PointRCNN, {name}: {}", s.format().trim());
+    let ap = truth.ap(&labels, &all);
+    let ap07 = eval::evaluate_dirs(&truth.gt, &labels, "Car", &Truth::opts(&all))
+        .unwrap()
+        .settings[0]
+        .1
+        .bev
+        .r40[1];
+    println!(
+        "PointRCNN, {name}: AP BEV@0.5 {ap:.2}, @0.7 {ap07:.2}; {}",
+        s.format().trim()
+    );
     assert_eq!(s.gt_tracks, 579);
+    assert!(ap >= e.ap - Bounds::AP, "PointRCNN, {name}: AP BEV {ap}");
+    assert!(
+        ap07 >= e.ap07 - Bounds::AP,
+        "PointRCNN, {name}: AP BEV@0.7 {ap07}"
+    );
     let m = format!("PointRCNN, {name}: {}", s.format());
     assert!(s.mostly_tracked * 100 >= e.mostly * 99, "{m}");
     assert!(s.half_tracked * 100 >= e.half * 99, "{m}");

@@ -57,6 +57,42 @@ impl TrackFit<'_> {
         Some(out)
     }
 
+    /// A moving track's boxes in the `extrapolate_moving` frames before its first and after
+    /// its last observation: its end target moved on at the velocity between the end target
+    /// and the one up to 5 observations in (the last stretch's direction), its height and
+    /// yaw the end target's, scored 0.8 × the track's mean score. `None` without targets.
+    pub(super) fn extrapolate_moving(
+        &self,
+        frames: &[u32],
+        template: &Label,
+    ) -> Option<Vec<(Label, ObservationReport)>> {
+        let tg = self.targets.as_ref()?;
+        let (n, k) = (self.cfg.extrapolate_moving, frames.len());
+        if n == 0 || k < 2 {
+            return Some(Vec::new());
+        }
+        let last_frame = self.input.poses.cam0_from_cami.len().saturating_sub(1) as u32;
+        let inner = 5.min(k - 1);
+        let mut out = Vec::new();
+        // (end index, the index it is extrapolated from, the direction in frames).
+        for (end, from, dir) in [(0, inner, -1i64), (k - 1, k - 1 - inner, 1)] {
+            let (a, b) = (tg[end], tg[from]);
+            let df = f64::from(frames[end]) - f64::from(frames[from]);
+            let v = (a.p - b.p) / df;
+            for step in 1..=i64::from(n) {
+                let f = i64::from(frames[end]) + dir * step;
+                if f < 0 || f > i64::from(last_frame) {
+                    break;
+                }
+                let dt = (f - i64::from(frames[end])) as f64;
+                let p = a.p + v * dt;
+                let target_w = Point3::new(p.x, a.y, p.y);
+                out.extend(self.filled_box(f as u32, target_w, a.yaw, template));
+            }
+        }
+        Some(out)
+    }
+
     /// The box of frame `f` for a world target (position, yaw) where the car was not
     /// detected: in front of the camera, within range, at least half inside the image and
     /// 10 px tall, else `None`.

@@ -453,8 +453,21 @@ fn refine_track(
         let frames: Vec<u32> = ds.iter().map(|d| d.frame).collect();
         let extra = match state {
             MotionState::Static => track.propagate_static(&frames, dets[0]),
-            MotionState::Moving if cfg.interpolate_moving => {
-                track.interpolate_moving(&frames, dets[0])
+            MotionState::Moving => {
+                let mut boxes = Vec::new();
+                if cfg.interpolate_moving {
+                    boxes.extend(
+                        track
+                            .interpolate_moving(&frames, dets[0])
+                            .unwrap_or_default(),
+                    );
+                }
+                boxes.extend(
+                    track
+                        .extrapolate_moving(&frames, dets[0])
+                        .unwrap_or_default(),
+                );
+                Some(boxes)
             }
             _ => None,
         };

@@ -40,12 +40,10 @@ fn the_2d_box_gives_the_range_without_the_depth_bias() {
     assert!(range_from_box2d(&p2, &cut, ImageSize::KITTI, 3.0).is_none());
 }
 
-/// A car driving across in front of a standing camera, missed in frames 10–17: the
-/// moving track's gap is filled on its path (and not with interpolation off).
-#[test]
-fn a_moving_tracks_gap_is_filled_on_its_path() {
-    let p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
-    let truth = |f: u32| Box3d {
+/// A car driving across in front of a standing camera at 8 m/s, 20 m away: its box in
+/// frame `f`.
+fn crossing(f: u32) -> Box3d {
+    Box3d {
         location: Point3::new(-8.0 + 0.8 * f64::from(f), 1.65, 20.0),
         dims: Dimensions {
             h: 1.5,
@@ -53,11 +51,16 @@ fn a_moving_tracks_gap_is_filled_on_its_path() {
             l: 4.2,
         },
         rotation_y: 0.0,
-    };
+    }
+}
+
+/// 30 frames of [`crossing`], detected (exactly) in the frames `seen` keeps.
+fn crossing_input(seen: impl Fn(u32) -> bool) -> SequenceInput {
+    let p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
     let detections: Vec<Label> = (0..30)
-        .filter(|f| !(10..18).contains(f))
+        .filter(|f| seen(*f))
         .map(|f| {
-            let b = truth(f);
+            let b = crossing(f);
             Label::new(
                 Some(FrameIdx(f)),
                 None,
@@ -71,7 +74,7 @@ fn a_moving_tracks_gap_is_filled_on_its_path() {
             )
         })
         .collect();
-    let input = SequenceInput {
+    SequenceInput {
         left_out: Default::default(),
         name: "0000".into(),
         detections,
@@ -85,19 +88,17 @@ fn a_moving_tracks_gap_is_filled_on_its_path() {
         lidar: Vec::new(),
         shape_space: None,
         image_size: ImageSize::KITTI,
-    };
-    let cfg = RefineConfig::default();
-    let r = refine_sequence(&input, &cfg).unwrap();
+    }
+}
+
+/// The frames of a track's boxes the refinement added, each checked against the truth.
+fn filled_frames(r: &RefinedSequence) -> Vec<u32> {
     assert_eq!(r.report.tracks.len(), 1);
     let t = &r.report.tracks[0];
     assert_eq!(t.state, MotionState::Moving);
     let filled: Vec<&ObservationReport> = t.observations.iter().filter(|o| o.propagated).collect();
-    assert_eq!(
-        filled.iter().map(|o| o.frame.0).collect::<Vec<_>>(),
-        (10..18).collect::<Vec<_>>()
-    );
-    for o in filled {
-        let want = truth(o.frame.0).location;
+    for o in &filled {
+        let want = crossing(o.frame.0).location;
         assert!(
             (o.refined.location - want).norm() < 0.3,
             "frame {}: {:?}",
@@ -105,6 +106,16 @@ fn a_moving_tracks_gap_is_filled_on_its_path() {
             o.refined.location
         );
     }
+    filled.iter().map(|o| o.frame.0).collect()
+}
+
+/// The car missed in frames 10–17: the moving track's gap is filled on its path (and not
+/// with interpolation off).
+#[test]
+fn a_moving_tracks_gap_is_filled_on_its_path() {
+    let input = crossing_input(|f| !(10..18).contains(&f));
+    let r = refine_sequence(&input, &RefineConfig::default()).unwrap();
+    assert_eq!(filled_frames(&r), (10..18).collect::<Vec<_>>());
     let off = RefineConfig {
         interpolate_moving: false,
         ..RefineConfig::default()
@@ -116,4 +127,19 @@ fn a_moving_tracks_gap_is_filled_on_its_path() {
             .iter()
             .all(|o| !o.propagated)
     );
+}
+
+/// The car detected in frames 5–24 only: with `extrapolate_moving` 3 its track goes on
+/// along its path for 3 frames past each end (and not by default).
+#[test]
+fn a_moving_track_is_extended_past_its_ends_on_request() {
+    let input = crossing_input(|f| (5..25).contains(&f));
+    let r = refine_sequence(&input, &RefineConfig::default()).unwrap();
+    assert_eq!(filled_frames(&r), Vec::<u32>::new());
+    let on = RefineConfig {
+        extrapolate_moving: 3,
+        ..RefineConfig::default()
+    };
+    let r = refine_sequence(&input, &on).unwrap();
+    assert_eq!(filled_frames(&r), vec![2, 3, 4, 25, 26, 27]);
 }
