@@ -334,6 +334,10 @@ pub struct RefineConfig {
     /// its path (its end targets' velocity), where the car was not detected yet or any
     /// more (beyond the paper; 0: off).
     pub extrapolate_moving: u32,
+    /// A static car's pose may drift with the ego poses' error by this σ per √frame
+    /// (metres): its targets follow a smoothed random walk instead of one median pose
+    /// (beyond the paper; 0: one pose, as the paper).
+    pub static_drift: f64,
     /// Time between frames (s).
     pub frame_dt: f64,
     /// Fuse the motion direction of moving tracks with the detected yaws, each weighted
@@ -399,6 +403,7 @@ impl Default for RefineConfig {
             propagate_max_distance: 70.0,
             interpolate_moving: true,
             extrapolate_moving: 0,
+            static_drift: 0.03,
             frame_dt: 0.1,
             fuse_detected_yaw: true,
             detected_yaw_sigma: 0.15,
@@ -442,6 +447,7 @@ impl RefineConfig {
                     lidar_prepass: false,
                     interpolate_moving: false,
                     extrapolate_moving: 0,
+                    static_drift: 0.0,
                     track_score: false,
                     tracker: TrackerConfig {
                         min_hits: 3,
@@ -512,6 +518,12 @@ impl RefineConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{k} must be a positive number, not {v}"));
             }
+        }
+        if !(self.static_drift.is_finite() && self.static_drift >= 0.0) {
+            return Err(format!(
+                "static_drift must be 0 or a positive number, not {}",
+                self.static_drift
+            ));
         }
         if let CodeSigma::Fixed(v) = self.tracker.code_sigma
             && !(v.is_finite() && v > 0.0)

@@ -80,6 +80,69 @@ pub fn static_target(p: &[Point2<f64>], y: &[f64], yaws: &[f64], cfg: &RefineCon
     }
 }
 
+/// A static car's apparent position as it drifts with the ego poses' error: a random walk
+/// of σ `drift` m per √frame, observed through each detection's ground covariance,
+/// smoothed both ways (Rauch–Tung–Striebel). Starts at `anchor` (the median) with a σ of
+/// 10 m; a detection beyond χ²₂ 13.8 of the prediction weighs less, by how far beyond. The
+/// targets keep the anchor's height and yaw. `drift` 0 gives the anchor for all (the
+/// paper's one pose).
+pub fn drifting_static_targets(
+    p: &[Point2<f64>],
+    frames: &[u32],
+    covs: &[nalgebra::Matrix2<f64>],
+    anchor: Target,
+    drift: f64,
+) -> Vec<Target> {
+    use nalgebra::Matrix2;
+    /// χ²₂ at 0.999.
+    const GATE: f64 = 13.8;
+    let n = p.len();
+    if drift <= 0.0 || n == 0 {
+        return vec![anchor; n];
+    }
+    // Forward: filtered (x, P) and predicted (x⁻, P⁻) per observation.
+    let mut filt: Vec<(Vector2<f64>, Matrix2<f64>)> = Vec::with_capacity(n);
+    let mut pred: Vec<(Vector2<f64>, Matrix2<f64>)> = Vec::with_capacity(n);
+    let (mut x, mut cov) = (anchor.p.coords, Matrix2::identity() * 100.0);
+    for k in 0..n {
+        if k > 0 {
+            let gap = f64::from(frames[k].saturating_sub(frames[k - 1]).max(1));
+            cov += Matrix2::identity() * drift * drift * gap;
+        }
+        pred.push((x, cov));
+        let r = p[k].coords - x;
+        if let Some(si) = (cov + covs[k]).try_inverse() {
+            // Beyond the gate, the detection's covariance is scaled up by how far beyond
+            // (Huber's weight): an outlier moves the estimate little, and a real change of
+            // place is followed instead of locked out.
+            let m = (r.transpose() * si * r)[(0, 0)];
+            let rk = covs[k] * (m / GATE).max(1.0);
+            if let Some(si) = (cov + rk).try_inverse() {
+                let gain = cov * si;
+                x += gain * r;
+                cov = (Matrix2::identity() - gain) * cov;
+            }
+        }
+        filt.push((x, cov));
+    }
+    // Backward: x_k = x_k|k + C (x_{k+1} − x⁻_{k+1}), C = P_k|k (P⁻_{k+1})⁻¹.
+    let mut smooth = vec![filt[n - 1].0; n];
+    for k in (0..n - 1).rev() {
+        let c = pred[k + 1]
+            .1
+            .try_inverse()
+            .map_or(Matrix2::zeros(), |pi| filt[k].1 * pi);
+        smooth[k] = filt[k].0 + c * (smooth[k + 1] - pred[k + 1].0);
+    }
+    smooth
+        .into_iter()
+        .map(|q| Target {
+            p: Point2::from(q),
+            ..anchor
+        })
+        .collect()
+}
+
 /// A line `a + s·u` (unit `u`) fitted to points.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Line {
@@ -412,6 +475,45 @@ fn spline_targets(t: &[f64], p: &[Point2<f64>], y: &[f64]) -> Vec<Target> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A parked car whose apparent position slides 3 m along z over 60 frames (a depth bias
+    /// shrinking as the ego car closes in), seen with σ 0.3 m, one detection a hop 20 m off.
+    #[test]
+    fn a_drifting_static_pose_follows_the_slide_and_not_the_hop() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let noise = Normal::new(0.0, 0.3).unwrap();
+        let truth = |f: u32| Point2::new(2.0, 20.0 + 3.0 * f64::from(f) / 59.0);
+        let frames: Vec<u32> = (0..60).collect();
+        let mut p: Vec<Point2<f64>> = frames
+            .iter()
+            .map(|&f| truth(f) + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng)))
+            .collect();
+        p[30].y += 20.0;
+        let covs = vec![nalgebra::Matrix2::identity() * 0.09; 60];
+        let anchor = Target {
+            p: Point2::new(2.0, 21.5),
+            y: 1.6,
+            yaw: 0.3,
+        };
+        // No drift: the anchor everywhere, 1.5 m off at either end.
+        let one = drifting_static_targets(&p, &frames, &covs, anchor, 0.0);
+        assert!(one.iter().all(|t| *t == anchor));
+        // Drifting: a random walk of 0.03 m per √frame follows a 3 m slide only in part
+        // (measured: 0.51 and 0.58 m off at the ends, 0.04 m in the middle, where the hop
+        // is): under half the one pose's error at the ends, and the hop moves nothing.
+        let tg = drifting_static_targets(&p, &frames, &covs, anchor, 0.03);
+        let err: Vec<f64> = tg
+            .iter()
+            .zip(&frames)
+            .map(|(t, &f)| (t.p - truth(f)).norm())
+            .collect();
+        assert!(err.iter().all(|e| *e < 0.65), "{err:.2?}");
+        assert!(err[0] < 0.75 && err[59] < 0.75, "{err:.2?}");
+        assert!(err[30] < 0.1, "{err:.2?}");
+        assert!(tg.iter().all(|t| (t.y, t.yaw) == (anchor.y, anchor.yaw)));
+    }
 
     #[test]
     fn median_and_histogram_mode_by_hand() {

@@ -99,9 +99,10 @@ fn overriding_a_moving_track_to_static_re_refines_it() {
         MotionState::Moving,
         "the classifier's word is kept"
     );
-    // The temporal term now pulls every box towards one world position; where the lidar
-    // term is absent (too few points) the box sits exactly there. Where there is lidar, the
-    // Chamfer term still pulls each box towards its own scan.
+    // The temporal term now pulls every box towards one world position (a reviewer's static
+    // is one place: no `static_drift`); where the lidar term is absent (too few points) the
+    // box sits exactly there. Where there is lidar, the Chamfer term still pulls each box
+    // towards its own scan.
     let old = s.track(t).unwrap();
     let changed = tr
         .report

@@ -88,11 +88,11 @@ fn row(seed: u64) -> Row {
 fn heavy_lidar_table_on_demo_seeds_11_to_15() {
     // seed, AP BEV none / chamfer / temporal, AP 3D temporal, moving precision (measured).
     let measured: [(u64, [f64; 3], f64, f64); 5] = [
-        (11, [28.4, 61.2, 74.3], 56.6, 100.0),
-        (12, [21.3, 69.2, 85.0], 82.3, 98.4),
-        (13, [23.9, 72.5, 85.2], 81.6, 96.2),
-        (14, [26.4, 67.0, 75.5], 73.9, 95.8),
-        (15, [25.1, 66.8, 88.5], 87.5, 100.0),
+        (11, [28.4, 61.2, 75.8], 56.6, 100.0),
+        (12, [21.3, 69.2, 84.9], 82.4, 98.4),
+        (13, [23.9, 72.5, 85.1], 81.4, 94.6),
+        (14, [26.4, 67.0, 75.6], 73.8, 95.6),
+        (15, [25.1, 66.9, 88.1], 87.3, 100.0),
     ];
     let mut failures = Vec::new();
     for (seed, bev, d3, moving) in measured {
@@ -147,7 +147,7 @@ fn heavy_lidar_table_on_demo_seeds_11_to_15() {
             r.chamfer.0 >= r.none.0 + 31.8,
             format!("chamfer {:.1} vs none {:.1}", r.chamfer.0, r.none.0),
         );
-        // Measured: static 100 % of 1350–1561 boxes, moving 475–510 boxes.
+        // Measured: static 100 % of 1348–1562 boxes, moving 476–510 boxes.
         check(
             r.static_precision >= 99.5 && r.static_boxes >= 1300,
             format!(

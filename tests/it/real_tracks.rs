@@ -298,23 +298,23 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            full_row(26.77, 31.43, 99.83, 6060, 95.35, 3052, 14.4, 1.23, 47.5),
-            full_row(28.69, 38.43, 92.31, 4577, 96.54, 4744, 13.3, 1.35, 38.5),
-            e21(28.20, 34.81, 96.60, 10637, 96.07, 7796, 2263),
-            Some((31.80, 38.32)),
+            full_row(26.77, 38.46, 99.84, 6391, 95.25, 3055, 14.4, 1.23, 52.2),
+            full_row(28.69, 38.53, 92.96, 4676, 96.48, 4747, 13.3, 1.37, 37.6),
+            e21(28.20, 39.05, 96.94, 11067, 96.00, 7802, 2263),
+            Some((31.80, 38.63)),
         ),
         (
             "runs",
-            full_row(22.54, 27.37, 100.00, 5342, 93.80, 2595, 12.6, 1.23, 45.8),
-            full_row(22.89, 25.60, 89.96, 4193, 97.50, 3999, 12.5, 1.48, 34.4),
-            e21(22.69, 26.09, 95.58, 9535, 96.04, 6594, 2236),
-            Some((28.20, 32.69)),
+            full_row(22.54, 29.22, 100.00, 5559, 93.98, 2590, 12.6, 1.21, 48.6),
+            full_row(22.89, 26.96, 89.52, 4131, 97.52, 3996, 12.5, 1.48, 35.3),
+            e21(22.69, 27.68, 95.53, 9690, 96.13, 6586, 2236),
+            Some((28.20, 32.67)),
         ),
         (
             "per-frame",
-            full_row(41.14, 66.54, 100.00, 7563, 97.03, 3732, 10.5, 1.14, 71.2),
-            full_row(44.63, 69.47, 91.75, 5381, 99.37, 5522, 11.3, 1.20, 60.6),
-            e21(43.54, 68.03, 96.57, 12944, 98.42, 9254, 1343),
+            full_row(41.14, 66.77, 100.00, 7545, 96.90, 3737, 10.5, 1.14, 70.1),
+            full_row(44.63, 68.95, 92.15, 5377, 99.33, 5524, 11.3, 1.22, 60.2),
+            e21(43.54, 67.88, 96.73, 12922, 98.35, 9261, 1343),
             None,
         ),
     ];
@@ -366,27 +366,27 @@ fn real_tracks_figures() {
     // What the detections themselves cover (`--mode none` passes every one through): the
     // bound on what any tracking of them can cover.
     assert_eq!((s.detected, s.spanned), (482, 532), "{}", s.format());
-    // The default refinement (gaps filled, the detector's own noise estimated): 515 mostly
-    // tracked (tune 90.8 %, held out 86.0 %), 557 half, 1.12 tracks per car, 102 switches.
+    // The default refinement (gaps filled, the detector's own noise estimated): 518 mostly
+    // tracked (tune 91.1 %, held out 86.9 %), 557 half, 1.12 tracks per car, 101 switches.
     pointrcnn_figures(
         &truth,
         t.path(),
         "the default refinement",
         &[],
         PointRcnnRow {
-            ap: 88.74,
-            ap07: 71.79,
-            mostly: 515,
+            ap: 92.55,
+            ap07: 86.39,
+            mostly: 518,
             half: 557,
-            switches: 102,
+            switches: 101,
             tracks: 1.12,
-            tune: 90.8,
-            held: 86.0,
+            tune: 91.1,
+            held: 86.9,
         },
     );
     // Moving tracks extended 6 frames past their ends (`extrapolate_moving`, off by
-    // default): 521 mostly tracked (tune 91.9 %, held out 86.9 %), 558 half, 1.11 tracks per
-    // car, 103 switches, AP 88.57.
+    // default): 524 mostly tracked (tune 92.2 %, held out 87.8 %), 558 half, 1.11 tracks per
+    // car, 102 switches, AP 92.39.
     let cfg = t.path().join("extrapolate.json");
     std::fs::write(&cfg, r#"{"extrapolate_moving": 6}"#).unwrap();
     pointrcnn_figures(
@@ -395,14 +395,14 @@ fn real_tracks_figures() {
         "moving tracks extended",
         &["--config", cfg.to_str().unwrap()],
         PointRcnnRow {
-            ap: 88.57,
-            ap07: 71.67,
-            mostly: 521,
+            ap: 92.39,
+            ap07: 86.25,
+            mostly: 524,
             half: 558,
-            switches: 103,
+            switches: 102,
             tracks: 1.11,
-            tune: 91.9,
-            held: 86.9,
+            tune: 92.2,
+            held: 87.8,
         },
     );
 }
@@ -516,74 +516,80 @@ fn held_out_one_change_at_a_time() {
         (
             "the defaults",
             Change::Flags(&[]),
+            x(38.53, 92.96, 96.48, 13.3, 1.37),
+            x(26.96, 89.52, 97.52, 12.5, 1.48),
+        ),
+        (
+            "one static pose",
+            Change::Config(r#"{"static_drift": 0}"#),
             x(38.43, 92.31, 96.54, 13.3, 1.35),
             x(25.60, 89.96, 97.50, 12.5, 1.48),
         ),
         (
             "the configured noise",
             Change::Config(r#"{"tracker": {"estimate_noise": false}}"#),
-            x(38.71, 92.34, 97.59, 13.7, 1.39),
-            x(26.38, 91.98, 96.04, 14.7, 1.62),
+            x(38.56, 92.87, 97.59, 13.7, 1.39),
+            x(27.40, 92.23, 95.87, 14.7, 1.64),
         ),
         (
             "no fragment linking",
             Change::Config(r#"{"tracker": {"link_gap_frames": 0}}"#),
-            x(38.41, 92.43, 97.83, 13.5, 1.41),
-            x(26.13, 94.23, 97.03, 19.5, 2.00),
+            x(38.36, 93.09, 97.79, 13.5, 1.42),
+            x(26.41, 93.87, 97.06, 19.5, 2.02),
         ),
         (
             "moving gaps not filled",
             Change::Config(r#"{"interpolate_moving": false}"#),
-            x(37.04, 92.22, 96.96, 15.0, 1.38),
-            x(24.37, 89.90, 97.55, 13.5, 1.56),
+            x(37.17, 92.85, 96.93, 15.0, 1.39),
+            x(25.71, 89.46, 97.57, 13.5, 1.55),
         ),
         (
             "no static lean",
             Change::Config(r#"{"robust": {"static_lean": 2}}"#),
-            x(37.28, 92.82, 96.16, 18.4, 1.37),
-            x(25.82, 89.97, 97.23, 16.6, 1.54),
+            x(37.84, 93.27, 96.10, 18.4, 1.38),
+            x(26.32, 89.46, 97.28, 16.6, 1.53),
         ),
         (
             "depth-bias allowance 0.08",
             Change::Config(r#"{"robust": {"depth_bias": 0.08}}"#),
-            x(38.70, 92.08, 96.22, 13.7, 1.36),
-            x(25.89, 90.40, 97.45, 14.6, 1.49),
+            x(38.77, 92.76, 96.16, 13.7, 1.37),
+            x(27.24, 89.80, 97.47, 14.6, 1.49),
         ),
         (
             "no yaw fusion",
             Change::Config(r#"{"fuse_detected_yaw": false}"#),
-            x(37.26, 92.31, 96.54, 13.3, 1.35),
-            x(23.67, 89.96, 97.50, 12.5, 1.48),
+            x(37.38, 92.96, 96.48, 13.3, 1.37),
+            x(24.98, 89.52, 97.52, 12.5, 1.48),
         ),
         (
             "no size smoothing",
             Change::Config(r#"{"smooth_size": false}"#),
-            x(38.36, 92.31, 96.54, 13.3, 1.35),
-            x(25.61, 89.96, 97.50, 12.5, 1.48),
+            x(38.58, 92.96, 96.48, 13.3, 1.37),
+            x(26.98, 89.52, 97.52, 12.5, 1.48),
         ),
         (
             "death after 2 misses",
             Change::Config(r#"{"tracker": {"max_age": 2}}"#),
-            x(36.35, 93.05, 97.88, 14.9, 1.29),
-            x(25.23, 91.33, 98.90, 13.2, 1.24),
+            x(37.94, 93.79, 97.95, 14.9, 1.29),
+            x(25.54, 90.64, 98.93, 13.2, 1.24),
         ),
         (
             "2D boxes in association",
             Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
-            x(37.96, 92.81, 93.73, 13.7, 1.41),
-            x(25.25, 89.49, 97.56, 13.2, 1.74),
+            x(39.03, 93.45, 93.70, 13.7, 1.41),
+            x(26.52, 88.52, 97.61, 13.2, 1.75),
         ),
         (
             "hopping tracks split",
             Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
-            x(38.39, 92.29, 96.54, 13.7, 1.35),
-            x(25.60, 88.71, 97.47, 12.5, 1.49),
+            x(38.50, 92.95, 96.48, 13.7, 1.36),
+            x(26.98, 88.22, 97.49, 12.5, 1.49),
         ),
         (
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
-            x(13.02, 71.58, 99.34, 7.9, 1.48),
-            x(14.90, 75.54, 99.18, 7.7, 1.50),
+            x(12.47, 77.05, 99.36, 7.9, 1.34),
+            x(15.72, 74.61, 99.18, 7.8, 1.47),
         ),
         (
             "all of the paper",
@@ -636,7 +642,7 @@ fn held_out_one_change_at_a_time() {
         }
         // Moving cars only: piecewise linear (the defaults, in real_tracks_figures) beats
         // one line and the spline.
-        for (model, default_ap, runs_ap) in [("linear", 25.46, 16.97), ("spline", 23.20, 12.98)] {
+        for (model, default_ap, runs_ap) in [("linear", 25.65, 16.95), ("spline", 23.37, 12.98)] {
             let out = t.path().join(format!("{noise}-{model}"));
             refine(
                 &det,

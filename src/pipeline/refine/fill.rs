@@ -15,16 +15,22 @@ impl TrackFit<'_> {
         frames: &[u32],
         template: &Label,
     ) -> Option<Vec<(Label, ObservationReport)>> {
-        let g = self.targets.as_ref()?[0];
+        let tg = self.targets.as_ref()?;
         let (cfg, poses) = (self.cfg, &self.input.poses.cam0_from_cami);
         let first = frames[0].saturating_sub(cfg.propagate_frames);
         let last = (frames[frames.len() - 1] + cfg.propagate_frames)
             .min(poses.len().saturating_sub(1) as u32);
-        let target_w = Point3::new(g.p.x, g.y, g.p.y);
         Some(
             (first..=last)
                 .filter(|f| !frames.contains(f))
-                .filter_map(|f| self.filled_box(f, target_w, g.yaw, template))
+                .filter_map(|f| {
+                    // The target of the nearest observation (one pose for all unless the
+                    // static pose drifts with the ego poses, `static_drift`).
+                    let k = (0..frames.len()).min_by_key(|&k| frames[k].abs_diff(f))?;
+                    let g = tg[k];
+                    let target_w = Point3::new(g.p.x, g.y, g.p.y);
+                    self.filled_box(f, target_w, g.yaw, template)
+                })
                 .collect(),
         )
     }

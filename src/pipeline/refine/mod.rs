@@ -425,7 +425,19 @@ fn refine_track(
         id: t.id,
         input,
         cfg,
-        targets: track_targets(state, &ds, &obs, cfg, t.id),
+        // A reviewer who calls a track static means one place: no drift for a forced state.
+        targets: track_targets(
+            state,
+            &ds,
+            &obs,
+            cfg,
+            t.id,
+            if forced.is_some() {
+                0.0
+            } else {
+                cfg.static_drift
+            },
+        ),
         med_dims,
         model: input
             .shape_space
@@ -546,20 +558,36 @@ fn ground_observations(ds: &[&WorldDet], cfg: &RefineConfig) -> Vec<GroundObs> {
         .collect()
 }
 
-/// The temporal targets of a track's observations: one static pose for all (median
-/// position, yaw histogram), a smooth path for a moving track, none when undecided.
+/// The temporal targets of a track's observations: a static pose (median position, yaw
+/// histogram; drifting by `static_drift` per √frame, 0: one pose for all), a smooth path
+/// for a moving track, none when undecided.
 fn track_targets(
     state: MotionState,
     ds: &[&WorldDet],
     obs: &[GroundObs],
     cfg: &RefineConfig,
     id: u32,
+    static_drift: f64,
 ) -> Option<Vec<Target>> {
     let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
     let ys: Vec<f64> = ds.iter().map(|d| d.p.y).collect();
     let yaws: Vec<f64> = ds.iter().map(|d| d.yaw).collect();
     match state {
-        MotionState::Static => Some(vec![static_target(&ground, &ys, &yaws, cfg); ds.len()]),
+        MotionState::Static => {
+            let anchor = static_target(&ground, &ys, &yaws, cfg);
+            let frames: Vec<u32> = ds.iter().map(|d| d.frame).collect();
+            let covs: Vec<_> = ds
+                .iter()
+                .map(|d| super::track::ground_cov(d, &cfg.tracker))
+                .collect();
+            Some(super::temporal::drifting_static_targets(
+                &ground,
+                &frames,
+                &covs,
+                anchor,
+                static_drift,
+            ))
+        }
         MotionState::Moving => {
             let frames: Vec<u32> = ds.iter().map(|d| d.frame).collect();
             let times: Vec<f64> = obs.iter().map(|o| o.t).collect();
