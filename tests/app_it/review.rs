@@ -575,6 +575,11 @@ fn two_writers_on_one_session_never_lose_decisions() {
     };
     let (p1, p2) = (spawn(a), spawn(b));
     let mut saved = 0;
+    // The holder a refusal names: the other `ttl decide`, or this test process itself. The
+    // lock `saved_session` took is an OS file lock, and a child another test thread forks
+    // in that moment holds it until it execs, which on a loaded 2-core CI machine can last
+    // into the spawned writers' start (seen once in CI).
+    let mut by_this_test = 0;
     for p in [p1, p2] {
         let o = p.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
@@ -584,10 +589,17 @@ fn two_writers_on_one_session_never_lose_decisions() {
         } else {
             assert_eq!(o.status.code(), Some(2), "{err}");
             assert!(err.contains("open in another process (pid"), "{err}");
-            assert!(err.contains("ttl decide"), "{err}");
+            if err.contains("a test)") {
+                by_this_test += 1;
+            } else {
+                assert!(err.contains("ttl decide"), "{err}");
+            }
         }
     }
-    assert!(saved > 0, "at least one writer gets the session");
+    assert!(
+        saved > 0 || by_this_test > 0,
+        "at least one writer gets the session"
+    );
     let back = Session::load(&path).unwrap();
     assert_eq!(
         back.decisions.history().len(),
