@@ -294,7 +294,8 @@ fn real_tracks_figures() {
         tracks: None,
         mostly: None,
     };
-    // (noise, tune, held out, all 21, held-out moving-only AP input → refined).
+    // (noise, tune, held out, all 21, held-out moving-only AP input → refined, held-out
+    // static precision without sequence 0020).
     let rows = [
         (
             "default",
@@ -302,6 +303,7 @@ fn real_tracks_figures() {
             full_row(28.69, 38.53, 92.96, 4676, 96.48, 4747, 13.3, 1.37, 37.6),
             e21(28.20, 39.05, 96.94, 11067, 96.00, 7802, 2263),
             Some((31.80, 38.63)),
+            100.0,
         ),
         (
             "runs",
@@ -309,6 +311,7 @@ fn real_tracks_figures() {
             full_row(22.89, 26.96, 89.52, 4131, 97.52, 3996, 12.5, 1.48, 35.3),
             e21(22.69, 27.68, 95.53, 9690, 96.13, 6586, 2236),
             Some((28.20, 32.67)),
+            99.09,
         ),
         (
             "per-frame",
@@ -316,9 +319,10 @@ fn real_tracks_figures() {
             full_row(44.63, 68.95, 92.15, 5377, 99.33, 5524, 11.3, 1.22, 60.2),
             e21(43.54, 67.88, 96.73, 12922, 98.35, 9261, 1343),
             None,
+            100.0,
         ),
     ];
-    for (noise, e_tune, e_held, e_all, moving_only) in rows {
+    for (noise, e_tune, e_held, e_all, moving_only, static_without_0020) in rows {
         let det = perturb(t.path(), noise);
         let out = t.path().join(noise);
         refine(&det, &out, &all, &[]);
@@ -331,6 +335,24 @@ fn real_tracks_figures() {
             println!("{noise}, {split}: {}", m.line());
             m.check(&format!("{noise}, {split}"), &e);
         }
+        // The held-out static errors are sequence 0020's (stop-and-go traffic that a per-car
+        // depth bias makes look parked): the other nine's static boxes.
+        let nine: Vec<String> = held.iter().filter(|s| *s != "0020").cloned().collect();
+        let reports: Vec<MotionReport> = eval::motion::read_reports(&out)
+            .unwrap()
+            .into_iter()
+            .filter(|r| nine.contains(&r.sequence))
+            .collect();
+        let t9 = eval::motion_table(&reports, &truth.tracks, "Car").unwrap();
+        println!(
+            "{noise}, held out without 0020: static {:.2} % ({})",
+            t9.static_.precision, t9.static_.boxes
+        );
+        assert!(
+            t9.static_.precision >= static_without_0020 - Bounds::PRECISION,
+            "{noise}, held out without 0020: static {:.2} %",
+            t9.static_.precision
+        );
         if let Some((a_in, a_out)) = moving_only {
             let labels = out.join("label_02");
             let (got_in, got) = (
