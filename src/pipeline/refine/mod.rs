@@ -294,19 +294,16 @@ pub fn refine_sequence_progress(
             super::noise::estimate(&world, &first)
         })
         .flatten();
-    let (estimated, asked);
-    asked = cfg;
-    let cfg = match noise {
-        Some(n) => {
-            let mut c = cfg.clone();
-            c.tracker.sigma_ray_min = n.sigma_ray_min;
-            c.tracker.sigma_ray_frac = n.sigma_ray_frac;
-            c.tracker.sigma_lateral = n.sigma_lateral;
-            estimated = c;
-            &estimated
-        }
-        None => cfg,
-    };
+    let estimated = noise.map(|n| {
+        let mut c = cfg.clone();
+        c.tracker.sigma_ray_min = n.sigma_ray_min;
+        c.tracker.sigma_ray_frac = n.sigma_ray_frac;
+        c.tracker.sigma_lateral = n.sigma_lateral;
+        c
+    });
+    // The report keeps the configuration asked for; the steps below use the estimate.
+    let asked = cfg;
+    let cfg = estimated.as_ref().unwrap_or(cfg);
     let (tracks, code_sigma) = track_and_code_sigma(&world, &cfg.tracker, cfg.frame_dt);
     let mut in_track = vec![false; input.detections.len()];
     for t in &tracks {
