@@ -51,9 +51,9 @@ pub enum Preset {
     Default,
     /// Every setting as the paper and AB3DMOT have it, to reproduce the paper and compare:
     /// the paper's motion rule, the symmetric Chamfer term without a detector prior, no yaw
-    /// fusion, no size
-    /// smoothing, no lidar pre-pass, no shape codes in association, AB3DMOT's birth and
-    /// death counts (3 hits, 2 missed frames), the tracker's fixed position noise.
+    /// fusion, no size smoothing, no lidar pre-pass, no shape codes in association, one
+    /// static pose without a depth-scale fit, AB3DMOT's birth and death counts (3 hits, 2
+    /// missed frames, for a track not yet born too), the tracker's fixed position noise.
     Paper,
 }
 
@@ -65,6 +65,10 @@ pub struct TrackerConfig {
     pub min_hits: u32,
     /// Frames a track survives without a match (AB3DMOT: 2; monocular input misses more).
     pub max_age: u32,
+    /// Frames a track not yet confirmed (fewer than `min_hits` matches) survives without a
+    /// match, at most `max_age` (SORT: 0, a tentative track needs its hits in a row;
+    /// AB3DMOT: `max_age`). Stray false positives then cannot gather into a track.
+    pub tentative_max_age: u32,
     /// Estimate the three σ below from the detections' own frame-to-frame scatter
     /// ([`super::noise`]: a lidar detector's is centimetres, a monocular one's metres);
     /// false: as set.
@@ -195,6 +199,7 @@ impl Default for TrackerConfig {
         Self {
             min_hits: 3,
             max_age: 5,
+            tentative_max_age: 2,
             estimate_noise: true,
             sigma_ray_frac: 0.05,
             sigma_ray_min: 0.3,
@@ -338,6 +343,14 @@ pub struct RefineConfig {
     /// (metres): its targets follow a smoothed random walk instead of one median pose
     /// (beyond the paper; 0: one pose, as the paper).
     pub static_drift: f64,
+    /// A monocular detector misjudges a car's distance by one factor (1 + b) in every
+    /// frame; seen from a moving camera, a static car then slides by −b times the ego's
+    /// travel. Each static car's b is fitted, with the prior N(0, τ²), τ how far the
+    /// sequence's static cars' scales spread (measured, at most this), and its detections
+    /// rescaled about their cameras; the slide all static cars share (the ego poses' own
+    /// scale error) is kept, so each box stays where its camera saw the car (beyond the
+    /// paper; 0: off, as the paper).
+    pub static_depth_scale_sigma: f64,
     /// Time between frames (s).
     pub frame_dt: f64,
     /// Fuse the motion direction of moving tracks with the detected yaws, each weighted
@@ -404,6 +417,7 @@ impl Default for RefineConfig {
             interpolate_moving: true,
             extrapolate_moving: 0,
             static_drift: 0.03,
+            static_depth_scale_sigma: 0.1,
             frame_dt: 0.1,
             fuse_detected_yaw: true,
             detected_yaw_sigma: 0.15,
@@ -448,10 +462,12 @@ impl RefineConfig {
                     interpolate_moving: false,
                     extrapolate_moving: 0,
                     static_drift: 0.0,
+                    static_depth_scale_sigma: 0.0,
                     track_score: false,
                     tracker: TrackerConfig {
                         min_hits: 3,
                         max_age: 2,
+                        tentative_max_age: 2,
                         estimate_noise: false,
                         code_sigma: CodeSigma::Off,
                         link_gap_frames: 0,
@@ -519,11 +535,13 @@ impl RefineConfig {
                 return Err(format!("{k} must be a positive number, not {v}"));
             }
         }
-        if !(self.static_drift.is_finite() && self.static_drift >= 0.0) {
-            return Err(format!(
-                "static_drift must be 0 or a positive number, not {}",
-                self.static_drift
-            ));
+        for (k, v) in [
+            ("static_drift", self.static_drift),
+            ("static_depth_scale_sigma", self.static_depth_scale_sigma),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{k} must be 0 or a positive number, not {v}"));
+            }
         }
         if let CodeSigma::Fixed(v) = self.tracker.code_sigma
             && !(v.is_finite() && v > 0.0)

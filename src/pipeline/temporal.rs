@@ -80,6 +80,136 @@ pub fn static_target(p: &[Point2<f64>], y: &[f64], yaws: &[f64], cfg: &RefineCon
     }
 }
 
+/// A static car's per-car depth scale as a monocular detector misjudges it: every
+/// detection is the true position seen from its camera with the distance scaled,
+/// `p_t = c_t + (1 + b)(p − c_t) = a − b c_t` with `a = (1 + b) p` (linear in a and b).
+/// Weighted least squares over the detections' ground covariances, with a prior
+/// `b ~ N(prior_mean, prior_sigma²)` (a camera that does not move leaves b unobserved: the
+/// prior's mean), a detection beyond χ²₂ 13.8 of the fit weighed down by how far beyond
+/// (re-fitted five times). Returns b and its σ; `None` without detections or a prior.
+pub fn static_depth_scale(
+    p: &[Point2<f64>],
+    cams: &[Point2<f64>],
+    covs: &[nalgebra::Matrix2<f64>],
+    prior_mean: f64,
+    prior_sigma: f64,
+) -> Option<(f64, f64)> {
+    use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector3};
+    /// χ²₂ at 0.999.
+    const GATE: f64 = 13.8;
+    if p.is_empty() || prior_sigma <= 0.0 || p.len() != cams.len() || p.len() != covs.len() {
+        return None;
+    }
+    // Centred on the mean camera, for conditioning.
+    let n = p.len() as f64;
+    let o = cams.iter().fold(Vector2::zeros(), |s, c| s + c.coords) / n;
+    let inv: Vec<Matrix2<f64>> = covs.iter().filter_map(|c| c.try_inverse()).collect();
+    if inv.len() != p.len() {
+        return None;
+    }
+    let mut weight = vec![1.0; p.len()];
+    let mut fit = (Vector3::zeros(), Matrix3::zeros());
+    for _ in 0..5 {
+        let mut a = Matrix3::zeros();
+        a[(2, 2)] = 1.0 / (prior_sigma * prior_sigma);
+        let mut rhs = Vector3::new(0.0, 0.0, prior_mean / (prior_sigma * prior_sigma));
+        for k in 0..p.len() {
+            let c = cams[k].coords - o;
+            // H = [I | −c]: p_t − o = a' − b (c_t − o).
+            let h = Matrix2x3::new(1.0, 0.0, -c.x, 0.0, 1.0, -c.y);
+            let w = inv[k] * weight[k];
+            a += h.transpose() * w * h;
+            rhs += h.transpose() * w * (p[k].coords - o);
+        }
+        let cov = a.try_inverse()?;
+        let theta = cov * rhs;
+        fit = (theta, cov);
+        for k in 0..p.len() {
+            let c = cams[k].coords - o;
+            let r = p[k].coords - o - Vector2::new(theta.x, theta.y) + c * theta.z;
+            let m = (r.transpose() * inv[k] * r)[(0, 0)];
+            weight[k] = (GATE / m.max(1e-12)).min(1.0);
+        }
+    }
+    let b = fit.0.z;
+    (b.is_finite() && b > -0.9).then(|| (b, fit.1[(2, 2)].max(0.0).sqrt()))
+}
+
+/// The depth scale the static cars of a sequence share: the weighted median of the cars'
+/// [`static_depth_scale`]s `(b, σ)` (each fitted without a prior to speak of), a car
+/// weighed by 1 / (σ² + `spread`²), `spread` the σ by which cars' own scales differ; cars
+/// whose scale is not measured to [`COMMON_SCALE_MAX_SIGMA`] are left out; 0 without one.
+/// A detector misjudges each car differently, while ego poses whose travel is off by a
+/// factor (1 + s) (a visual odometry's scale) make every static car slide by the same −s,
+/// which no car's box should be moved for.
+pub fn common_depth_scale(fits: &[(f64, f64)], spread: f64) -> f64 {
+    let weighed: Vec<(f64, f64)> = fits
+        .iter()
+        .filter(|(b, s)| b.is_finite() && *s > 0.0 && *s < COMMON_SCALE_MAX_SIGMA)
+        .map(|&(b, s)| (b, 1.0 / (s * s + spread * spread)))
+        .collect();
+    if weighed.len() < MIN_SCALE_FITS {
+        return 0.0;
+    }
+    weighted_median(weighed).unwrap_or(0.0)
+}
+
+/// The σ by which static cars' own depth scales spread about the `common` one (each
+/// fit's own): the robust σ of the fits' `(b, σ)` deviations (1.4826 × their median absolute deviation)
+/// with their typical measurement error (the median σ) taken out in quadrature; 0 with
+/// fewer than 3 fits measured to [`COMMON_SCALE_MAX_SIGMA`]. A detector without per-car
+/// depth bias gives about 0 here, and its cars' boxes are then not rescaled.
+pub fn own_scale_spread(fits: &[(f64, f64)], common: &[f64]) -> f64 {
+    let usable: Vec<(&(f64, f64), f64)> = fits
+        .iter()
+        .zip(common.iter().copied())
+        .filter(|((b, s), _)| b.is_finite() && *s > 0.0 && *s < COMMON_SCALE_MAX_SIGMA)
+        .collect();
+    if usable.len() < MIN_SCALE_FITS {
+        return 0.0;
+    }
+    let dev: Vec<f64> = usable.iter().map(|((b, _), c)| (b - c).abs()).collect();
+    let sig: Vec<f64> = usable.iter().map(|((_, s), _)| *s).collect();
+    let robust = 1.4826 * median(&dev);
+    let noise = median(&sig);
+    (robust * robust - noise * noise).max(0.0).sqrt()
+}
+
+/// The weighted median of (value, weight) pairs; `None` when empty.
+fn weighted_median(mut v: Vec<(f64, f64)>) -> Option<f64> {
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f64 = v.iter().map(|x| x.1).sum();
+    let mut acc = 0.0;
+    for (b, w) in v {
+        acc += w;
+        if acc >= total / 2.0 {
+            return Some(b);
+        }
+    }
+    None
+}
+
+/// The σ to which a static car's depth scale must be measured to count towards the
+/// sequence's common one.
+pub const COMMON_SCALE_MAX_SIGMA: f64 = 0.03;
+
+/// Fewer static cars measured to [`COMMON_SCALE_MAX_SIGMA`] than this say nothing of the
+/// common scale or the spread (0 for both: no box is rescaled).
+pub const MIN_SCALE_FITS: usize = 5;
+
+/// The prior σ of a car's depth scale when the common one is measured: wide enough to say
+/// nothing where the camera moved, narrow enough to keep a still camera's fit finite.
+pub const COMMON_SCALE_PRIOR_SIGMA: f64 = 1.0;
+
+/// Detections rescaled about their cameras by `1 / (1 + b)` ([`static_depth_scale`]): where
+/// a static car with the depth scale b stands in each frame.
+pub fn rescaled_about_cameras(p: &[Point2<f64>], cams: &[Point2<f64>], b: f64) -> Vec<Point2<f64>> {
+    p.iter()
+        .zip(cams)
+        .map(|(q, c)| c + (q - c) / (1.0 + b))
+        .collect()
+}
+
 /// A static car's apparent position as it drifts with the ego poses' error: a random walk
 /// of σ `drift` m per √frame, observed through each detection's ground covariance,
 /// smoothed both ways (Rauch–Tung–Striebel). Starts at `anchor` (the median) with a σ of
@@ -478,6 +608,87 @@ mod tests {
 
     /// A parked car whose apparent position slides 3 m along z over 60 frames (a depth bias
     /// shrinking as the ego car closes in), seen with σ 0.3 m, one detection a hop 20 m off.
+    #[test]
+    fn a_static_cars_depth_scale_is_seen_through_the_ego_travel() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        // A car parked at (4, 45), the camera driving from z 0 to 35 m; the detector puts it
+        // 8 % too far in every frame, with 4 % depth noise and 0.2 m across the ray.
+        let truth = Point2::new(4.0, 45.0);
+        let cams: Vec<Point2<f64>> = (0..36).map(|f| Point2::new(0.0, f64::from(f))).collect();
+        let b = 0.08;
+        let mut covs = Vec::new();
+        let p: Vec<Point2<f64>> = cams
+            .iter()
+            .map(|c| {
+                let ray = (truth - c).normalize();
+                let across = Vector2::new(ray.y, -ray.x);
+                let depth = (truth - c).norm();
+                let q = c
+                    + (truth - c) * (1.0 + b)
+                    + ray * (0.04 * depth * unit.sample(&mut rng))
+                    + across * (0.2 * unit.sample(&mut rng));
+                covs.push(crate::pipeline::motion::ray_covariance(
+                    q, *c, 0.04, 0.0, 0.2,
+                ));
+                q
+            })
+            .collect();
+        let (fit, sigma) = static_depth_scale(&p, &cams, &covs, 0.0, 0.1).unwrap();
+        assert!(
+            (fit - b).abs() < 2.5 * sigma && sigma < 0.03,
+            "{fit} ± {sigma}"
+        );
+        // Rescaled, the detections centre on the truth (as detected: metres beyond it).
+        let fixed = rescaled_about_cameras(&p, &cams, fit);
+        let off = |q: &[Point2<f64>]| {
+            let n = q.len() as f64;
+            (q.iter().fold(Vector2::zeros(), |s, q| s + (q - truth)) / n).norm()
+        };
+        assert!(
+            off(&p) > 1.5 && off(&fixed) < 0.6,
+            "{} {}",
+            off(&p),
+            off(&fixed)
+        );
+        // A camera that does not move says nothing of the scale: the prior's mean.
+        let still = vec![Point2::origin(); 36];
+        let (fit, sigma) = static_depth_scale(&p, &still, &covs, 0.02, 0.05).unwrap();
+        assert!(
+            (fit - 0.02).abs() < 1e-6 && (sigma - 0.05).abs() < 1e-3,
+            "{fit} ± {sigma}"
+        );
+        assert_eq!(static_depth_scale(&p, &cams, &covs, 0.0, 0.0), None);
+    }
+
+    #[test]
+    fn the_scale_all_static_cars_share_and_the_spread_of_their_own() {
+        // Ego poses 3 % too long: every car's fit near −0.03; cars' own scales ±5 %.
+        let own = [
+            0.05, -0.04, 0.06, -0.05, 0.0, 0.03, -0.06, 0.04, -0.02, 0.05, -0.05,
+        ];
+        let fits: Vec<(f64, f64)> = own.iter().map(|b| (b - 0.03, 0.01)).collect();
+        let common = common_depth_scale(&fits, 0.1);
+        assert!((common + 0.03).abs() < 0.011, "{common}");
+        let spread = own_scale_spread(&fits, &vec![common; fits.len()]);
+        assert!((0.03..0.08).contains(&spread), "{spread}");
+        // A detector without per-car bias: the fits scatter by their own σ only.
+        let even: Vec<(f64, f64)> = [0.005, -0.005, 0.003, -0.003, 0.0, 0.004, -0.004]
+            .iter()
+            .map(|e| (e - 0.03, 0.01))
+            .collect();
+        assert!(own_scale_spread(&even, &[-0.03; 7]) < 0.005);
+        // Imprecise fits (a still camera) do not count; with none, 0.
+        assert_eq!(common_depth_scale(&[(0.5, 0.2)], 0.1), 0.0);
+        assert_eq!(common_depth_scale(&[], 0.1), 0.0);
+        // Too few cars measured: neither a common scale nor a spread.
+        assert_eq!(common_depth_scale(&fits[..4], 0.1), 0.0);
+        assert_eq!(own_scale_spread(&fits[..4], &[common; 4]), 0.0);
+        assert_eq!(own_scale_spread(&fits[..2], &[common; 2]), 0.0);
+    }
+
     #[test]
     fn a_drifting_static_pose_follows_the_slide_and_not_the_hop() {
         use rand::SeedableRng;

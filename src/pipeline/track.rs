@@ -450,10 +450,17 @@ pub(super) fn track_with(
             this.push(order[k]);
             k += 1;
         }
-        // A track missed in more than `max_age` frames in a row is finished.
-        let (dead, alive): (Vec<Live>, Vec<Live>) = live
-            .into_iter()
-            .partition(|t| frame - t.last_frame > cfg.max_age + 1);
+        // A track missed in more than `max_age` frames in a row is finished, one not yet
+        // confirmed after `tentative_max_age`.
+        let tentative_age = cfg.tentative_max_age.min(cfg.max_age);
+        let (dead, alive): (Vec<Live>, Vec<Live>) = live.into_iter().partition(|t| {
+            let age = if t.id.is_some() {
+                cfg.max_age
+            } else {
+                tentative_age
+            };
+            frame - t.last_frame > age + 1
+        });
         finished.extend(dead);
         live = alive;
         let preds: Vec<(S10, M10)> = live
@@ -686,6 +693,31 @@ pub(super) mod tests {
         let apart = track_with(&dets, &off, 0.1, Some(0.3));
         let sigma = code_sigma_within(&dets, &apart).unwrap();
         assert!((0.25..0.35).contains(&sigma), "{sigma}");
+    }
+
+    #[test]
+    fn stray_detections_do_not_gather_into_a_track() {
+        // One detection every 4th frame at one place (a false positive that recurs): with
+        // `tentative_max_age` 2 the unconfirmed track dies between them, with 5 (AB3DMOT's
+        // way: any 3 hits within its life) it is born. A car seen in 3 frames in a row is
+        // born either way and, once confirmed, survives `max_age` misses.
+        let stray: Vec<WorldDet> = (0..6).map(|k| det(4 * k, 5.0, 25.0, 0.0)).collect();
+        let strict = TrackerConfig {
+            tentative_max_age: 2,
+            link_gap_frames: 0,
+            ..TrackerConfig::default()
+        };
+        let loose = TrackerConfig {
+            tentative_max_age: 5,
+            ..strict.clone()
+        };
+        assert!(track(&stray, &strict, 0.1).is_empty());
+        assert_eq!(track(&stray, &loose, 0.1).len(), 1);
+        let mut car: Vec<WorldDet> = (0..3).map(|f| det(f, 5.0, 25.0, 0.0)).collect();
+        car.push(det(8, 5.0, 25.0, 0.0));
+        let tracks = track(&car, &strict, 0.1);
+        assert_eq!(tracks.len(), 1, "{tracks:?}");
+        assert_eq!(tracks[0].dets, vec![0, 1, 2, 3]);
     }
 
     #[test]

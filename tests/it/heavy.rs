@@ -88,11 +88,11 @@ fn row(seed: u64) -> Row {
 fn heavy_lidar_table_on_demo_seeds_11_to_15() {
     // seed, AP BEV none / chamfer / temporal, AP 3D temporal, moving precision (measured).
     let measured: [(u64, [f64; 3], f64, f64); 5] = [
-        (11, [28.4, 61.2, 75.8], 56.6, 100.0),
-        (12, [21.3, 69.2, 84.9], 82.4, 98.4),
-        (13, [23.9, 72.5, 85.1], 81.4, 94.6),
-        (14, [26.4, 67.0, 75.6], 73.8, 95.6),
-        (15, [25.1, 66.9, 88.1], 87.3, 100.0),
+        (11, [28.4, 61.2, 74.7], 57.5, 100.0),
+        (12, [21.3, 69.2, 87.2], 82.8, 98.6),
+        (13, [23.9, 72.4, 84.8], 78.5, 94.8),
+        (14, [26.4, 66.9, 73.5], 72.2, 98.9),
+        (15, [25.1, 66.8, 88.7], 87.9, 100.0),
     ];
     let mut failures = Vec::new();
     for (seed, bev, d3, moving) in measured {
@@ -137,17 +137,17 @@ fn heavy_lidar_table_on_demo_seeds_11_to_15() {
             r.temporal.1 >= d3 - 2.0,
             format!("temporal AP 3D {:.1} < {d3} − 2", r.temporal.1),
         );
-        // The ordering the table states: temporal > chamfer by ≥ 8.5, chamfer > none by
+        // The ordering the table states: temporal > chamfer by ≥ 6.6, chamfer > none by
         // ≥ 32.8 on every seed (bounds 1 point under).
         check(
-            r.temporal.0 >= r.chamfer.0 + 7.5,
+            r.temporal.0 >= r.chamfer.0 + 5.6,
             format!("temporal {:.1} vs chamfer {:.1}", r.temporal.0, r.chamfer.0),
         );
         check(
             r.chamfer.0 >= r.none.0 + 31.8,
             format!("chamfer {:.1} vs none {:.1}", r.chamfer.0, r.none.0),
         );
-        // Measured: static 100 % of 1348–1562 boxes, moving 476–510 boxes.
+        // Measured: static 100 % of 1308–1498 boxes, moving 460–505 boxes.
         check(
             r.static_precision >= 99.5 && r.static_boxes >= 1300,
             format!(
@@ -175,8 +175,8 @@ fn heavy_lidar_table_on_demo_seeds_11_to_15() {
 }
 
 /// `docs/benchmarks.md`, "Review effort on the default demo": `ttl demo --seed 1` (200
-/// frames, 32 cars) refined with the defaults has 49 tracks, of which 37 have an automatic
-/// state at least [`BULK_ACCEPT_CONFIDENCE`] sure (24 static, 13 moving) and 12 are
+/// frames, 32 cars) refined with the defaults has 43 tracks, of which 35 have an automatic
+/// state at least [`BULK_ACCEPT_CONFIDENCE`] sure (24 static, 11 moving) and 8 are
 /// undecided; the key presses the table counts follow from these.
 ///
 /// [`BULK_ACCEPT_CONFIDENCE`]: time_to_label::review::queue::BULK_ACCEPT_CONFIDENCE
@@ -223,11 +223,11 @@ fn heavy_review_effort_on_the_default_demo() {
     println!(
         "{tracks} tracks: {sure_static} static and {sure_moving} moving ≥ {BULK_ACCEPT_CONFIDENCE} sure, {undecided} undecided"
     );
-    // Measured: 49 tracks, 24 + 13 sure, 12 undecided. One track more or less of each.
-    assert!((48..=50).contains(&tracks), "{tracks} tracks");
+    // Measured: 43 tracks, 24 + 11 sure, 8 undecided. One track more or less of each.
+    assert!((42..=44).contains(&tracks), "{tracks} tracks");
     assert!(
-        sure_static >= 23 && sure_moving >= 12,
+        sure_static >= 23 && sure_moving >= 10,
         "{sure_static} + {sure_moving} sure"
     );
-    assert!(undecided <= 13, "{undecided} undecided");
+    assert!(undecided <= 9, "{undecided} undecided");
 }

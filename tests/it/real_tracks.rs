@@ -299,25 +299,25 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            full_row(26.77, 38.46, 99.84, 6391, 95.25, 3055, 14.4, 1.23, 52.2),
-            full_row(28.69, 38.53, 92.96, 4676, 96.48, 4747, 13.3, 1.37, 37.6),
-            e21(28.20, 39.05, 96.94, 11067, 96.00, 7802, 2263),
-            Some((31.80, 38.63)),
+            full_row(26.77, 47.93, 99.88, 6887, 93.94, 3084, 13.3, 1.09, 56.1),
+            full_row(28.69, 39.64, 92.84, 4862, 98.26, 4592, 13.1, 1.19, 40.3),
+            e21(28.20, 42.97, 96.97, 11749, 96.52, 7676, 1707),
+            Some((31.80, 36.48)),
             100.0,
         ),
         (
             "runs",
-            full_row(22.54, 29.22, 100.00, 5559, 93.98, 2590, 12.6, 1.21, 48.6),
-            full_row(22.89, 26.96, 89.52, 4131, 97.52, 3996, 12.5, 1.48, 35.3),
-            e21(22.69, 27.68, 95.53, 9690, 96.13, 6586, 2236),
-            Some((28.20, 32.67)),
-            99.09,
+            full_row(22.54, 42.53, 100.00, 6434, 95.29, 2588, 11.6, 1.07, 57.0),
+            full_row(22.89, 27.46, 90.51, 4298, 95.59, 4154, 12.0, 1.28, 36.7),
+            e21(22.69, 34.40, 96.20, 10732, 95.48, 6742, 1725),
+            Some((28.20, 31.74)),
+            99.11,
         ),
         (
             "per-frame",
-            full_row(41.14, 66.77, 100.00, 7545, 96.90, 3737, 10.5, 1.14, 70.1),
-            full_row(44.63, 68.95, 92.15, 5377, 99.33, 5524, 11.3, 1.22, 60.2),
-            e21(43.54, 67.88, 96.73, 12922, 98.35, 9261, 1343),
+            full_row(41.14, 71.24, 100.00, 7672, 97.56, 3694, 10.6, 1.07, 71.5),
+            full_row(44.63, 65.81, 92.44, 5304, 99.69, 5480, 11.1, 1.09, 60.6),
+            e21(43.54, 68.50, 96.91, 12976, 98.83, 9174, 1018),
             None,
             100.0,
         ),
@@ -367,8 +367,8 @@ fn real_tracks_figures() {
             assert!(got >= a_out - Bounds::AP, "{noise}: moving-only {got}");
         }
     }
-    // The tracker on PointRCNN (`--mode none`): 458 of 579 Cars mostly tracked (tune
-    // 81.3 %, held out 75.6 %), 549 half tracked, 1.15 tracks per car, 121 switches.
+    // The tracker on PointRCNN (`--mode none`): 468 of 579 Cars mostly tracked (tune
+    // 82.4 %, held out 78.3 %), 546 half tracked, 1.08 tracks per car, 82 switches.
     let s = pointrcnn_figures(
         &truth,
         t.path(),
@@ -377,38 +377,59 @@ fn real_tracks_figures() {
         PointRcnnRow {
             ap: 95.09,
             ap07: 92.40,
-            mostly: 458,
-            half: 549,
-            switches: 121,
-            tracks: 1.15,
-            tune: 81.3,
-            held: 75.6,
+            mostly: 468,
+            half: 546,
+            switches: 82,
+            tracks: 1.08,
+            tune: 82.4,
+            held: 78.3,
         },
     );
     // What the detections themselves cover (`--mode none` passes every one through): the
     // bound on what any tracking of them can cover.
     assert_eq!((s.detected, s.spanned), (482, 532), "{}", s.format());
-    // The default refinement (gaps filled, the detector's own noise estimated): 518 mostly
-    // tracked (tune 91.1 %, held out 86.9 %), 557 half, 1.12 tracks per car, 101 switches.
+    // The default refinement (gaps filled, the detector's own noise estimated): 511 mostly
+    // tracked (tune 91.1 %, held out 83.7 %), 547 half, 1.05 tracks per car, 57 switches.
     pointrcnn_figures(
         &truth,
         t.path(),
         "the default refinement",
         &[],
         PointRcnnRow {
-            ap: 92.55,
-            ap07: 86.39,
-            mostly: 518,
-            half: 557,
-            switches: 101,
-            tracks: 1.12,
+            ap: 88.45,
+            ap07: 83.37,
+            mostly: 511,
+            half: 547,
+            switches: 57,
+            tracks: 1.05,
             tune: 91.1,
-            held: 86.9,
+            held: 83.7,
+        },
+    );
+    // Without the depth-scale fit (a lidar detector's boxes have no per-car scale; 0020's
+    // slow traffic called static is rescaled by the one its motion imitates): 524 mostly
+    // tracked (tune 91.3 %, held out 89.1 %), 554 half, 1.06 tracks per car, 66 switches.
+    let cfg = t.path().join("no-scale.json");
+    std::fs::write(&cfg, r#"{"static_depth_scale_sigma": 0}"#).unwrap();
+    pointrcnn_figures(
+        &truth,
+        t.path(),
+        "no depth-scale fit",
+        &["--config", cfg.to_str().unwrap()],
+        PointRcnnRow {
+            ap: 92.95,
+            ap07: 86.65,
+            mostly: 524,
+            half: 554,
+            switches: 66,
+            tracks: 1.06,
+            tune: 91.3,
+            held: 89.1,
         },
     );
     // Moving tracks extended 6 frames past their ends (`extrapolate_moving`, off by
-    // default): 524 mostly tracked (tune 92.2 %, held out 87.8 %), 558 half, 1.11 tracks per
-    // car, 102 switches, AP 92.39.
+    // default): 517 mostly tracked (tune 92.5 %, held out 84.2 %), 548 half, 1.04 tracks per
+    // car, 59 switches, AP 88.29.
     let cfg = t.path().join("extrapolate.json");
     std::fs::write(&cfg, r#"{"extrapolate_moving": 6}"#).unwrap();
     pointrcnn_figures(
@@ -417,14 +438,14 @@ fn real_tracks_figures() {
         "moving tracks extended",
         &["--config", cfg.to_str().unwrap()],
         PointRcnnRow {
-            ap: 92.39,
-            ap07: 86.25,
-            mostly: 524,
-            half: 558,
-            switches: 102,
-            tracks: 1.11,
-            tune: 92.2,
-            held: 87.8,
+            ap: 88.29,
+            ap07: 83.23,
+            mostly: 517,
+            half: 548,
+            switches: 59,
+            tracks: 1.04,
+            tune: 92.5,
+            held: 84.2,
         },
     );
 }
@@ -538,80 +559,92 @@ fn held_out_one_change_at_a_time() {
         (
             "the defaults",
             Change::Flags(&[]),
-            x(38.53, 92.96, 96.48, 13.3, 1.37),
-            x(26.96, 89.52, 97.52, 12.5, 1.48),
+            x(39.64, 92.84, 98.26, 13.1, 1.19),
+            x(27.46, 90.51, 95.59, 12.0, 1.28),
         ),
         (
             "one static pose",
             Change::Config(r#"{"static_drift": 0}"#),
-            x(38.43, 92.31, 96.54, 13.3, 1.35),
-            x(25.60, 89.96, 97.50, 12.5, 1.48),
+            x(37.20, 92.75, 98.26, 13.1, 1.19),
+            x(27.10, 90.82, 95.59, 12.0, 1.28),
         ),
         (
             "the configured noise",
             Change::Config(r#"{"tracker": {"estimate_noise": false}}"#),
-            x(38.56, 92.87, 97.59, 13.7, 1.39),
-            x(27.40, 92.23, 95.87, 14.7, 1.64),
+            x(40.44, 92.45, 98.21, 13.1, 1.17),
+            x(28.93, 94.13, 92.74, 14.4, 1.38),
         ),
         (
             "no fragment linking",
             Change::Config(r#"{"tracker": {"link_gap_frames": 0}}"#),
-            x(38.36, 93.09, 97.79, 13.5, 1.42),
-            x(26.41, 93.87, 97.06, 19.5, 2.02),
+            x(37.73, 92.92, 97.25, 14.3, 1.26),
+            x(24.74, 90.69, 97.57, 18.0, 1.80),
         ),
         (
             "moving gaps not filled",
             Change::Config(r#"{"interpolate_moving": false}"#),
-            x(37.17, 92.85, 96.93, 15.0, 1.39),
-            x(25.71, 89.46, 97.57, 13.5, 1.55),
+            x(37.11, 92.75, 98.17, 14.6, 1.21),
+            x(26.16, 90.49, 95.57, 12.9, 1.31),
         ),
         (
             "no static lean",
             Change::Config(r#"{"robust": {"static_lean": 2}}"#),
-            x(37.84, 93.27, 96.10, 18.4, 1.38),
-            x(26.32, 89.46, 97.28, 16.6, 1.53),
+            x(38.74, 95.55, 97.90, 18.7, 1.19),
+            x(28.82, 93.09, 95.39, 16.4, 1.29),
         ),
         (
             "depth-bias allowance 0.08",
             Change::Config(r#"{"robust": {"depth_bias": 0.08}}"#),
-            x(38.77, 92.76, 96.16, 13.7, 1.37),
-            x(27.24, 89.80, 97.47, 14.6, 1.49),
+            x(38.26, 92.72, 98.17, 14.1, 1.19),
+            x(28.32, 91.04, 95.16, 13.4, 1.27),
         ),
         (
             "no yaw fusion",
             Change::Config(r#"{"fuse_detected_yaw": false}"#),
-            x(37.38, 92.96, 96.48, 13.3, 1.37),
-            x(24.98, 89.52, 97.52, 12.5, 1.48),
+            x(37.62, 92.84, 98.24, 13.1, 1.19),
+            x(25.31, 90.51, 95.59, 12.0, 1.28),
         ),
         (
             "no size smoothing",
             Change::Config(r#"{"smooth_size": false}"#),
-            x(38.58, 92.96, 96.48, 13.3, 1.37),
-            x(26.98, 89.52, 97.52, 12.5, 1.48),
+            x(39.62, 92.84, 98.26, 13.1, 1.19),
+            x(27.45, 90.51, 95.59, 12.0, 1.28),
         ),
         (
             "death after 2 misses",
             Change::Config(r#"{"tracker": {"max_age": 2}}"#),
-            x(37.94, 93.79, 97.95, 14.9, 1.29),
-            x(25.54, 90.64, 98.93, 13.2, 1.24),
+            x(39.81, 92.55, 97.91, 14.9, 1.29),
+            x(27.96, 90.23, 98.97, 13.1, 1.23),
         ),
         (
             "2D boxes in association",
             Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
-            x(39.03, 93.45, 93.70, 13.7, 1.41),
-            x(26.52, 88.52, 97.61, 13.2, 1.75),
+            x(40.59, 93.73, 98.99, 13.7, 1.18),
+            x(28.28, 90.37, 97.39, 12.8, 1.38),
         ),
         (
             "hopping tracks split",
             Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
-            x(38.50, 92.95, 96.48, 13.7, 1.36),
-            x(26.98, 88.22, 97.49, 12.5, 1.49),
+            x(39.60, 92.84, 98.23, 13.5, 1.20),
+            x(28.02, 88.91, 95.57, 12.0, 1.29),
+        ),
+        (
+            "unconfirmed tracks live 5 misses",
+            Change::Config(r#"{"tracker": {"tentative_max_age": 5}}"#),
+            x(36.69, 92.47, 96.32, 13.2, 1.35),
+            x(27.79, 90.47, 97.50, 12.5, 1.47),
+        ),
+        (
+            "no depth-scale fit",
+            Change::Config(r#"{"static_depth_scale_sigma": 0}"#),
+            x(38.71, 92.88, 98.32, 13.1, 1.19),
+            x(25.97, 90.30, 95.57, 12.0, 1.26),
         ),
         (
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
-            x(12.47, 77.05, 99.36, 7.9, 1.34),
-            x(15.72, 74.61, 99.18, 7.8, 1.47),
+            x(12.18, 75.41, 95.02, 7.9, 1.12),
+            x(18.52, 78.16, 99.31, 7.7, 1.19),
         ),
         (
             "all of the paper",
@@ -664,7 +697,7 @@ fn held_out_one_change_at_a_time() {
         }
         // Moving cars only: piecewise linear (the defaults, in real_tracks_figures) beats
         // one line and the spline.
-        for (model, default_ap, runs_ap) in [("linear", 25.65, 16.95), ("spline", 23.37, 12.98)] {
+        for (model, default_ap, runs_ap) in [("linear", 22.83, 13.80), ("spline", 20.61, 10.07)] {
             let out = t.path().join(format!("{noise}-{model}"));
             refine(
                 &det,

@@ -28,7 +28,18 @@ impl TrackFit<'_> {
                     // static pose drifts with the ego poses, `static_drift`).
                     let k = (0..frames.len()).min_by_key(|&k| frames[k].abs_diff(f))?;
                     let g = tg[k];
-                    let target_w = Point3::new(g.p.x, g.y, g.p.y);
+                    // On along the slide all static cars share (`slide`).
+                    let cam = |i: u32| {
+                        poses
+                            .get(i as usize)
+                            .map(|t| t.transform_point(&Point3::origin()))
+                    };
+                    let (cf, ck) = (cam(f)?, cam(frames[k])?);
+                    let target_w = Point3::new(
+                        g.p.x - self.slide * (cf.x - ck.x),
+                        g.y,
+                        g.p.y - self.slide * (cf.z - ck.z),
+                    );
                     self.filled_box(f, target_w, g.yaw, template)
                 })
                 .collect(),

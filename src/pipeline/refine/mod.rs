@@ -14,7 +14,7 @@ use crate::ego::EgoPoses;
 use crate::error::{Error, Result};
 use crate::geometry::{Box3d, Dimensions, ImageSize, project_box_unclipped, wrap_angle};
 use crate::kitti::labels::{FrameIdx, Label, ObjectClass, TrackId};
-use nalgebra::{Matrix3x4, Matrix4, Point2, Point3, Vector3};
+use nalgebra::{Matrix3x4, Matrix4, Point2, Point3, Vector2, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
@@ -316,6 +316,8 @@ pub fn refine_sequence_progress(
         .filter(|t| overrides.only.as_ref().is_none_or(|o| o.contains(&t.id)))
         .collect();
     progress.total.store(chosen.len(), Ordering::Relaxed);
+    let scales = static_scale_fits(&tracks, &world, cfg);
+    let spread = own_scale_spread(&scales, cfg);
     // A task per track (and per detection below): their costs differ tenfold, and rayon's
     // default splitting leaves runs of them that cannot be stolen.
     let results: Vec<Option<(TrackReport, Vec<Label>)>> = chosen
@@ -325,7 +327,10 @@ pub fn refine_sequence_progress(
             if progress.cancel.load(Ordering::Relaxed) {
                 return None;
             }
-            let forced = overrides.states.get(&t.id).copied();
+            let given = Given {
+                forced: overrides.states.get(&t.id).copied(),
+                scale: sequence_scale_of(&scales, spread, t, cfg),
+            };
             let r = refine_track(
                 t,
                 &world,
@@ -333,7 +338,7 @@ pub fn refine_sequence_progress(
                 input,
                 &original.detections,
                 cfg,
-                forced,
+                given,
             );
             progress.done.fetch_add(1, Ordering::Relaxed);
             Some(r)
@@ -399,6 +404,107 @@ pub fn refine_sequence_progress(
     })
 }
 
+/// The depth scale of every track the classifier calls static (reviewers' overrides left
+/// out, so that one override moves no other car): its id, b and σ
+/// ([`super::temporal::static_depth_scale`] with a wide prior); empty when
+/// `static_depth_scale_sigma` is 0.
+fn static_scale_fits(
+    tracks: &[TrackOut],
+    world: &[WorldDet],
+    cfg: &RefineConfig,
+) -> Vec<(u32, (f64, f64))> {
+    if cfg.static_depth_scale_sigma <= 0.0 {
+        return Vec::new();
+    }
+    tracks
+        .par_iter()
+        .filter_map(|t| {
+            let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
+            if ds.iter().any(|d| d.lidar_sigma.is_some()) {
+                return None;
+            }
+            let obs = ground_observations(&ds, cfg);
+            if classify(&obs, cfg).state != MotionState::Static {
+                return None;
+            }
+            let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
+            let cams: Vec<Point2<f64>> = ds.iter().map(|d| d.cam).collect();
+            let covs: Vec<_> = ds
+                .iter()
+                .map(|d| super::track::ground_cov(d, &cfg.tracker))
+                .collect();
+            let fit = super::temporal::static_depth_scale(
+                &ground,
+                &cams,
+                &covs,
+                0.0,
+                super::temporal::COMMON_SCALE_PRIOR_SIGMA,
+            )?;
+            Some((t.id, fit))
+        })
+        .collect()
+}
+
+/// What a static track's depth scale is measured against: the scale the sequence's
+/// other static cars share (their slide with the ego poses' travel) and the σ by which
+/// cars' own scales spread about it, the prior of each car's own.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SequenceScale {
+    common: f64,
+    own_sigma: f64,
+}
+
+/// [`SequenceScale`] for track `t` from the other static tracks' fits: the common scale
+/// ([`super::temporal::common_depth_scale`]) and the `spread` of the cars' own about theirs
+/// (its own left out of each), at most `static_depth_scale_sigma`; `None` when that is 0.
+fn sequence_scale_of(
+    fits: &[(u32, (f64, f64))],
+    spread: f64,
+    t: &TrackOut,
+    cfg: &RefineConfig,
+) -> Option<SequenceScale> {
+    let max = cfg.static_depth_scale_sigma;
+    if max <= 0.0 {
+        return None;
+    }
+    let common = common_without(fits, t.id, max);
+    let own_sigma = spread.clamp(MIN_OWN_SCALE_SIGMA, max);
+    Some(SequenceScale { common, own_sigma })
+}
+
+/// The common depth scale of every static track's fit but track `id`'s.
+fn common_without(fits: &[(u32, (f64, f64))], id: u32, max: f64) -> f64 {
+    let others: Vec<(f64, f64)> = fits.iter().filter(|f| f.0 != id).map(|f| f.1).collect();
+    super::temporal::common_depth_scale(&others, max)
+}
+
+/// How far the static cars' own depth scales spread ([`super::temporal::own_scale_spread`]),
+/// each measured against the common scale of the others.
+fn own_scale_spread(fits: &[(u32, (f64, f64))], cfg: &RefineConfig) -> f64 {
+    let max = cfg.static_depth_scale_sigma;
+    if max <= 0.0 {
+        return 0.0;
+    }
+    let all: Vec<(f64, f64)> = fits.iter().map(|f| f.1).collect();
+    let commons: Vec<f64> = fits
+        .iter()
+        .map(|f| common_without(fits, f.0, max))
+        .collect();
+    super::temporal::own_scale_spread(&all, &commons)
+}
+
+/// The least prior σ of a car's own depth scale (a detector without per-car bias).
+const MIN_OWN_SCALE_SIGMA: f64 = 0.002;
+
+/// What one track's refinement is given from outside it.
+#[derive(Debug, Clone, Copy)]
+struct Given {
+    /// The reviewer's motion state, if one was forced.
+    forced: Option<MotionState>,
+    /// What its depth scale is measured against (`None`: not fitted).
+    scale: Option<SequenceScale>,
+}
+
 fn refine_track(
     t: &TrackOut,
     world: &[WorldDet],
@@ -406,8 +512,9 @@ fn refine_track(
     input: &SequenceInput,
     originals: &[Label],
     cfg: &RefineConfig,
-    forced: Option<MotionState>,
+    given: Given,
 ) -> (TrackReport, Vec<Label>) {
+    let Given { forced, scale } = given;
     let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
     let obs = ground_observations(&ds, cfg);
     let evidence = classify(&obs, cfg);
@@ -434,7 +541,17 @@ fn refine_track(
             } else {
                 cfg.static_drift
             },
+            scale,
         ),
+        // Only where the depth scale was fitted (monocular positions throughout).
+        slide: match scale {
+            Some(s)
+                if state == MotionState::Static && ds.iter().all(|d| d.lidar_sigma.is_none()) =>
+            {
+                s.common
+            }
+            _ => 0.0,
+        },
         med_dims,
         model: input
             .shape_space
@@ -565,25 +682,60 @@ fn track_targets(
     cfg: &RefineConfig,
     id: u32,
     static_drift: f64,
+    scale: Option<SequenceScale>,
 ) -> Option<Vec<Target>> {
     let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
     let ys: Vec<f64> = ds.iter().map(|d| d.p.y).collect();
     let yaws: Vec<f64> = ds.iter().map(|d| d.yaw).collect();
     match state {
         MotionState::Static => {
-            let anchor = static_target(&ground, &ys, &yaws, cfg);
             let frames: Vec<u32> = ds.iter().map(|d| d.frame).collect();
-            let covs: Vec<_> = ds
+            let mut covs: Vec<_> = ds
                 .iter()
                 .map(|d| super::track::ground_cov(d, &cfg.tracker))
                 .collect();
-            Some(super::temporal::drifting_static_targets(
-                &ground,
+            let Some((scale, common)) = static_scale(ds, &ground, &covs, scale) else {
+                let anchor = static_target(&ground, &ys, &yaws, cfg);
+                return Some(super::temporal::drifting_static_targets(
+                    &ground,
+                    &frames,
+                    &covs,
+                    anchor,
+                    static_drift,
+                ));
+            };
+            // The car's own depth scale undone about each camera; the slide all static
+            // cars share (the ego poses' scale) taken out before the pose is fitted and
+            // put back after, so that each frame's box stays where its camera sees it.
+            let cams: Vec<Point2<f64>> = ds.iter().map(|d| d.cam).collect();
+            let mean_cam = mean_point(&cams);
+            for c in &mut covs {
+                *c /= (1.0 + scale) * (1.0 + scale);
+            }
+            let held: Vec<Point2<f64>> =
+                super::temporal::rescaled_about_cameras(&ground, &cams, scale)
+                    .iter()
+                    .zip(&cams)
+                    .map(|(q, c)| q + (c - mean_cam) * common)
+                    .collect();
+            let anchor = static_target(&held, &ys, &yaws, cfg);
+            let targets = super::temporal::drifting_static_targets(
+                &held,
                 &frames,
                 &covs,
                 anchor,
                 static_drift,
-            ))
+            );
+            Some(
+                targets
+                    .into_iter()
+                    .zip(&cams)
+                    .map(|(mut g, c)| {
+                        g.p -= (c - mean_cam) * common;
+                        g
+                    })
+                    .collect(),
+            )
         }
         MotionState::Moving => {
             let frames: Vec<u32> = ds.iter().map(|d| d.frame).collect();
@@ -600,6 +752,30 @@ fn track_targets(
         }
         MotionState::Undecided => None,
     }
+}
+
+/// The mean of points.
+fn mean_point(p: &[Point2<f64>]) -> Point2<f64> {
+    let n = p.len().max(1) as f64;
+    Point2::from(p.iter().fold(Vector2::zeros(), |s, q| s + q.coords) / n)
+}
+
+/// A static track's own depth scale (its fit, with the prior N(common, own σ²), less the
+/// sequence's common one) and the common one; `None` when off or for lidar-fitted
+/// positions, whose depth is measured.
+fn static_scale(
+    ds: &[&WorldDet],
+    ground: &[Point2<f64>],
+    covs: &[nalgebra::Matrix2<f64>],
+    scale: Option<SequenceScale>,
+) -> Option<(f64, f64)> {
+    let s = scale?;
+    if ds.iter().any(|d| d.lidar_sigma.is_some()) {
+        return None;
+    }
+    let cams: Vec<Point2<f64>> = ds.iter().map(|d| d.cam).collect();
+    let (b, _) = super::temporal::static_depth_scale(ground, &cams, covs, s.common, s.own_sigma)?;
+    Some((b - s.common, s.common))
 }
 
 /// The median box size of a track's detections (size smoothing).
@@ -619,6 +795,9 @@ struct TrackFit<'a> {
     /// Per observation, the temporal target (`None`: undecided, no temporal term).
     targets: Option<Vec<Target>>,
     med_dims: Dimensions,
+    /// A static track's targets slide by −this × the camera's travel (the depth scale all
+    /// static cars share, [`common_static_scale`]); 0 for others.
+    slide: f64,
     /// The track's shape model (absent without a shape space or in `--mode none`).
     model: Option<super::chamfer::ShapeCloud>,
     mean_score: f64,
