@@ -406,48 +406,53 @@ fn real_tracks_figures() {
             held: 83.7,
         },
     );
-    // Without the depth-scale fit (a lidar detector's boxes have no per-car scale; 0020's
-    // slow traffic called static is rescaled by the one its motion imitates): 524 mostly
-    // tracked (tune 91.3 %, held out 89.1 %), 554 half, 1.06 tracks per car, 66 switches.
-    let cfg = t.path().join("no-scale.json");
-    std::fs::write(&cfg, r#"{"static_depth_scale_sigma": 0}"#).unwrap();
-    pointrcnn_figures(
-        &truth,
-        t.path(),
-        "no depth-scale fit",
-        &["--config", cfg.to_str().unwrap()],
-        PointRcnnRow {
-            ap: 92.95,
-            ap07: 86.65,
-            mostly: 524,
-            half: 554,
-            switches: 66,
-            tracks: 1.06,
-            tune: 91.3,
-            held: 89.1,
-        },
-    );
-    // Moving tracks extended 6 frames past their ends (`extrapolate_moving`, off by
-    // default): 517 mostly tracked (tune 92.5 %, held out 84.2 %), 548 half, 1.04 tracks per
-    // car, 59 switches, AP 88.29.
-    let cfg = t.path().join("extrapolate.json");
-    std::fs::write(&cfg, r#"{"extrapolate_moving": 6}"#).unwrap();
-    pointrcnn_figures(
-        &truth,
-        t.path(),
-        "moving tracks extended",
-        &["--config", cfg.to_str().unwrap()],
-        PointRcnnRow {
-            ap: 88.29,
-            ap07: 83.23,
-            mostly: 517,
-            half: 548,
-            switches: 59,
-            tracks: 1.04,
-            tune: 92.5,
-            held: 84.2,
-        },
-    );
+    // Over a configuration file: without the depth-scale fit (a lidar detector's boxes have
+    // no per-car scale; 0020's slow traffic called static is rescaled by the one its motion
+    // imitates): 524 mostly tracked (tune 91.3 %, held out 89.1 %), 554 half, 1.06 tracks
+    // per car, 66 switches; moving tracks extended 6 frames past their ends
+    // (`extrapolate_moving`, off by default): 517 (tune 92.5 %, held out 84.2 %), 548 half,
+    // 1.04 tracks per car, 59 switches, AP 88.29.
+    let rows = [
+        (
+            "no depth-scale fit",
+            r#"{"static_depth_scale_sigma": 0}"#,
+            PointRcnnRow {
+                ap: 92.95,
+                ap07: 86.65,
+                mostly: 524,
+                half: 554,
+                switches: 66,
+                tracks: 1.06,
+                tune: 91.3,
+                held: 89.1,
+            },
+        ),
+        (
+            "moving tracks extended",
+            r#"{"extrapolate_moving": 6}"#,
+            PointRcnnRow {
+                ap: 88.29,
+                ap07: 83.23,
+                mostly: 517,
+                half: 548,
+                switches: 59,
+                tracks: 1.04,
+                tune: 92.5,
+                held: 84.2,
+            },
+        ),
+    ];
+    for (name, json, row) in rows {
+        let cfg = t.path().join(format!("{}.json", name.replace(' ', "-")));
+        std::fs::write(&cfg, json).unwrap();
+        pointrcnn_figures(
+            &truth,
+            t.path(),
+            name,
+            &["--config", cfg.to_str().unwrap()],
+            row,
+        );
+    }
 }
 
 /// One PointRCNN row as measured over all 21 sequences: AP BEV@0.5 and @0.7 Moderate R40, Cars
