@@ -57,6 +57,13 @@ impl VelocityView {
             if ev.strayed {
                 ui.label("· stood only part of the time");
             }
+            if let Some(ds) = tr.report.depth_scale {
+                ui.label(format!(
+                    "· depth scale {:+.1} % undone (the poses' {:+.1} % kept)",
+                    100.0 * ds.own,
+                    100.0 * ds.common
+                ));
+            }
         });
         let now = f64::from(m.frame) * m.config.frame_dt;
         // The plots span the track's time; the cursor is marked only when inside it.

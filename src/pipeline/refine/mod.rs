@@ -99,6 +99,21 @@ pub struct TrackReport {
     pub evidence: MotionEvidence,
     /// Its observations, in frame order.
     pub observations: Vec<ObservationReport>,
+    /// A static monocular track's depth scale (`static_depth_scale_sigma`): absent where
+    /// none was fitted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_scale: Option<DepthScale>,
+}
+
+/// A static car's fitted depth scale: its detections were rescaled about their cameras by
+/// 1 / (1 + `own`); `common`, the slide all the sequence's static cars share (the ego poses'
+/// scale error), was kept in its boxes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DepthScale {
+    /// The car's own depth scale b (0.05: the detector put it 5 % too far).
+    pub own: f64,
+    /// The scale the sequence's other static cars share.
+    pub common: f64,
 }
 
 /// `report/SSSS.json`.
@@ -525,6 +540,17 @@ fn refine_track(
         .map(|&k| &input.detections[world_idx[k]])
         .collect();
     let med_dims = median_dims(&ds);
+    let depth_scale = (state == MotionState::Static)
+        .then(|| {
+            let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
+            let covs: Vec<_> = ds
+                .iter()
+                .map(|d| super::track::ground_cov(d, &cfg.tracker))
+                .collect();
+            static_scale(&ds, &ground, &covs, scale)
+        })
+        .flatten()
+        .map(|(own, common)| DepthScale { own, common });
     let track = TrackFit {
         id: t.id,
         input,
@@ -541,17 +567,9 @@ fn refine_track(
             } else {
                 cfg.static_drift
             },
-            scale,
+            depth_scale,
         ),
-        // Only where the depth scale was fitted (monocular positions throughout).
-        slide: match scale {
-            Some(s)
-                if state == MotionState::Static && ds.iter().all(|d| d.lidar_sigma.is_none()) =>
-            {
-                s.common
-            }
-            _ => 0.0,
-        },
+        slide: depth_scale.map_or(0.0, |d| d.common),
         med_dims,
         model: input
             .shape_space
@@ -611,6 +629,7 @@ fn refine_track(
             state,
             evidence,
             observations,
+            depth_scale,
         },
         labels,
     )
@@ -682,7 +701,7 @@ fn track_targets(
     cfg: &RefineConfig,
     id: u32,
     static_drift: f64,
-    scale: Option<SequenceScale>,
+    depth_scale: Option<DepthScale>,
 ) -> Option<Vec<Target>> {
     let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
     let ys: Vec<f64> = ds.iter().map(|d| d.p.y).collect();
@@ -694,7 +713,7 @@ fn track_targets(
                 .iter()
                 .map(|d| super::track::ground_cov(d, &cfg.tracker))
                 .collect();
-            let Some((scale, common)) = static_scale(ds, &ground, &covs, scale) else {
+            let Some(DepthScale { own: scale, common }) = depth_scale else {
                 let anchor = static_target(&ground, &ys, &yaws, cfg);
                 return Some(super::temporal::drifting_static_targets(
                     &ground,

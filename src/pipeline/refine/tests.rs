@@ -74,16 +74,21 @@ fn crossing_input(seen: impl Fn(u32) -> bool) -> SequenceInput {
             )
         })
         .collect();
+    monocular_input(detections, vec![Matrix4::identity(); 30])
+}
+
+/// Sequence 0000 of `detections` with these camera poses, the KITTI camera, no lidar.
+fn monocular_input(detections: Vec<Label>, poses: Vec<Matrix4<f64>>) -> SequenceInput {
     SequenceInput {
         left_out: Default::default(),
         name: "0000".into(),
         detections,
         poses: EgoPoses {
             source: crate::ego::PoseSource::Poses,
-            cam0_from_cami: vec![Matrix4::identity(); 30],
+            cam0_from_cami: poses,
         },
         poses_source: "test".into(),
-        p2: Some(p2),
+        p2: Some(Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2)),
         calib: None,
         lidar: Vec::new(),
         shape_space: None,
@@ -142,4 +147,97 @@ fn a_moving_track_is_extended_past_its_ends_on_request() {
     };
     let r = refine_sequence(&input, &on).unwrap();
     assert_eq!(filled_frames(&r), vec![2, 3, 4, 25, 26, 27]);
+}
+
+/// Nine parked cars beside a road, the camera driving 1 m per frame for 40 frames; the
+/// detector puts each car at its own wrong distance (depth scale −6 … +6 %, three at 0) and
+/// the ego poses travel 3 % too far. The refinement measures each car's scale and the
+/// poses' common one, records both, and its boxes are nearer the truth in every camera
+/// than the detections.
+#[test]
+fn parked_cars_depth_scales_are_measured_and_undone() {
+    let p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
+    let cars = [
+        (-5.0, 26.0, 0.06),
+        (5.0, 32.0, -0.06),
+        (-5.5, 38.0, 0.0),
+        (5.5, 44.0, 0.05),
+        (-6.0, 50.0, -0.05),
+        (6.0, 56.0, 0.0),
+        (-6.5, 62.0, 0.04),
+        (6.5, 68.0, -0.04),
+        (-7.0, 74.0, 0.0),
+    ];
+    // The true box of car `c` in camera `f` (the camera at z = f).
+    let truth = |c: usize, f: u32| Box3d {
+        location: nalgebra::Point3::new(cars[c].0, 1.6, cars[c].1 - f64::from(f)),
+        dims: Dimensions {
+            h: 1.5,
+            w: 1.7,
+            l: 4.0,
+        },
+        rotation_y: 0.0,
+    };
+    let mut detections = Vec::new();
+    for f in 0..40u32 {
+        for (c, car) in cars.iter().enumerate() {
+            let mut b = truth(c, f);
+            b.location.x *= 1.0 + car.2;
+            b.location.z *= 1.0 + car.2;
+            if b.location.z < 4.0 {
+                continue;
+            }
+            if let Some(r) = project_box(&p2, &b, ImageSize::KITTI) {
+                let l = Label::new(
+                    Some(FrameIdx(f)),
+                    None,
+                    ObjectClass::Car,
+                    0.0,
+                    0,
+                    0.0,
+                    r,
+                    b,
+                    Some(0.9),
+                );
+                detections.push(l);
+            }
+        }
+    }
+    let poses: Vec<Matrix4<f64>> = (0..40)
+        .map(|f| {
+            let mut t = Matrix4::identity();
+            t[(2, 3)] = 1.03 * f64::from(f);
+            t
+        })
+        .collect();
+    let input = monocular_input(detections, poses);
+    let r = refine_sequence(&input, &RefineConfig::default()).unwrap();
+    assert_eq!(r.report.tracks.len(), 9, "{:?}", r.report.tracks_per_state);
+    let (mut before, mut after) = (0.0, 0.0);
+    for t in &r.report.tracks {
+        assert_eq!(t.state, MotionState::Static);
+        let o = &t.observations[0];
+        let init = o.initial.expect("a detection");
+        // Which car: the nearest truth in that frame.
+        let c = (0..cars.len())
+            .min_by(|&a, &b| {
+                let d = |c| (truth(c, o.frame.0).location - init.location).norm();
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap();
+        let ds = t.depth_scale.expect("a fitted depth scale");
+        assert!((ds.common + 0.03).abs() < 0.012, "car {c}: {ds:?}");
+        assert!((ds.own - cars[c].2).abs() < 0.02, "car {c}: {ds:?}");
+        for o in t.observations.iter().filter(|o| !o.propagated) {
+            let want = truth(c, o.frame.0).location;
+            before += (o.initial.unwrap().location - want).norm();
+            after += (o.refined.location - want).norm();
+        }
+    }
+    assert!(after < 0.25 * before, "{after:.1} against {before:.1} m");
+    // A report written before the field existed still reads.
+    let mut json = serde_json::to_value(&r.report.tracks[0]).unwrap();
+    json.as_object_mut().unwrap().remove("depth_scale");
+    let old: TrackReport = serde_json::from_value(json).unwrap();
+    assert_eq!(old.depth_scale, None);
 }
