@@ -331,7 +331,15 @@ pub fn refine_sequence_progress(
         .filter(|t| overrides.only.as_ref().is_none_or(|o| o.contains(&t.id)))
         .collect();
     progress.total.store(chosen.len(), Ordering::Relaxed);
-    let scales = static_scale_fits(&tracks, &world, cfg);
+    // Every track's motion evidence, once: the depth-scale fits need the static ones.
+    let evidence: BTreeMap<u32, MotionEvidence> = tracks
+        .par_iter()
+        .map(|t| {
+            let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
+            (t.id, classify(&ground_observations(&ds, cfg), cfg))
+        })
+        .collect();
+    let scales = static_scale_fits(&tracks, &evidence, &world, cfg);
     let spread = own_scale_spread(&scales, cfg);
     // A task per track (and per detection below): their costs differ tenfold, and rayon's
     // default splitting leaves runs of them that cannot be stolen.
@@ -345,6 +353,7 @@ pub fn refine_sequence_progress(
             let given = Given {
                 forced: overrides.states.get(&t.id).copied(),
                 scale: sequence_scale_of(&scales, spread, t, cfg),
+                evidence: evidence[&t.id].clone(),
             };
             let r = refine_track(
                 t,
@@ -425,6 +434,7 @@ pub fn refine_sequence_progress(
 /// `static_depth_scale_sigma` is 0.
 fn static_scale_fits(
     tracks: &[TrackOut],
+    evidence: &BTreeMap<u32, MotionEvidence>,
     world: &[WorldDet],
     cfg: &RefineConfig,
 ) -> Vec<(u32, (f64, f64))> {
@@ -438,11 +448,10 @@ fn static_scale_fits(
             if ds.iter().any(|d| d.lidar_sigma.is_some()) {
                 return None;
             }
-            let obs = ground_observations(&ds, cfg);
-            if classify(&obs, cfg).state != MotionState::Static {
+            if evidence.get(&t.id)?.state != MotionState::Static {
                 return None;
             }
-            let ground: Vec<Point2<f64>> = obs.iter().map(|o| o.p).collect();
+            let ground: Vec<Point2<f64>> = ds.iter().map(|d| Point2::new(d.p.x, d.p.z)).collect();
             let cams: Vec<Point2<f64>> = ds.iter().map(|d| d.cam).collect();
             let covs: Vec<_> = ds
                 .iter()
@@ -512,12 +521,14 @@ fn own_scale_spread(fits: &[(u32, (f64, f64))], cfg: &RefineConfig) -> f64 {
 const MIN_OWN_SCALE_SIGMA: f64 = 0.002;
 
 /// What one track's refinement is given from outside it.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct Given {
     /// The reviewer's motion state, if one was forced.
     forced: Option<MotionState>,
     /// What its depth scale is measured against (`None`: not fitted).
     scale: Option<SequenceScale>,
+    /// The classifier's evidence on its observations.
+    evidence: MotionEvidence,
 }
 
 fn refine_track(
@@ -529,10 +540,13 @@ fn refine_track(
     cfg: &RefineConfig,
     given: Given,
 ) -> (TrackReport, Vec<Label>) {
-    let Given { forced, scale } = given;
+    let Given {
+        forced,
+        scale,
+        evidence,
+    } = given;
     let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
     let obs = ground_observations(&ds, cfg);
-    let evidence = classify(&obs, cfg);
     let state = forced.unwrap_or(evidence.state);
     let dets: Vec<&Label> = t
         .dets
