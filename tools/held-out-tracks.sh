@@ -24,6 +24,14 @@ GT=$K/tracking/training/label_02
 TUNE=0000,0001,0002,0003,0004,0005,0006,0007,0008,0009,0010
 HELD=0011,0012,0013,0014,0015,0016,0017,0018,0019,0020
 mkdir -p "$W"
+# The sequences of the splits asked for, refined in one run.
+run_seqs() {
+  local s r=""
+  for s in ${SPLITS:-tune held}; do
+    if [ "$s" = held ]; then r="$r,$HELD"; else r="$r,$TUNE"; fi
+  done
+  echo "${r#,}"
+}
 
 bev_mod() { jq '.Car["iou_0.5"].bev.r40[1]' "$1"; }
 # Output boxes of a split, and those in no track (track id −1).
@@ -46,32 +54,39 @@ for noise in default runs per-frame; do
   for seed in ${SEEDS:-1}; do
     det="$W/$noise-$seed/det"
     [ -d "$det" ] || $T perturb --gt "$GT" --out "$det" --seed "$seed" --noise-model "$noise" > /dev/null
+    # One run over the splits asked for, as a user refines a dataset (the detector's
+    # per-car depth-scale spread is measured over every sequence of a run).
+    out="$W/$noise-$seed/run"
+    rm -rf "$out"
+    $T refine "$K/tracking" --detections "$det" --seq "$(run_seqs)" --out "$out" "${EXTRA[@]}" > /dev/null
     for split in ${SPLITS:-tune held}; do
       seqs=$TUNE; [ $split = held ] && seqs=$HELD
-      out="$W/$noise-$seed/$split"
-      rm -rf "$out"
-      $T refine "$K/tracking" --detections "$det" --seq "$seqs" --out "$out" "${EXTRA[@]}" > /dev/null
-      $T eval --gt "$GT" --det "$det" --seq "$seqs" --json "$out.in.json" > /dev/null
-      $T eval --gt "$GT" --det "$out/label_02" --seq "$seqs" --motion "$out" --json "$out.json" > /dev/null
+      $T eval --gt "$GT" --det "$det" --seq "$seqs" --json "$out.$split.in.json" > /dev/null
+      # The motion table reads every report of a folder: the split's alone.
+      rm -rf "$out.$split"; mkdir -p "$out.$split/report"
+      for s in ${seqs//,/ }; do
+        [ -f "$out/report/$s.json" ] && ln -s "$(cd "$out/report" && pwd)/$s.json" "$out.$split/report/"
+      done
+      $T eval --gt "$GT" --det "$out/label_02" --seq "$seqs" --motion "$out.$split" --json "$out.$split.json" > /dev/null
       read -r tpg mostly < <($T eval --gt "$GT" --det "$out/label_02" --seq "$seqs" --tracks | tracks_line)
       read -r n untracked < <(boxes "$out" "$seqs")
-      undecided=$(jq '.motion.undecided' "$out.json")
+      undecided=$(jq '.motion.undecided' "$out.$split.json")
       printf '%-9s %-5s %4s | %6.2f → %6.2f | %6.2f (%6d) | %6.2f (%6d) | %7.1f %% | %9s | %s %%\n' \
-        "$noise" "$split" "$seed" "$(bev_mod "$out.in.json")" "$(bev_mod "$out.json")" \
-        "$(jq '.motion.static.precision' "$out.json")" "$(jq '.motion.static.boxes' "$out.json")" \
-        "$(jq '.motion.moving.precision' "$out.json")" "$(jq '.motion.moving.boxes' "$out.json")" \
+        "$noise" "$split" "$seed" "$(bev_mod "$out.$split.in.json")" "$(bev_mod "$out.$split.json")" \
+        "$(jq '.motion.static.precision' "$out.$split.json")" "$(jq '.motion.static.boxes' "$out.$split.json")" \
+        "$(jq '.motion.moving.precision' "$out.$split.json")" "$(jq '.motion.moving.boxes' "$out.$split.json")" \
         "$(echo "$undecided $untracked $n" | awk '{ print 100 * ($1 + $2) / $3 }')" "$tpg" "$mostly"
     done
   done
 done
 for mode in none temporal; do
   echo "== PointRCNN (lidar) detections, --mode $mode (none: the tracker alone; temporal: the default refinement)"
+  out="$W/pointrcnn-$mode/run"
+  rm -rf "$out"
+  $T refine "$K/tracking" --detections "$K/detections/pointrcnn_ab3dmot/training/Car" --seq "$(run_seqs)" \
+    --mode $mode --out "$out" "${EXTRA[@]}" > /dev/null
   for split in ${SPLITS:-tune held}; do
     seqs=$TUNE; [ $split = held ] && seqs=$HELD
-    out="$W/pointrcnn-$mode/$split"
-    rm -rf "$out"
-    $T refine "$K/tracking" --detections "$K/detections/pointrcnn_ab3dmot/training/Car" --seq "$seqs" \
-      --mode $mode --out "$out" "${EXTRA[@]}" > /dev/null
     echo "$split: $($T eval --gt "$GT" --det "$out/label_02" --seq "$seqs" --tracks | tail -1)"
   done
 done

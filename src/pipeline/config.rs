@@ -351,6 +351,13 @@ pub struct RefineConfig {
     /// scale error) is kept, so each box stays where its camera saw the car (beyond the
     /// paper; 0: off, as the paper).
     pub static_depth_scale_sigma: f64,
+    /// τ itself, the σ of the detector's per-car depth scales: a property of the detector,
+    /// not of a sequence. Absent: measured — over every sequence of a `ttl refine` run
+    /// (a sequence whose static cars are mostly slow traffic would otherwise measure its
+    /// queue's slides as the detector's spread), on the sequence alone where it is refined
+    /// alone; a run writes the value it measured into each report's configuration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_depth_scale_spread: Option<f64>,
     /// Time between frames (s).
     pub frame_dt: f64,
     /// Fuse the motion direction of moving tracks with the detected yaws, each weighted
@@ -418,6 +425,7 @@ impl Default for RefineConfig {
             extrapolate_moving: 0,
             static_drift: 0.03,
             static_depth_scale_sigma: 0.1,
+            static_depth_scale_spread: None,
             frame_dt: 0.1,
             fuse_detected_yaw: true,
             detected_yaw_sigma: 0.15,
@@ -538,6 +546,10 @@ impl RefineConfig {
         for (k, v) in [
             ("static_drift", self.static_drift),
             ("static_depth_scale_sigma", self.static_depth_scale_sigma),
+            (
+                "static_depth_scale_spread",
+                self.static_depth_scale_spread.unwrap_or(0.0),
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{k} must be 0 or a positive number, not {v}"));

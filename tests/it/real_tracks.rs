@@ -299,25 +299,25 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            full_row(26.77, 47.93, 99.88, 6887, 93.94, 3084, 13.3, 1.09, 56.1),
-            full_row(28.69, 39.64, 92.84, 4862, 98.26, 4592, 13.1, 1.19, 40.3),
-            e21(28.20, 42.97, 96.97, 11749, 96.52, 7676, 1707),
-            Some((31.80, 36.48)),
+            full_row(26.77, 48.02, 99.88, 6726, 93.94, 3084, 13.3, 1.09, 55.6),
+            full_row(28.69, 40.37, 92.89, 4908, 98.22, 4594, 13.1, 1.19, 40.7),
+            e21(28.20, 44.70, 96.93, 11634, 96.50, 7678, 1707),
+            Some((31.80, 36.65)),
             100.0,
         ),
         (
             "runs",
-            full_row(22.54, 42.53, 100.00, 6434, 95.29, 2588, 11.6, 1.07, 57.0),
-            full_row(22.89, 27.46, 90.51, 4298, 95.59, 4154, 12.0, 1.28, 36.7),
-            e21(22.69, 34.40, 96.20, 10732, 95.48, 6742, 1725),
-            Some((28.20, 31.74)),
-            99.11,
+            full_row(22.54, 41.90, 100.00, 6551, 95.25, 2589, 11.6, 1.08, 58.4),
+            full_row(22.89, 29.34, 91.21, 4519, 95.59, 4154, 12.0, 1.29, 37.6),
+            e21(22.69, 35.79, 96.41, 11070, 95.46, 6743, 1725),
+            Some((28.20, 31.93)),
+            99.17,
         ),
         (
             "per-frame",
-            full_row(41.14, 71.24, 100.00, 7672, 97.56, 3694, 10.6, 1.07, 71.5),
-            full_row(44.63, 65.81, 92.44, 5304, 99.69, 5480, 11.1, 1.09, 60.6),
-            e21(43.54, 68.50, 96.91, 12976, 98.83, 9174, 1018),
+            full_row(41.14, 71.10, 100.00, 7670, 97.54, 3695, 10.6, 1.07, 71.5),
+            full_row(44.63, 69.30, 91.76, 5388, 99.71, 5479, 11.1, 1.09, 62.4),
+            e21(43.54, 69.32, 96.60, 13058, 98.83, 9174, 1018),
             None,
             100.0,
         ),
@@ -388,30 +388,31 @@ fn real_tracks_figures() {
     // What the detections themselves cover (`--mode none` passes every one through): the
     // bound on what any tracking of them can cover.
     assert_eq!((s.detected, s.spanned), (482, 532), "{}", s.format());
-    // The default refinement (gaps filled, the detector's own noise estimated): 511 mostly
-    // tracked (tune 91.1 %, held out 83.7 %), 547 half, 1.05 tracks per car, 57 switches.
+    // The default refinement (gaps filled, the detector's own noise estimated, its per-car
+    // depth-scale spread measured over the run): 522 mostly tracked (tune 91.3 %, held out
+    // 88.2 %), 554 half, 1.05 tracks per car, 58 switches.
     pointrcnn_figures(
         &truth,
         t.path(),
         "the default refinement",
         &[],
         PointRcnnRow {
-            ap: 88.45,
-            ap07: 83.37,
-            mostly: 511,
-            half: 547,
-            switches: 57,
+            ap: 92.52,
+            ap07: 87.59,
+            mostly: 522,
+            half: 554,
+            switches: 58,
             tracks: 1.05,
-            tune: 91.1,
-            held: 83.7,
+            tune: 91.3,
+            held: 88.2,
         },
     );
     // Over a configuration file: without the depth-scale fit (a lidar detector's boxes have
     // no per-car scale; 0020's slow traffic called static is rescaled by the one its motion
     // imitates): 524 mostly tracked (tune 91.3 %, held out 89.1 %), 554 half, 1.06 tracks
     // per car, 66 switches; moving tracks extended 6 frames past their ends
-    // (`extrapolate_moving`, off by default): 517 (tune 92.5 %, held out 84.2 %), 548 half,
-    // 1.04 tracks per car, 59 switches, AP 88.29.
+    // (`extrapolate_moving`, off by default): 528 (tune 92.7 %, held out 88.7 %), 555 half,
+    // 1.05 tracks per car, 60 switches, AP 92.35.
     let rows = [
         (
             "no depth-scale fit",
@@ -431,14 +432,14 @@ fn real_tracks_figures() {
             "moving tracks extended",
             r#"{"extrapolate_moving": 6}"#,
             PointRcnnRow {
-                ap: 88.29,
-                ap07: 83.23,
-                mostly: 517,
-                half: 548,
-                switches: 59,
-                tracks: 1.04,
-                tune: 92.5,
-                held: 84.2,
+                ap: 92.35,
+                ap07: 87.42,
+                mostly: 528,
+                half: 555,
+                switches: 60,
+                tracks: 1.05,
+                tune: 92.7,
+                held: 88.7,
             },
         ),
     ];
@@ -565,13 +566,13 @@ fn held_out_one_change_at_a_time() {
             "the defaults",
             Change::Flags(&[]),
             x(39.64, 92.84, 98.26, 13.1, 1.19),
-            x(27.46, 90.51, 95.59, 12.0, 1.28),
+            x(29.27, 90.98, 95.59, 12.0, 1.29),
         ),
         (
             "one static pose",
             Change::Config(r#"{"static_drift": 0}"#),
             x(37.20, 92.75, 98.26, 13.1, 1.19),
-            x(27.10, 90.82, 95.59, 12.0, 1.28),
+            x(29.02, 91.06, 95.59, 12.0, 1.29),
         ),
         (
             "the configured noise",
@@ -589,7 +590,7 @@ fn held_out_one_change_at_a_time() {
             "moving gaps not filled",
             Change::Config(r#"{"interpolate_moving": false}"#),
             x(37.11, 92.75, 98.17, 14.6, 1.21),
-            x(26.16, 90.49, 95.57, 12.9, 1.31),
+            x(27.92, 90.97, 95.57, 12.9, 1.32),
         ),
         (
             "no static lean",
@@ -607,37 +608,37 @@ fn held_out_one_change_at_a_time() {
             "no yaw fusion",
             Change::Config(r#"{"fuse_detected_yaw": false}"#),
             x(37.62, 92.84, 98.24, 13.1, 1.19),
-            x(25.31, 90.51, 95.59, 12.0, 1.28),
+            x(28.01, 90.98, 95.59, 12.0, 1.29),
         ),
         (
             "no size smoothing",
             Change::Config(r#"{"smooth_size": false}"#),
             x(39.62, 92.84, 98.26, 13.1, 1.19),
-            x(27.45, 90.51, 95.59, 12.0, 1.28),
+            x(29.26, 90.98, 95.59, 12.0, 1.29),
         ),
         (
             "death after 2 misses",
             Change::Config(r#"{"tracker": {"max_age": 2}}"#),
             x(39.81, 92.55, 97.91, 14.9, 1.29),
-            x(27.96, 90.23, 98.97, 13.1, 1.23),
+            x(30.74, 90.71, 98.97, 13.2, 1.24),
         ),
         (
             "2D boxes in association",
             Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
             x(40.59, 93.73, 98.99, 13.7, 1.18),
-            x(28.28, 90.37, 97.39, 12.8, 1.38),
+            x(31.13, 90.85, 97.39, 12.8, 1.38),
         ),
         (
             "hopping tracks split",
             Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
             x(39.60, 92.84, 98.23, 13.5, 1.20),
-            x(28.02, 88.91, 95.57, 12.0, 1.29),
+            x(30.85, 89.32, 95.57, 12.0, 1.29),
         ),
         (
             "unconfirmed tracks live 5 misses",
             Change::Config(r#"{"tracker": {"tentative_max_age": 5}}"#),
             x(36.69, 92.47, 96.32, 13.2, 1.35),
-            x(27.79, 90.47, 97.50, 12.5, 1.47),
+            x(30.60, 90.98, 97.52, 12.5, 1.47),
         ),
         (
             "no depth-scale fit",
@@ -649,7 +650,7 @@ fn held_out_one_change_at_a_time() {
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
             x(12.18, 75.41, 95.02, 7.9, 1.12),
-            x(18.52, 78.16, 99.31, 7.7, 1.19),
+            x(19.96, 80.26, 99.31, 7.7, 1.17),
         ),
         (
             "all of the paper",

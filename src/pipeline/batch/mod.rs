@@ -572,6 +572,8 @@ pub fn refine_dataset(
         indicatif::ProgressBar::hidden()
     };
     let shape_space = Some(std::sync::Arc::new(cfg.load_shape_space()?));
+    let surveyed = with_pooled_scale_spread(ds, sequences, detections, poses, cfg, &shape_space);
+    let cfg = surveyed.as_ref().unwrap_or(cfg);
     let results: Vec<Result<SequenceSummary>> = sequences
         .par_iter()
         .map(|name| {
@@ -620,6 +622,47 @@ pub fn refine_dataset(
         .collect();
     bar.finish_and_clear();
     results.into_iter().collect()
+}
+
+/// `cfg` with `static_depth_scale_spread` measured over all `sequences`
+/// ([`super::refine::depth_scale_survey`], [`super::refine::pooled_scale_spread`]: the
+/// median of the sequences' own spreads): the
+/// detector's spread of per-car depth scales is the detector's, and one sequence of slow
+/// traffic must not set it for itself. `None` (each sequence measures its own) with one
+/// sequence, a spread given in the configuration, the fit off, or too few static cars. A
+/// sequence that cannot be read is left to the refinement, which reports it.
+fn with_pooled_scale_spread(
+    ds: &Dataset,
+    sequences: &[String],
+    detections: &Path,
+    poses: &PosesChoice,
+    cfg: &RefineConfig,
+    shape_space: &Option<std::sync::Arc<crate::shape::ShapeSpace>>,
+) -> Option<RefineConfig> {
+    if sequences.len() < 2
+        || cfg.static_depth_scale_spread.is_some()
+        || cfg.static_depth_scale_sigma <= 0.0
+        || cfg.mode != super::config::Mode::Temporal
+    {
+        return None;
+    }
+    let surveys: Vec<Vec<(f64, f64)>> = sequences
+        .par_iter()
+        .filter_map(|name| {
+            let mut input =
+                load_sequence(ds, name, detections, poses, LidarPoints::for_config(cfg)).ok()?;
+            input.shape_space = shape_space.clone();
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                super::refine::depth_scale_survey(&input, cfg)
+            }))
+            .ok()?
+            .ok()
+        })
+        .collect();
+    let spread = super::refine::pooled_scale_spread(&surveys)?;
+    let mut c = cfg.clone();
+    c.static_depth_scale_spread = Some(spread);
+    Some(c)
 }
 
 /// What one object-layout run did.

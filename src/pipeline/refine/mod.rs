@@ -246,6 +246,73 @@ pub fn refine_sequence_progress(
     overrides: &Overrides,
     progress: &Progress,
 ) -> Result<RefinedSequence> {
+    match run(original, cfg, overrides, progress, false)? {
+        Outcome::Refined(r) => Ok(*r),
+        Outcome::Survey(_) => Err(Error::Internal(
+            "the refinement stopped at its survey".into(),
+        )),
+    }
+}
+
+/// The static cars' own depth scales of one sequence as its refinement measures them
+/// (each fit's b less the common scale of the sequence's other static cars, and its σ),
+/// for [`pooled_scale_spread`] over many sequences; empty when
+/// `static_depth_scale_sigma` is 0 or the mode is not temporal.
+pub fn depth_scale_survey(original: &SequenceInput, cfg: &RefineConfig) -> Result<Vec<(f64, f64)>> {
+    if cfg.mode != Mode::Temporal || cfg.static_depth_scale_sigma <= 0.0 {
+        return Ok(Vec::new());
+    }
+    match run(
+        original,
+        cfg,
+        &Overrides::default(),
+        &Progress::default(),
+        true,
+    )? {
+        Outcome::Survey(v) => Ok(v),
+        Outcome::Refined(_) => Err(Error::Internal("the survey refined the sequence".into())),
+    }
+}
+
+/// The σ of a detector's per-car depth scales from many sequences' surveys
+/// ([`depth_scale_survey`]): the median of the sequences' own spreads
+/// ([`super::temporal::own_scale_spread`], each of a sequence with at least
+/// [`super::temporal::MIN_SCALE_FITS`] measured static cars), one vote per sequence, so a
+/// sequence whose "static" cars are a long queue of slow traffic (their slides are their
+/// motion, and they may be most of the run's static cars) cannot set it. `None` with
+/// fewer than [`MIN_SURVEYED_SEQUENCES`] such sequences.
+pub fn pooled_scale_spread(surveys: &[Vec<(f64, f64)>]) -> Option<f64> {
+    let spreads: Vec<f64> = surveys
+        .iter()
+        .filter(|own| {
+            own.iter()
+                .filter(|(b, s)| {
+                    b.is_finite() && *s > 0.0 && *s < super::temporal::COMMON_SCALE_MAX_SIGMA
+                })
+                .count()
+                >= super::temporal::MIN_SCALE_FITS
+        })
+        .map(|own| super::temporal::own_scale_spread(own, &vec![0.0; own.len()]))
+        .collect();
+    (spreads.len() >= MIN_SURVEYED_SEQUENCES).then(|| super::temporal::median(&spreads))
+}
+
+/// Fewer sequences with a measured spread than this leave each sequence its own.
+pub const MIN_SURVEYED_SEQUENCES: usize = 3;
+
+/// What [`run`] ends with: the refined sequence, or the survey of its depth scales.
+enum Outcome {
+    Refined(Box<RefinedSequence>),
+    Survey(Vec<(f64, f64)>),
+}
+
+fn run(
+    original: &SequenceInput,
+    cfg: &RefineConfig,
+    overrides: &Overrides,
+    progress: &Progress,
+    survey: bool,
+) -> Result<Outcome> {
     cfg.validate().map_err(Error::Usage)?;
     if let Some(space) = original.shape_space.as_deref()
         && !cfg.ignore_codes
@@ -340,7 +407,19 @@ pub fn refine_sequence_progress(
         })
         .collect();
     let scales = static_scale_fits(&tracks, &evidence, &world, cfg);
-    let spread = own_scale_spread(&scales, cfg);
+    if survey {
+        let max = cfg.static_depth_scale_sigma;
+        return Ok(Outcome::Survey(
+            scales
+                .iter()
+                .map(|&(id, (b, s))| (b - common_without(&scales, id, max), s))
+                .collect(),
+        ));
+    }
+    // The detector's spread where it was measured over many sequences, else this one's.
+    let spread = cfg
+        .static_depth_scale_spread
+        .unwrap_or_else(|| own_scale_spread(&scales, cfg));
     // A task per track (and per detection below): their costs differ tenfold, and rayon's
     // default splitting leaves runs of them that cannot be stolen.
     let results: Vec<Option<(TrackReport, Vec<Label>)>> = chosen
@@ -408,7 +487,7 @@ pub fn refine_sequence_progress(
     let n_untracked = untracked.len();
     labels.extend(untracked);
     labels.sort_by_key(|l| (l.frame, l.track_id.map_or(u32::MAX, |t| t.0)));
-    Ok(RefinedSequence {
+    Ok(Outcome::Refined(Box::new(RefinedSequence {
         report: RefineReport {
             schema: REPORT_SCHEMA.into(),
             version: REPORT_VERSION,
@@ -425,7 +504,7 @@ pub fn refine_sequence_progress(
             inputs: None,
         },
         labels,
-    })
+    })))
 }
 
 /// The depth scale of every track the classifier calls static (reviewers' overrides left

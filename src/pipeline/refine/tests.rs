@@ -211,6 +211,29 @@ fn parked_cars_depth_scales_are_measured_and_undone() {
         })
         .collect();
     let input = monocular_input(detections, poses);
+    // The survey a `ttl refine` run pools: each car's own scale, the poses' taken out.
+    let mut own: Vec<f64> = depth_scale_survey(&input, &RefineConfig::default())
+        .unwrap()
+        .iter()
+        .map(|f| f.0)
+        .collect();
+    own.sort_by(f64::total_cmp);
+    let mut want: Vec<f64> = cars.iter().map(|c| c.2).collect();
+    want.sort_by(f64::total_cmp);
+    assert_eq!(own.len(), 9);
+    for (o, w) in own.iter().zip(&want) {
+        assert!((o - w).abs() < 0.02, "surveyed {own:?}, made {want:?}");
+    }
+    // A spread given (a detector known to have none): no car's own scale is undone.
+    let none = RefineConfig {
+        static_depth_scale_spread: Some(0.0),
+        ..RefineConfig::default()
+    };
+    let r = refine_sequence(&input, &none).unwrap();
+    for t in &r.report.tracks {
+        let ds = t.depth_scale.expect("a fitted depth scale");
+        assert!(ds.own.abs() < 0.01, "{ds:?}");
+    }
     let r = refine_sequence(&input, &RefineConfig::default()).unwrap();
     assert_eq!(r.report.tracks.len(), 9, "{:?}", r.report.tracks_per_state);
     let (mut before, mut after) = (0.0, 0.0);
@@ -240,4 +263,35 @@ fn parked_cars_depth_scales_are_measured_and_undone() {
     json.as_object_mut().unwrap().remove("depth_scale");
     let old: TrackReport = serde_json::from_value(json).unwrap();
     assert_eq!(old.depth_scale, None);
+}
+
+/// The detector's spread is the median of the sequences' own: a sequence whose "static"
+/// cars are a queue of slow traffic (slides of ±10 %), with more cars than all the others
+/// together, does not set it; fewer than three measured sequences leave each its own.
+#[test]
+fn one_queue_of_slow_traffic_does_not_set_the_detectors_spread() {
+    // Deviations of ±1 % (σ 0.005 each) in three sequences of six parked cars.
+    let parked = |k: u32| -> Vec<(f64, f64)> {
+        (0..6)
+            .map(|i| (0.01 * ((f64::from(i * 7 + k) * 1.7).sin()), 0.005))
+            .collect()
+    };
+    let queue: Vec<(f64, f64)> = (0..40)
+        .map(|i| (0.1 * (f64::from(i) * 0.9).sin(), 0.005))
+        .collect();
+    let surveys = vec![parked(0), parked(1), parked(2), queue.clone()];
+    let pooled = pooled_scale_spread(&surveys).expect("three measured sequences");
+    assert!(pooled < 0.015, "{pooled}");
+    let all: Vec<(f64, f64)> = surveys.concat();
+    let by_fits = crate::pipeline::temporal::own_scale_spread(&all, &vec![0.0; all.len()]);
+    assert!(
+        by_fits > 0.04,
+        "pooling the fits would take the queue's: {by_fits}"
+    );
+    assert_eq!(pooled_scale_spread(&[parked(0), queue]), None);
+    // A sequence with too few measured cars has no vote.
+    assert_eq!(
+        pooled_scale_spread(&[parked(0), parked(1), vec![(0.0, 0.005)]]),
+        None
+    );
 }
