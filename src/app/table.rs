@@ -1,5 +1,6 @@
 //! The track table: id, observations, state, how sure the automatic state is, distance,
-//! zero-crossing rate, loss before and after, verdict; sortable, filterable; a click selects the track everywhere and jumps to
+//! zero-crossing rate, the depth scale undone (where a car has one), loss before and after,
+//! verdict; sortable, filterable; a click selects the track everywhere and jumps to
 //! its nearest frame.
 
 use super::model::{Model, ViewEvent};
@@ -23,6 +24,8 @@ pub enum SortBy {
     ZeroCrossings,
     /// How sure the automatic state is.
     Confidence,
+    /// The size of the depth scale undone (tracks without one last).
+    DepthScale,
     /// Loss after refinement.
     LossAfter,
 }
@@ -44,6 +47,8 @@ pub struct Row {
     pub distance: f64,
     /// Zero-crossing rate.
     pub zcr: f64,
+    /// The car's own depth scale the refinement undid (a static monocular track), if any.
+    pub depth_scale: Option<f64>,
     /// Mean loss before.
     pub loss_before: f64,
     /// Mean loss after.
@@ -110,6 +115,7 @@ pub fn rows(m: &Model, view: &TableView) -> Vec<Row> {
                 confidence: ev.confidence(),
                 distance: ev.distance,
                 zcr: ev.zero_crossing_rate,
+                depth_scale: t.report.depth_scale.map(|d| d.own),
                 loss_before: loss(false),
                 loss_after: loss(true),
                 mark: verdict_mark(m.verdict(id)),
@@ -131,6 +137,10 @@ pub fn rows(m: &Model, view: &TableView) -> Vec<Row> {
             SortBy::Distance => a.distance.total_cmp(&b.distance),
             SortBy::ZeroCrossings => a.zcr.total_cmp(&b.zcr),
             SortBy::Confidence => a.confidence.total_cmp(&b.confidence),
+            SortBy::DepthScale => {
+                let size = |r: &Row| r.depth_scale.map_or(-1.0, f64::abs);
+                size(a).total_cmp(&size(b))
+            }
             SortBy::LossAfter => a.loss_after.total_cmp(&b.loss_after),
         };
         let o = o.then(a.track.cmp(&b.track));
@@ -186,6 +196,8 @@ impl TableView {
             });
         });
         let rows = rows(m, self);
+        // The depth-scale column only where a car has one (monocular static tracks).
+        let scales = rows.iter().any(|r| r.depth_scale.is_some());
         let mut event = None;
         egui::ScrollArea::vertical()
             .id_salt("track-table")
@@ -193,7 +205,7 @@ impl TableView {
             .show(ui, |ui| {
                 egui::Grid::new("tracks")
                     .striped(true)
-                    .num_columns(8)
+                    .num_columns(if scales { 9 } else { 8 })
                     .spacing([10.0, 3.0])
                     .show(ui, |ui| {
                         self.header(ui, "#", SortBy::Queue);
@@ -203,6 +215,9 @@ impl TableView {
                         self.header(ui, "sure %", SortBy::Confidence);
                         self.header(ui, "dist m", SortBy::Distance);
                         self.header(ui, "zc %", SortBy::ZeroCrossings);
+                        if scales {
+                            self.header(ui, "scale %", SortBy::DepthScale);
+                        }
                         self.header(ui, "loss", SortBy::LossAfter);
                         ui.end_row();
                         for r in &rows {
@@ -246,6 +261,16 @@ impl TableView {
                             });
                             ui.label(format!("{:.1}", r.distance));
                             ui.label(format!("{:.0}", 100.0 * r.zcr));
+                            if scales {
+                                // The detector's depth error the refinement took out of this car.
+                                ui.label(
+                                    r.depth_scale
+                                        .map_or_else(String::new, |b| format!("{:+.1}", 100.0 * b)),
+                                )
+                                .on_hover_text(
+                                    "the car's own depth scale, undone (a static car without lidar)",
+                                );
+                            }
                             ui.label(format!("{:.2}→{:.2}", r.loss_before, r.loss_after));
                             ui.end_row();
                         }

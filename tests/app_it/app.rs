@@ -66,6 +66,8 @@ fn whole_app_and_each_view_snapshots() {
     let img = render(&mut h);
     check_snapshot(&img, "app_demo");
     publish("app_demo");
+    // Its static cars are fitted to lidar: no depth scale, no column for one.
+    assert!(h.query_by_label("scale %").is_none());
     let rects = h.state().loaded().unwrap().rects;
     let ppp = h.ctx.pixels_per_point();
     check_snapshot(&crop(&img, rects.camera.unwrap().0, ppp), "view_camera");
@@ -507,4 +509,74 @@ fn a_raw_drive_opens_with_lidar_tracks_and_tracklet_ground_truth() {
     assert!(m.selected.is_some());
     let img = render(&mut h);
     check_snapshot(&img, "app_raw_drive");
+}
+
+/// A monocular sequence (tracking 0001, ORB-SLAM3 poses, no lidar; detections under the
+/// `runs` noise model, a per-car depth bias of up to ±10 %): the table's "scale %" column
+/// shows, for each static car, the depth scale its refinement undid, and sorting by it puts
+/// the largest first and the cars without one last.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn the_table_shows_each_static_cars_depth_scale() {
+    use time_to_label::app::table::{SortBy, TableView, rows};
+    let tracking = common::kitti().join("tracking");
+    let t = tempfile::tempdir().unwrap();
+    let det = t.path().join("det");
+    time_to_label::scene::noise::perturb_path(
+        &tracking.join("training/label_02/0001.txt"),
+        &det,
+        1,
+        &time_to_label::scene::NoiseModel::preset(time_to_label::scene::noise::NoisePreset::Runs),
+        Default::default(),
+    )
+    .unwrap();
+    let mut opts = options(&tracking, &t.path().join("sessions"));
+    opts.sequence = Some("0001".into());
+    opts.detections = Some(det);
+    opts.frame = Some(60);
+    let mut h = harness(opts);
+    settle(&mut h);
+    assert!(h.query_by_label("scale %").is_some(), "the column's header");
+    let m = &h.state().loaded().expect("0001 opened").model;
+    let s = m.session.as_ref().expect("refined");
+    let fitted = s
+        .tracks
+        .iter()
+        .filter(|t| t.report.depth_scale.is_some())
+        .count();
+    assert!(fitted >= 10, "{fitted} static cars with a depth scale");
+    let mut view = TableView::default();
+    view.sort = SortBy::DepthScale;
+    view.ascending = false;
+    let r = rows(m, &view);
+    assert_eq!(r.len(), s.tracks.len());
+    let sizes: Vec<f64> = r
+        .iter()
+        .map(|r| r.depth_scale.map_or(-1.0, f64::abs))
+        .collect();
+    assert!(sizes.windows(2).all(|w| w[0] >= w[1]), "{sizes:?}");
+    assert!(
+        sizes[0] > 0.02,
+        "a car's own scale of some per cent: {sizes:?}"
+    );
+    assert_eq!(r.iter().filter(|r| r.depth_scale.is_some()).count(), fitted);
+    for row in &r {
+        let rep = s.tracks.iter().find(|t| t.id() == row.track).unwrap();
+        assert_eq!(row.depth_scale, rep.report.depth_scale.map(|d| d.own));
+    }
+    // Sorted by the column, largest first (a click sorts ascending, a second descending).
+    h.get_by_label("scale %").click();
+    h.run();
+    h.get_by_label("scale % ▲").click();
+    h.run();
+    assert!(h.query_by_label("scale % ▼").is_some());
+    let img = render(&mut h);
+    let table = h.state().loaded().unwrap().rects.table.unwrap();
+    check_snapshot(
+        &crop(&img, table, h.ctx.pixels_per_point()),
+        "view_table_monocular",
+    );
 }
