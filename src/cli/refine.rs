@@ -88,6 +88,15 @@ pub(super) fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         }
         all = with;
     }
+    // The detector's per-car depth-scale spread, measured over every sequence asked for:
+    // recorded in the configuration (so in the inputs' fingerprints and each report).
+    let cfg = time_to_label::pipeline::batch::with_pooled_scale_spread(
+        &ds,
+        &all,
+        &a.detections,
+        &poses,
+        &cfg,
+    )?;
     let assigned = shard(&all, si, sn);
     check_detections_for(&a.detections, &assigned)?;
     let inputs = fingerprints(&ds, &assigned, &a.detections, &poses, &cfg)?;

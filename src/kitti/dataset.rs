@@ -682,6 +682,11 @@ impl Sequence {
         }
     }
 
+    /// Whether the sequence has lidar scans.
+    pub fn has_scans(&self) -> bool {
+        self.velodyne.is_some()
+    }
+
     /// The velodyne file of `frame`, if present.
     pub fn velodyne_file(&self, frame: FrameIdx) -> Option<PathBuf> {
         self.velodyne.as_ref()?.get(frame)

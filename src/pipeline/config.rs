@@ -353,9 +353,10 @@ pub struct RefineConfig {
     pub static_depth_scale_sigma: f64,
     /// τ itself, the σ of the detector's per-car depth scales: a property of the detector,
     /// not of a sequence. Absent: measured — over every sequence of a `ttl refine` run
-    /// (a sequence whose static cars are mostly slow traffic would otherwise measure its
-    /// queue's slides as the detector's spread), on the sequence alone where it is refined
-    /// alone; a run writes the value it measured into each report's configuration.
+    /// without lidar scans (a sequence whose static cars are mostly slow traffic would
+    /// otherwise measure its queue's slides as the detector's spread), on the sequence
+    /// alone where it is refined alone; a run writes the value it measured into each
+    /// report's configuration.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub static_depth_scale_spread: Option<f64>,
     /// Time between frames (s).

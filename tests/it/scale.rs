@@ -249,3 +249,80 @@ fn the_slurm_array_script_shards_and_merges() {
         5
     );
 }
+
+/// Monocular detections of four real tracking sequences (ORB-SLAM3 poses, the `runs` noise
+/// model's per-car depth bias): the detector's depth-scale spread is measured over all four
+/// and written into every report's configuration, and the shards of the run (and a resumed
+/// run) refine with that same value, so merged shards equal one run.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn shards_of_a_monocular_run_share_its_depth_scale_spread() {
+    let tracking = common::kitti().join("tracking");
+    let tmp = tempfile::tempdir().unwrap();
+    let det = tmp.path().join("det");
+    let gt = tracking.join("training/label_02");
+    common::ttl_ok(&[
+        "perturb",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--out",
+        det.to_str().unwrap(),
+        "--noise-model",
+        "runs",
+    ]);
+    let run = |out: &Path, extra: &[&str]| {
+        let mut a = vec![
+            "refine",
+            tracking.to_str().unwrap(),
+            "--detections",
+            det.to_str().unwrap(),
+            "--seq",
+            "0001,0002,0005,0007",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        common::ttl_ok(&a);
+    };
+    let whole = tmp.path().join("whole");
+    run(&whole, &[]);
+    let spread = |dir: &Path, seq: &str| -> Option<f64> {
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join(format!("report/{seq}.json"))).unwrap())
+                .unwrap();
+        r["config"]["static_depth_scale_spread"].as_f64()
+    };
+    let s = spread(&whole, "0001").expect("the spread measured over the run");
+    // The model's per-car bias is uniform in magnitude on 0–10 %: σ ≈ 0.058.
+    assert!((0.03..0.09).contains(&s), "{s}");
+    for q in ["0002", "0005", "0007"] {
+        assert_eq!(spread(&whole, q), Some(s));
+    }
+    let mut shards = Vec::new();
+    for i in 0..2 {
+        let d = tmp.path().join(format!("shard{i}"));
+        run(&d, &["--shard", &format!("{i}/2")]);
+        shards.push(d);
+    }
+    let merged = tmp.path().join("merged");
+    common::ttl_ok(&[
+        "merge",
+        shards[0].to_str().unwrap(),
+        shards[1].to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        files(&merged.join("label_02")),
+        files(&whole.join("label_02"))
+    );
+    // A resumed run that redoes one sequence measures the same spread over all four.
+    std::fs::remove_file(whole.join("report/0005.json")).unwrap();
+    let before = files(&whole.join("label_02"));
+    run(&whole, &[]);
+    assert_eq!(spread(&whole, "0005"), Some(s));
+    assert_eq!(files(&whole.join("label_02")), before);
+}

@@ -572,7 +572,7 @@ pub fn refine_dataset(
         indicatif::ProgressBar::hidden()
     };
     let shape_space = Some(std::sync::Arc::new(cfg.load_shape_space()?));
-    let surveyed = with_pooled_scale_spread(ds, sequences, detections, poses, cfg, &shape_space);
+    let surveyed = survey_scale_spread(ds, sequences, detections, poses, cfg, &shape_space);
     let cfg = surveyed.as_ref().unwrap_or(cfg);
     let results: Vec<Result<SequenceSummary>> = sequences
         .par_iter()
@@ -630,8 +630,27 @@ pub fn refine_dataset(
 /// detector's spread of per-car depth scales is the detector's, and one sequence of slow
 /// traffic must not set it for itself. `None` (each sequence measures its own) with one
 /// sequence, a spread given in the configuration, the fit off, or too few static cars. A
-/// sequence that cannot be read is left to the refinement, which reports it.
-fn with_pooled_scale_spread(
+/// sequence whose cars get lidar has no vote (its static cars are fitted to lidar, not
+/// scaled; surveying it would cost a second lidar pass). A sequence that cannot be read is
+/// left to the refinement, which reports it.
+/// [`survey_scale_spread`] for a command line run: `ttl refine` surveys every sequence it
+/// was asked for (before its shard is taken and finished sequences are skipped), so that
+/// the shards of a run and a resumed run refine with the value one whole run measures.
+pub fn with_pooled_scale_spread(
+    ds: &Dataset,
+    sequences: &[String],
+    detections: &Path,
+    poses: &PosesChoice,
+    cfg: &RefineConfig,
+) -> Result<RefineConfig> {
+    let shape_space = Some(std::sync::Arc::new(cfg.load_shape_space()?));
+    Ok(
+        survey_scale_spread(ds, sequences, detections, poses, cfg, &shape_space)
+            .unwrap_or_else(|| cfg.clone()),
+    )
+}
+
+fn survey_scale_spread(
     ds: &Dataset,
     sequences: &[String],
     detections: &Path,
@@ -646,11 +665,12 @@ fn with_pooled_scale_spread(
     {
         return None;
     }
+    let lidar = LidarPoints::for_config(cfg) != LidarPoints::Off;
     let surveys: Vec<Vec<(f64, f64)>> = sequences
         .par_iter()
+        .filter(|name| !(lidar && ds.sequence(name).is_some_and(|s| s.has_scans())))
         .filter_map(|name| {
-            let mut input =
-                load_sequence(ds, name, detections, poses, LidarPoints::for_config(cfg)).ok()?;
+            let mut input = load_sequence(ds, name, detections, poses, LidarPoints::Off).ok()?;
             input.shape_space = shape_space.clone();
             std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 super::refine::depth_scale_survey(&input, cfg)
