@@ -90,6 +90,7 @@ pub(super) fn run_refine(a: RefineArgs) -> Result<ExitCode> {
     }
     // The detector's per-car depth-scale spread, measured over every sequence asked for:
     // recorded in the configuration (so in the inputs' fingerprints and each report).
+    let asked_spread = cfg.static_depth_scale_spread;
     let cfg = time_to_label::pipeline::batch::with_pooled_scale_spread(
         &ds,
         &all,
@@ -97,6 +98,13 @@ pub(super) fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         &poses,
         &cfg,
     )?;
+    if let (None, Some(s)) = (asked_spread, cfg.static_depth_scale_spread) {
+        println!(
+            "the detector's per-car depth scales spread by σ = {:.1} %, measured over the {} sequences asked for (the median of theirs; each report's configuration records it)",
+            100.0 * s,
+            all.len()
+        );
+    }
     let assigned = shard(&all, si, sn);
     check_detections_for(&a.detections, &assigned)?;
     let inputs = fingerprints(&ds, &assigned, &a.detections, &poses, &cfg)?;
