@@ -145,7 +145,7 @@ pub fn static_depth_scale(
 pub fn common_depth_scale(fits: &[(f64, f64)], spread: f64) -> f64 {
     let weighed: Vec<(f64, f64)> = fits
         .iter()
-        .filter(|(b, s)| b.is_finite() && *s > 0.0 && *s < COMMON_SCALE_MAX_SIGMA)
+        .filter(|f| is_measured(f))
         .map(|&(b, s)| (b, 1.0 / (s * s + spread * spread)))
         .collect();
     if weighed.len() < MIN_SCALE_FITS {
@@ -163,7 +163,7 @@ pub fn own_scale_spread(fits: &[(f64, f64)], common: &[f64]) -> f64 {
     let usable: Vec<(&(f64, f64), f64)> = fits
         .iter()
         .zip(common.iter().copied())
-        .filter(|((b, s), _)| b.is_finite() && *s > 0.0 && *s < COMMON_SCALE_MAX_SIGMA)
+        .filter(|(f, _)| is_measured(f))
         .collect();
     if usable.len() < MIN_SCALE_FITS {
         return 0.0;
@@ -192,6 +192,12 @@ fn weighted_median(mut v: Vec<(f64, f64)>) -> Option<f64> {
 /// The σ to which a static car's depth scale must be measured to count towards the
 /// sequence's common one.
 pub const COMMON_SCALE_MAX_SIGMA: f64 = 0.03;
+
+/// Whether a depth-scale fit `(b, σ)` is measured well enough to count: finite, to
+/// [`COMMON_SCALE_MAX_SIGMA`].
+pub fn is_measured(&(b, s): &(f64, f64)) -> bool {
+    b.is_finite() && s > 0.0 && s < COMMON_SCALE_MAX_SIGMA
+}
 
 /// Fewer static cars measured to [`COMMON_SCALE_MAX_SIGMA`] than this say nothing of the
 /// common scale or the spread (0 for both: no box is rescaled).

@@ -624,15 +624,6 @@ pub fn refine_dataset(
     results.into_iter().collect()
 }
 
-/// `cfg` with `static_depth_scale_spread` measured over all `sequences`
-/// ([`super::refine::depth_scale_survey`], [`super::refine::pooled_scale_spread`]: the
-/// median of the sequences' own spreads): the
-/// detector's spread of per-car depth scales is the detector's, and one sequence of slow
-/// traffic must not set it for itself. `None` (each sequence measures its own) with one
-/// sequence, a spread given in the configuration, the fit off, or too few static cars. A
-/// sequence whose cars get lidar has no vote (its static cars are fitted to lidar, not
-/// scaled; surveying it would cost a second lidar pass). A sequence that cannot be read is
-/// left to the refinement, which reports it.
 /// [`survey_scale_spread`] for a command line run: `ttl refine` surveys every sequence it
 /// was asked for (before its shard is taken and finished sequences are skipped), so that
 /// the shards of a run and a resumed run refine with the value one whole run measures.
@@ -650,6 +641,15 @@ pub fn with_pooled_scale_spread(
     )
 }
 
+/// `cfg` with `static_depth_scale_spread` measured over all `sequences`
+/// ([`super::refine::depth_scale_survey`], [`super::refine::pooled_scale_spread`]: the
+/// median of the sequences' own spreads): the detector's spread of per-car depth scales is
+/// the detector's, and one sequence of slow traffic must not set it for itself. `None`
+/// (each sequence measures its own) with fewer sequences than
+/// [`super::refine::MIN_SURVEYED_SEQUENCES`], a spread given in the configuration, the fit
+/// off, or too few static cars. A sequence whose cars get lidar has no vote (its static
+/// cars are fitted to lidar, not scaled; surveying it would cost a second lidar pass). A
+/// sequence that cannot be read is left to the refinement, which reports it.
 fn survey_scale_spread(
     ds: &Dataset,
     sequences: &[String],
@@ -658,7 +658,7 @@ fn survey_scale_spread(
     cfg: &RefineConfig,
     shape_space: &Option<std::sync::Arc<crate::shape::ShapeSpace>>,
 ) -> Option<RefineConfig> {
-    if sequences.len() < 2
+    if sequences.len() < super::refine::MIN_SURVEYED_SEQUENCES
         || cfg.static_depth_scale_spread.is_some()
         || cfg.static_depth_scale_sigma <= 0.0
         || cfg.mode != super::config::Mode::Temporal

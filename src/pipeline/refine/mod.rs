@@ -286,9 +286,7 @@ pub fn pooled_scale_spread(surveys: &[Vec<(f64, f64)>]) -> Option<f64> {
         .iter()
         .filter(|own| {
             own.iter()
-                .filter(|(b, s)| {
-                    b.is_finite() && *s > 0.0 && *s < super::temporal::COMMON_SCALE_MAX_SIGMA
-                })
+                .filter(|f| super::temporal::is_measured(f))
                 .count()
                 >= super::temporal::MIN_SCALE_FITS
         })
