@@ -88,22 +88,34 @@ pub(super) fn run_refine(a: RefineArgs) -> Result<ExitCode> {
         }
         all = with;
     }
-    // The detector's per-car depth-scale spread, measured over every sequence asked for:
-    // recorded in the configuration (so in the inputs' fingerprints and each report).
-    let asked_spread = cfg.static_depth_scale_spread;
-    let cfg = time_to_label::pipeline::batch::with_pooled_scale_spread(
+    // The detector's per-car depth-scale spread and the scale the static cars of each kind
+    // of poses share, measured over every sequence asked for: recorded in the
+    // configuration (so in the inputs' fingerprints and each report).
+    let asked = cfg.clone();
+    let cfg = time_to_label::pipeline::batch::with_run_depth_scales(
         &ds,
         &all,
         &a.detections,
         &poses,
         &cfg,
     )?;
-    if let (None, Some(s)) = (asked_spread, cfg.static_depth_scale_spread) {
+    if let (None, Some(s)) = (
+        asked.static_depth_scale_spread,
+        cfg.static_depth_scale_spread,
+    ) {
         println!(
             "the detector's per-car depth scales spread by σ = {:.1} %, measured over the {} sequences asked for (the median of theirs; each report's configuration records it)",
             100.0 * s,
             all.len()
         );
+    }
+    for (kind, c) in &cfg.static_depth_scale_common {
+        if !asked.static_depth_scale_common.contains_key(kind) {
+            println!(
+                "the static cars of the sequences with {kind} poses share a depth scale of {:+.1} % (the poses' scale error; the median of the sequences', recorded in each report's configuration)",
+                100.0 * c
+            );
+        }
     }
     let assigned = shard(&all, si, sn);
     check_detections_for(&a.detections, &assigned)?;

@@ -3,6 +3,7 @@
 //! loadable from JSON (missing fields take the defaults, unknown fields are an error).
 
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// What the refinement does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -359,6 +360,17 @@ pub struct RefineConfig {
     /// report's configuration.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub static_depth_scale_spread: Option<f64>,
+    /// The depth scale all static cars share (the ego poses' scale error and the
+    /// detector's overall depth bias: properties of the run's sources, not of a sequence's
+    /// cars), keyed by the kind of ego poses (`oxts`, `lidar odometry`, a poses folder's
+    /// name; `*`: any kind not named). Absent (empty): measured — over every sequence of a
+    /// `ttl refine` run with each kind of poses (the median of the sequences' own, so that one
+    /// sequence whose "static" cars are mostly slow traffic cannot drag its parked cars by
+    /// the queue's slide), on the sequence alone for a kind not named (fewer than three of
+    /// its sequences with enough static cars); a run writes what it measured into each
+    /// report's configuration.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub static_depth_scale_common: BTreeMap<String, f64>,
     /// Time between frames (s).
     pub frame_dt: f64,
     /// Fuse the motion direction of moving tracks with the detected yaws, each weighted
@@ -427,6 +439,7 @@ impl Default for RefineConfig {
             static_drift: 0.03,
             static_depth_scale_sigma: 0.1,
             static_depth_scale_spread: None,
+            static_depth_scale_common: BTreeMap::new(),
             frame_dt: 0.1,
             fuse_detected_yaw: true,
             detected_yaw_sigma: 0.15,
@@ -554,6 +567,13 @@ impl RefineConfig {
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{k} must be 0 or a positive number, not {v}"));
+            }
+        }
+        for (k, v) in &self.static_depth_scale_common {
+            if !(v.is_finite() && v.abs() < 0.5) {
+                return Err(format!(
+                    "static_depth_scale_common.{k} must be a number between -0.5 and 0.5, not {v}"
+                ));
             }
         }
         if let CodeSigma::Fixed(v) = self.tracker.code_sigma

@@ -299,25 +299,25 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            full_row(26.77, 48.02, 99.88, 6726, 93.94, 3084, 13.3, 1.09, 55.6),
-            full_row(28.69, 40.37, 92.89, 4908, 98.22, 4594, 13.1, 1.19, 40.7),
-            e21(28.20, 44.70, 96.93, 11634, 96.50, 7678, 1707),
-            Some((31.80, 36.65)),
+            full_row(26.77, 50.76, 99.87, 6785, 94.00, 3081, 13.3, 1.08, 57.0),
+            full_row(28.69, 44.66, 93.03, 4952, 98.34, 4586, 13.1, 1.16, 40.7),
+            e21(28.20, 48.25, 96.98, 11737, 96.60, 7667, 1707),
+            Some((31.80, 35.90)),
             100.0,
         ),
         (
             "runs",
-            full_row(22.54, 41.90, 100.00, 6551, 95.25, 2589, 11.6, 1.08, 58.4),
-            full_row(22.89, 29.34, 91.21, 4519, 95.59, 4154, 12.0, 1.29, 37.6),
-            e21(22.69, 35.79, 96.41, 11070, 95.46, 6743, 1725),
-            Some((28.20, 31.93)),
+            full_row(22.54, 45.49, 100.00, 6567, 95.32, 2587, 11.6, 1.07, 58.4),
+            full_row(22.89, 31.07, 90.48, 4548, 95.62, 4153, 12.0, 1.29, 37.1),
+            e21(22.69, 37.21, 96.10, 11115, 95.50, 6740, 1725),
+            Some((28.20, 31.64)),
             99.17,
         ),
         (
             "per-frame",
-            full_row(41.14, 71.10, 100.00, 7670, 97.54, 3695, 10.6, 1.07, 71.5),
-            full_row(44.63, 69.30, 91.76, 5388, 99.71, 5479, 11.1, 1.09, 62.4),
-            e21(43.54, 69.32, 96.60, 13058, 98.83, 9174, 1018),
+            full_row(41.14, 69.13, 100.00, 7674, 97.56, 3694, 10.6, 1.06, 71.8),
+            full_row(44.63, 68.88, 91.69, 5400, 99.65, 5482, 11.1, 1.10, 62.4),
+            e21(43.54, 69.00, 96.57, 13074, 98.81, 9176, 1018),
             None,
             100.0,
         ),
@@ -389,19 +389,19 @@ fn real_tracks_figures() {
     // bound on what any tracking of them can cover.
     assert_eq!((s.detected, s.spanned), (482, 532), "{}", s.format());
     // The default refinement (gaps filled, the detector's own noise estimated, its per-car
-    // depth-scale spread measured over the run): 522 mostly tracked (tune 91.3 %, held out
-    // 88.2 %), 554 half, 1.05 tracks per car, 58 switches.
+    // depth-scale spread and the poses' common scale measured over the run): 522 mostly
+    // tracked (tune 91.3 %, held out 88.2 %), 554 half, 1.05 tracks per car, 61 switches.
     pointrcnn_figures(
         &truth,
         t.path(),
         "the default refinement",
         &[],
         PointRcnnRow {
-            ap: 92.52,
-            ap07: 87.59,
+            ap: 92.70,
+            ap07: 86.56,
             mostly: 522,
             half: 554,
-            switches: 58,
+            switches: 61,
             tracks: 1.05,
             tune: 91.3,
             held: 88.2,
@@ -412,7 +412,7 @@ fn real_tracks_figures() {
     // imitates): 524 mostly tracked (tune 91.3 %, held out 89.1 %), 554 half, 1.06 tracks
     // per car, 66 switches; moving tracks extended 6 frames past their ends
     // (`extrapolate_moving`, off by default): 528 (tune 92.7 %, held out 88.7 %), 555 half,
-    // 1.05 tracks per car, 60 switches, AP 92.35.
+    // 1.05 tracks per car, 63 switches, AP 92.52.
     let rows = [
         (
             "no depth-scale fit",
@@ -432,11 +432,11 @@ fn real_tracks_figures() {
             "moving tracks extended",
             r#"{"extrapolate_moving": 6}"#,
             PointRcnnRow {
-                ap: 92.35,
-                ap07: 87.42,
+                ap: 92.52,
+                ap07: 86.41,
                 mostly: 528,
                 half: 555,
-                switches: 60,
+                switches: 63,
                 tracks: 1.05,
                 tune: 92.7,
                 held: 88.7,
@@ -566,13 +566,13 @@ fn held_out_one_change_at_a_time() {
             "the defaults",
             Change::Flags(&[]),
             x(39.64, 92.84, 98.26, 13.1, 1.19),
-            x(29.27, 90.98, 95.59, 12.0, 1.29),
+            x(31.01, 90.46, 95.62, 12.0, 1.28),
         ),
         (
             "one static pose",
             Change::Config(r#"{"static_drift": 0}"#),
             x(37.20, 92.75, 98.26, 13.1, 1.19),
-            x(29.02, 91.06, 95.59, 12.0, 1.29),
+            x(31.12, 90.26, 95.64, 12.0, 1.28),
         ),
         (
             "the configured noise",
@@ -590,7 +590,7 @@ fn held_out_one_change_at_a_time() {
             "moving gaps not filled",
             Change::Config(r#"{"interpolate_moving": false}"#),
             x(37.11, 92.75, 98.17, 14.6, 1.21),
-            x(27.92, 90.97, 95.57, 12.9, 1.32),
+            x(29.69, 90.44, 95.57, 12.9, 1.31),
         ),
         (
             "no static lean",
@@ -608,37 +608,37 @@ fn held_out_one_change_at_a_time() {
             "no yaw fusion",
             Change::Config(r#"{"fuse_detected_yaw": false}"#),
             x(37.62, 92.84, 98.24, 13.1, 1.19),
-            x(28.01, 90.98, 95.59, 12.0, 1.29),
+            x(28.72, 90.46, 95.62, 12.0, 1.28),
         ),
         (
             "no size smoothing",
             Change::Config(r#"{"smooth_size": false}"#),
             x(39.62, 92.84, 98.26, 13.1, 1.19),
-            x(29.26, 90.98, 95.59, 12.0, 1.29),
+            x(30.93, 90.46, 95.62, 12.0, 1.28),
         ),
         (
             "death after 2 misses",
             Change::Config(r#"{"tracker": {"max_age": 2}}"#),
             x(39.81, 92.55, 97.91, 14.9, 1.29),
-            x(30.74, 90.71, 98.97, 13.2, 1.24),
+            x(30.85, 91.54, 98.97, 13.2, 1.24),
         ),
         (
             "2D boxes in association",
             Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
             x(40.59, 93.73, 98.99, 13.7, 1.18),
-            x(31.13, 90.85, 97.39, 12.8, 1.38),
+            x(31.14, 91.60, 97.37, 12.8, 1.37),
         ),
         (
             "hopping tracks split",
             Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
             x(39.60, 92.84, 98.23, 13.5, 1.20),
-            x(30.85, 89.32, 95.57, 12.0, 1.29),
+            x(30.97, 89.32, 95.59, 12.0, 1.29),
         ),
         (
             "unconfirmed tracks live 5 misses",
             Change::Config(r#"{"tracker": {"tentative_max_age": 5}}"#),
             x(36.69, 92.47, 96.32, 13.2, 1.35),
-            x(30.60, 90.98, 97.52, 12.5, 1.47),
+            x(30.56, 90.95, 97.47, 12.5, 1.48),
         ),
         (
             "no depth-scale fit",
@@ -650,13 +650,13 @@ fn held_out_one_change_at_a_time() {
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
             x(12.18, 75.41, 95.02, 7.9, 1.12),
-            x(19.96, 80.26, 99.31, 7.7, 1.17),
+            x(18.67, 84.99, 99.16, 7.8, 1.16),
         ),
         (
             "all of the paper",
             Change::Flags(&["--preset", "paper"]),
-            full_row(28.69, 15.24, 71.91, 6789, 100.0, 500, 9.2, 1.90, 30.3),
-            full_row(22.89, 16.55, 73.35, 6054, 99.71, 1752, 7.5, 2.00, 27.1),
+            full_row(28.69, 15.25, 71.91, 6789, 100.00, 500, 9.2, 1.90, 30.3),
+            full_row(22.89, 16.55, 73.36, 6054, 99.71, 1752, 7.5, 2.00, 27.1),
         ),
     ];
     let same_as_defaults = ["no yaw fusion", "no size smoothing"];
@@ -703,7 +703,7 @@ fn held_out_one_change_at_a_time() {
         }
         // Moving cars only: piecewise linear (the defaults, in real_tracks_figures) beats
         // one line and the spline.
-        for (model, default_ap, runs_ap) in [("linear", 22.83, 13.80), ("spline", 20.61, 10.07)] {
+        for (model, default_ap, runs_ap) in [("linear", 22.83, 13.22), ("spline", 20.61, 10.07)] {
             let out = t.path().join(format!("{noise}-{model}"));
             refine(
                 &det,

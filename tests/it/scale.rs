@@ -259,7 +259,7 @@ fn the_slurm_array_script_shards_and_merges() {
     not(shared_kitti),
     ignore = "needs ../shared/data/kitti, absent beside this clone"
 )]
-fn shards_of_a_monocular_run_share_its_depth_scale_spread() {
+fn shards_of_a_monocular_run_share_its_depth_scales() {
     let tracking = common::kitti().join("tracking");
     let tmp = tempfile::tempdir().unwrap();
     let det = tmp.path().join("det");
@@ -285,10 +285,10 @@ fn shards_of_a_monocular_run_share_its_depth_scale_spread() {
             out.to_str().unwrap(),
         ];
         a.extend_from_slice(extra);
-        common::ttl_ok(&a);
+        common::ttl_ok(&a)
     };
     let whole = tmp.path().join("whole");
-    run(&whole, &[]);
+    let said = run(&whole, &[]);
     let spread = |dir: &Path, seq: &str| -> Option<f64> {
         let r: serde_json::Value =
             serde_json::from_slice(&std::fs::read(dir.join(format!("report/{seq}.json"))).unwrap())
@@ -298,8 +298,23 @@ fn shards_of_a_monocular_run_share_its_depth_scale_spread() {
     let s = spread(&whole, "0001").expect("the spread measured over the run");
     // The model's per-car bias is uniform in magnitude on 0–10 %: σ ≈ 0.058.
     assert!((0.03..0.09).contains(&s), "{s}");
+    // The scale its static cars share under the ORB-SLAM3 poses, one for the run.
+    let common = |dir: &Path, seq: &str| -> Option<f64> {
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join(format!("report/{seq}.json"))).unwrap())
+                .unwrap();
+        r["config"]["static_depth_scale_common"]["ego_poses_orbslam3_stereo"].as_f64()
+    };
+    let c = common(&whole, "0001").expect("the common scale measured over the run");
+    assert!((-0.06..0.0).contains(&c), "{c}");
+    let line = format!(
+        "the static cars of the sequences with ego_poses_orbslam3_stereo poses share a depth scale of {:+.1} %",
+        100.0 * c
+    );
+    assert!(said.contains(&line), "{said}");
     for q in ["0002", "0005", "0007"] {
         assert_eq!(spread(&whole, q), Some(s));
+        assert_eq!(common(&whole, q), Some(c));
     }
     let mut shards = Vec::new();
     for i in 0..2 {
@@ -324,5 +339,6 @@ fn shards_of_a_monocular_run_share_its_depth_scale_spread() {
     let before = files(&whole.join("label_02"));
     run(&whole, &[]);
     assert_eq!(spread(&whole, "0005"), Some(s));
+    assert_eq!(common(&whole, "0005"), Some(c));
     assert_eq!(files(&whole.join("label_02")), before);
 }

@@ -572,7 +572,7 @@ pub fn refine_dataset(
         indicatif::ProgressBar::hidden()
     };
     let shape_space = Some(std::sync::Arc::new(cfg.load_shape_space()?));
-    let surveyed = survey_scale_spread(ds, sequences, detections, poses, cfg, &shape_space);
+    let surveyed = survey_depth_scales(ds, sequences, detections, poses, cfg, &shape_space);
     let cfg = surveyed.as_ref().unwrap_or(cfg);
     let results: Vec<Result<SequenceSummary>> = sequences
         .par_iter()
@@ -624,10 +624,10 @@ pub fn refine_dataset(
     results.into_iter().collect()
 }
 
-/// [`survey_scale_spread`] for a command line run: `ttl refine` surveys every sequence it
+/// [`survey_depth_scales`] for a command line run: `ttl refine` surveys every sequence it
 /// was asked for (before its shard is taken and finished sequences are skipped), so that
-/// the shards of a run and a resumed run refine with the value one whole run measures.
-pub fn with_pooled_scale_spread(
+/// the shards of a run and a resumed run refine with the values one whole run measures.
+pub fn with_run_depth_scales(
     ds: &Dataset,
     sequences: &[String],
     detections: &Path,
@@ -636,21 +636,23 @@ pub fn with_pooled_scale_spread(
 ) -> Result<RefineConfig> {
     let shape_space = Some(std::sync::Arc::new(cfg.load_shape_space()?));
     Ok(
-        survey_scale_spread(ds, sequences, detections, poses, cfg, &shape_space)
+        survey_depth_scales(ds, sequences, detections, poses, cfg, &shape_space)
             .unwrap_or_else(|| cfg.clone()),
     )
 }
 
-/// `cfg` with `static_depth_scale_spread` measured over all `sequences`
-/// ([`super::refine::depth_scale_survey`], [`super::refine::pooled_scale_spread`]: the
-/// median of the sequences' own spreads): the detector's spread of per-car depth scales is
-/// the detector's, and one sequence of slow traffic must not set it for itself. `None`
-/// (each sequence measures its own) with fewer sequences than
-/// [`super::refine::MIN_SURVEYED_SEQUENCES`], a spread given in the configuration, the fit
+/// `cfg` with what the run's static cars say of the detector's depth and the poses'
+/// scale, measured over all `sequences` ([`super::refine::depth_scale_survey`]) where the
+/// configuration leaves it open (it gives the common scale when it names any kind): `static_depth_scale_spread`, the spread of per-car depth
+/// scales ([`super::refine::pooled_scale_spread`]: the detector's, and one sequence of slow
+/// traffic must not set it for itself), and `static_depth_scale_common`, the scale each
+/// kind of poses' sequences share ([`super::refine::pooled_common_scales`]). `None` (each
+/// sequence measures its own) with fewer sequences than
+/// [`super::refine::MIN_SURVEYED_SEQUENCES`], both given in the configuration, the fit
 /// off, or too few static cars. A sequence whose cars get lidar has no vote (its static
 /// cars are fitted to lidar, not scaled; surveying it would cost a second lidar pass). A
 /// sequence that cannot be read is left to the refinement, which reports it.
-fn survey_scale_spread(
+fn survey_depth_scales(
     ds: &Dataset,
     sequences: &[String],
     detections: &Path,
@@ -658,15 +660,17 @@ fn survey_scale_spread(
     cfg: &RefineConfig,
     shape_space: &Option<std::sync::Arc<crate::shape::ShapeSpace>>,
 ) -> Option<RefineConfig> {
+    // A configuration that names the common scale of any kind of poses gives it.
+    let common_given = !cfg.static_depth_scale_common.is_empty();
     if sequences.len() < super::refine::MIN_SURVEYED_SEQUENCES
-        || cfg.static_depth_scale_spread.is_some()
+        || (cfg.static_depth_scale_spread.is_some() && common_given)
         || cfg.static_depth_scale_sigma <= 0.0
         || cfg.mode != super::config::Mode::Temporal
     {
         return None;
     }
     let lidar = LidarPoints::for_config(cfg) != LidarPoints::Off;
-    let surveys: Vec<Vec<(f64, f64)>> = sequences
+    let surveys: Vec<super::refine::ScaleSurvey> = sequences
         .par_iter()
         .filter(|name| !(lidar && ds.sequence(name).is_some_and(|s| s.has_scans())))
         .filter_map(|name| {
@@ -679,10 +683,15 @@ fn survey_scale_spread(
             .ok()
         })
         .collect();
-    let spread = super::refine::pooled_scale_spread(&surveys)?;
     let mut c = cfg.clone();
-    c.static_depth_scale_spread = Some(spread);
-    Some(c)
+    if c.static_depth_scale_spread.is_none() {
+        c.static_depth_scale_spread = super::refine::pooled_scale_spread(&surveys);
+    }
+    if !common_given {
+        c.static_depth_scale_common =
+            super::refine::pooled_common_scales(&surveys, cfg.static_depth_scale_sigma);
+    }
+    (c != *cfg).then_some(c)
 }
 
 /// What one object-layout run did.

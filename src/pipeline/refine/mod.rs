@@ -254,13 +254,43 @@ pub fn refine_sequence_progress(
     }
 }
 
-/// The static cars' own depth scales of one sequence as its refinement measures them
-/// (each fit's b less the common scale of the sequence's other static cars, and its σ),
-/// for [`pooled_scale_spread`] over many sequences; empty when
-/// `static_depth_scale_sigma` is 0 or the mode is not temporal.
-pub fn depth_scale_survey(original: &SequenceInput, cfg: &RefineConfig) -> Result<Vec<(f64, f64)>> {
+/// One sequence's static cars' depth-scale fits as its refinement measures them, for
+/// [`pooled_scale_spread`] and [`pooled_common_scales`] over many sequences.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ScaleSurvey {
+    /// The kind of its ego poses ([`poses_kind`]): sequences of one kind share the poses'
+    /// scale error.
+    pub poses: String,
+    /// Each static car's fit `(b, σ)`: the factor by which it slides with the ego's travel.
+    pub fits: Vec<(f64, f64)>,
+    /// Each fit's b less the common scale of the sequence's other static cars, and its σ:
+    /// the car's own depth scale.
+    pub own: Vec<(f64, f64)>,
+}
+
+/// The kind of ego poses a sequence's `poses_source` names: `oxts`, `lidar odometry`, or
+/// the name of the folder of a poses file (e.g. `ego_poses_orbslam3_stereo`) — the key of
+/// [`RefineConfig::static_depth_scale_common`].
+pub fn poses_kind(source: &str) -> String {
+    for kind in ["oxts", "lidar odometry"] {
+        if source.starts_with(kind) {
+            return kind.to_string();
+        }
+    }
+    std::path::Path::new(source)
+        .parent()
+        .and_then(|d| d.file_name())
+        .map_or_else(|| source.to_string(), |n| n.to_string_lossy().into_owned())
+}
+
+/// The survey of one sequence's static depth scales ([`ScaleSurvey`]); its fits are empty
+/// when `static_depth_scale_sigma` is 0 or the mode is not temporal.
+pub fn depth_scale_survey(original: &SequenceInput, cfg: &RefineConfig) -> Result<ScaleSurvey> {
     if cfg.mode != Mode::Temporal || cfg.static_depth_scale_sigma <= 0.0 {
-        return Ok(Vec::new());
+        return Ok(ScaleSurvey {
+            poses: poses_kind(&original.poses_source),
+            ..ScaleSurvey::default()
+        });
     }
     match run(
         original,
@@ -274,6 +304,15 @@ pub fn depth_scale_survey(original: &SequenceInput, cfg: &RefineConfig) -> Resul
     }
 }
 
+/// Whether a sequence has a vote in a pooled figure: at least
+/// [`super::temporal::MIN_SCALE_FITS`] static cars measured.
+fn votes(fits: &[(f64, f64)]) -> bool {
+    fits.iter()
+        .filter(|f| super::temporal::is_measured(f))
+        .count()
+        >= super::temporal::MIN_SCALE_FITS
+}
+
 /// The σ of a detector's per-car depth scales from many sequences' surveys
 /// ([`depth_scale_survey`]): the median of the sequences' own spreads
 /// ([`super::temporal::own_scale_spread`], each of a sequence with at least
@@ -281,27 +320,51 @@ pub fn depth_scale_survey(original: &SequenceInput, cfg: &RefineConfig) -> Resul
 /// sequence whose "static" cars are a long queue of slow traffic (their slides are their
 /// motion, and they may be most of the run's static cars) cannot set it. `None` with
 /// fewer than [`MIN_SURVEYED_SEQUENCES`] such sequences.
-pub fn pooled_scale_spread(surveys: &[Vec<(f64, f64)>]) -> Option<f64> {
+pub fn pooled_scale_spread(surveys: &[ScaleSurvey]) -> Option<f64> {
     let spreads: Vec<f64> = surveys
         .iter()
-        .filter(|own| {
-            own.iter()
-                .filter(|f| super::temporal::is_measured(f))
-                .count()
-                >= super::temporal::MIN_SCALE_FITS
-        })
-        .map(|own| super::temporal::own_scale_spread(own, &vec![0.0; own.len()]))
+        .filter(|s| votes(&s.own))
+        .map(|s| super::temporal::own_scale_spread(&s.own, &vec![0.0; s.own.len()]))
         .collect();
     (spreads.len() >= MIN_SURVEYED_SEQUENCES).then(|| super::temporal::median(&spreads))
 }
 
-/// Fewer sequences with a measured spread than this leave each sequence its own.
+/// The depth scale that the static cars of every sequence with one kind of ego poses
+/// share (the poses' scale error and the detector's overall depth bias, both properties
+/// of the run's sources, not of a sequence's cars): per kind, the median over its
+/// sequences of each one's common scale ([`super::temporal::common_depth_scale`], `max`
+/// its prior σ), one vote per sequence with at least [`super::temporal::MIN_SCALE_FITS`]
+/// measured static cars, so that one sequence whose "static" cars are mostly a queue of
+/// slow traffic cannot drag its parked cars by the queue's slide. Kinds with fewer than
+/// [`MIN_SURVEYED_SEQUENCES`] voting sequences are left out (each of their sequences
+/// measures its own).
+pub fn pooled_common_scales(surveys: &[ScaleSurvey], max: f64) -> BTreeMap<String, f64> {
+    let mut by_kind: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    for s in surveys.iter().filter(|s| votes(&s.fits)) {
+        by_kind
+            .entry(&s.poses)
+            .or_default()
+            .push(super::temporal::common_depth_scale(&s.fits, max));
+    }
+    by_kind
+        .into_iter()
+        .filter(|(_, c)| c.len() >= MIN_SURVEYED_SEQUENCES)
+        .map(|(k, c)| (k.to_string(), super::temporal::median(&c)))
+        .collect()
+}
+
+/// Fewer sequences with a measured spread (or common scale) than this leave each sequence
+/// its own.
 pub const MIN_SURVEYED_SEQUENCES: usize = 3;
+
+/// The key of [`RefineConfig::static_depth_scale_common`] that stands for every kind of
+/// ego poses without a key of its own.
+pub const ANY_POSES: &str = "*";
 
 /// What [`run`] ends with: the refined sequence, or the survey of its depth scales.
 enum Outcome {
     Refined(Box<RefinedSequence>),
-    Survey(Vec<(f64, f64)>),
+    Survey(ScaleSurvey),
 }
 
 fn run(
@@ -407,17 +470,25 @@ fn run(
     let scales = static_scale_fits(&tracks, &evidence, &world, cfg);
     if survey {
         let max = cfg.static_depth_scale_sigma;
-        return Ok(Outcome::Survey(
-            scales
+        return Ok(Outcome::Survey(ScaleSurvey {
+            poses: poses_kind(&input.poses_source),
+            fits: scales.iter().map(|f| f.1).collect(),
+            own: scales
                 .iter()
                 .map(|&(id, (b, s))| (b - common_without(&scales, id, max), s))
                 .collect(),
-        ));
+        }));
     }
     // The detector's spread where it was measured over many sequences, else this one's.
     let spread = cfg
         .static_depth_scale_spread
         .unwrap_or_else(|| own_scale_spread(&scales, cfg));
+    // The scale the run's sequences with these poses share, where it was measured.
+    let run_common = cfg
+        .static_depth_scale_common
+        .get(&poses_kind(&input.poses_source))
+        .or_else(|| cfg.static_depth_scale_common.get(ANY_POSES))
+        .copied();
     // A task per track (and per detection below): their costs differ tenfold, and rayon's
     // default splitting leaves runs of them that cannot be stolen.
     let results: Vec<Option<(TrackReport, Vec<Label>)>> = chosen
@@ -429,7 +500,7 @@ fn run(
             }
             let given = Given {
                 forced: overrides.states.get(&t.id).copied(),
-                scale: sequence_scale_of(&scales, spread, t, cfg),
+                scale: sequence_scale_of(&scales, spread, run_common, t, cfg),
                 evidence: evidence[&t.id].clone(),
             };
             let r = refine_track(
@@ -555,12 +626,14 @@ struct SequenceScale {
     own_sigma: f64,
 }
 
-/// [`SequenceScale`] for track `t` from the other static tracks' fits: the common scale
-/// ([`super::temporal::common_depth_scale`]) and the `spread` of the cars' own about theirs
-/// (its own left out of each), at most `static_depth_scale_sigma`; `None` when that is 0.
+/// [`SequenceScale`] for track `t`: the run's common scale for the sequence's poses where
+/// one is given (`run_common`), else the other static tracks' ([`common_without`]), and
+/// the `spread` of the cars' own about it, at most `static_depth_scale_sigma`; `None`
+/// when that is 0.
 fn sequence_scale_of(
     fits: &[(u32, (f64, f64))],
     spread: f64,
+    run_common: Option<f64>,
     t: &TrackOut,
     cfg: &RefineConfig,
 ) -> Option<SequenceScale> {
@@ -568,7 +641,7 @@ fn sequence_scale_of(
     if max <= 0.0 {
         return None;
     }
-    let common = common_without(fits, t.id, max);
+    let common = run_common.unwrap_or_else(|| common_without(fits, t.id, max));
     let own_sigma = spread.clamp(MIN_OWN_SCALE_SIGMA, max);
     Some(SequenceScale { common, own_sigma })
 }

@@ -212,11 +212,9 @@ fn parked_cars_depth_scales_are_measured_and_undone() {
         .collect();
     let input = monocular_input(detections, poses);
     // The survey a `ttl refine` run pools: each car's own scale, the poses' taken out.
-    let mut own: Vec<f64> = depth_scale_survey(&input, &RefineConfig::default())
-        .unwrap()
-        .iter()
-        .map(|f| f.0)
-        .collect();
+    let survey = depth_scale_survey(&input, &RefineConfig::default()).unwrap();
+    assert_eq!(survey.fits.len(), survey.own.len());
+    let mut own: Vec<f64> = survey.own.iter().map(|f| f.0).collect();
     own.sort_by(f64::total_cmp);
     let mut want: Vec<f64> = cars.iter().map(|c| c.2).collect();
     want.sort_by(f64::total_cmp);
@@ -234,6 +232,28 @@ fn parked_cars_depth_scales_are_measured_and_undone() {
         let ds = t.depth_scale.expect("a fitted depth scale");
         assert!(ds.own.abs() < 0.01, "{ds:?}");
     }
+    // A common scale given (the run's, for these poses or any): every car is measured
+    // against it, not against the sequence's own.
+    for key in [poses_kind(&input.poses_source), ANY_POSES.to_string()] {
+        let given = RefineConfig {
+            static_depth_scale_common: [(key, -0.01)].into(),
+            ..RefineConfig::default()
+        };
+        let r = refine_sequence(&input, &given).unwrap();
+        for t in &r.report.tracks {
+            let ds = t.depth_scale.expect("a fitted depth scale");
+            assert_eq!(ds.common, -0.01);
+        }
+    }
+    let other = RefineConfig {
+        static_depth_scale_common: [("oxts".to_string(), -0.01)].into(),
+        ..RefineConfig::default()
+    };
+    let r = refine_sequence(&input, &other).unwrap();
+    let ds = r.report.tracks[0]
+        .depth_scale
+        .expect("a fitted depth scale");
+    assert!((ds.common + 0.03).abs() < 0.012, "{ds:?}");
     let r = refine_sequence(&input, &RefineConfig::default()).unwrap();
     assert_eq!(r.report.tracks.len(), 9, "{:?}", r.report.tracks_per_state);
     let (mut before, mut after) = (0.0, 0.0);
@@ -265,24 +285,34 @@ fn parked_cars_depth_scales_are_measured_and_undone() {
     assert_eq!(old.depth_scale, None);
 }
 
+/// One sequence's survey of fits `(b, 0.005)`, their own scales those less `common`.
+fn survey(poses: &str, common: f64, b: impl Iterator<Item = f64>) -> ScaleSurvey {
+    let fits: Vec<(f64, f64)> = b.map(|b| (b, 0.005)).collect();
+    ScaleSurvey {
+        poses: poses.into(),
+        own: fits.iter().map(|&(b, s)| (b - common, s)).collect(),
+        fits,
+    }
+}
+
 /// The detector's spread is the median of the sequences' own: a sequence whose "static"
 /// cars are a queue of slow traffic (slides of ±10 %), with more cars than all the others
 /// together, does not set it; fewer than three measured sequences leave each its own.
 #[test]
 fn one_queue_of_slow_traffic_does_not_set_the_detectors_spread() {
     // Deviations of ±1 % (σ 0.005 each) in three sequences of six parked cars.
-    let parked = |k: u32| -> Vec<(f64, f64)> {
-        (0..6)
-            .map(|i| (0.01 * ((f64::from(i * 7 + k) * 1.7).sin()), 0.005))
-            .collect()
+    let parked = |k: u32| {
+        survey(
+            "p",
+            0.0,
+            (0..6).map(move |i| 0.01 * (f64::from(i * 7 + k) * 1.7).sin()),
+        )
     };
-    let queue: Vec<(f64, f64)> = (0..40)
-        .map(|i| (0.1 * (f64::from(i) * 0.9).sin(), 0.005))
-        .collect();
+    let queue = survey("p", 0.0, (0..40).map(|i| 0.1 * (f64::from(i) * 0.9).sin()));
     let surveys = vec![parked(0), parked(1), parked(2), queue.clone()];
     let pooled = pooled_scale_spread(&surveys).expect("three measured sequences");
     assert!(pooled < 0.015, "{pooled}");
-    let all: Vec<(f64, f64)> = surveys.concat();
+    let all: Vec<(f64, f64)> = surveys.iter().flat_map(|s| s.own.clone()).collect();
     let by_fits = crate::pipeline::temporal::own_scale_spread(&all, &vec![0.0; all.len()]);
     assert!(
         by_fits > 0.04,
@@ -290,8 +320,55 @@ fn one_queue_of_slow_traffic_does_not_set_the_detectors_spread() {
     );
     assert_eq!(pooled_scale_spread(&[parked(0), queue]), None);
     // A sequence with too few measured cars has no vote.
+    let one = survey("p", 0.0, std::iter::once(0.0));
+    assert_eq!(pooled_scale_spread(&[parked(0), parked(1), one]), None);
+}
+
+/// The scale the static cars of a run's sequences share (their poses' scale error) is the
+/// median of the sequences' own, per kind of poses: a sequence whose "static" cars are
+/// mostly a queue sliding at −6 … −30 % does not drag it, a sequence of another kind of
+/// poses keeps its own, and a kind with fewer than three voting sequences has none.
+#[test]
+fn the_common_depth_scale_is_the_runs_per_kind_of_poses() {
+    // Parked cars at −3 % ± 1 % under the SLAM poses, at +1 % under oxts.
+    let parked = |poses: &str, c: f64, k: u32| {
+        survey(
+            poses,
+            c,
+            (0..6).map(move |i| c + 0.01 * (f64::from(i * 7 + k) * 1.7).sin()),
+        )
+    };
+    let queue = survey(
+        "slam",
+        -0.1,
+        (0..30).map(|i| -0.06 - 0.24 * f64::from(i % 10) / 9.0),
+    );
+    let alone = crate::pipeline::temporal::common_depth_scale(&queue.fits, 0.1);
+    assert!(alone < -0.1, "the queue alone would set {alone}");
+    let surveys = vec![
+        parked("slam", -0.03, 0),
+        parked("slam", -0.03, 1),
+        parked("slam", -0.03, 2),
+        queue,
+        parked("oxts", 0.01, 0),
+        parked("oxts", 0.01, 1),
+    ];
+    let c = pooled_common_scales(&surveys, 0.1);
+    assert_eq!(c.len(), 1, "{c:?}");
+    assert!((c["slam"] + 0.03).abs() < 0.006, "{c:?}");
+    let mut more = surveys.clone();
+    more.push(parked("oxts", 0.01, 2));
+    let c = pooled_common_scales(&more, 0.1);
+    assert!((c["oxts"] - 0.01).abs() < 0.006, "{c:?}");
+    assert!((c["slam"] + 0.03).abs() < 0.006, "{c:?}");
+    // The kinds of poses a report names.
+    assert_eq!(poses_kind("oxts"), "oxts");
     assert_eq!(
-        pooled_scale_spread(&[parked(0), parked(1), vec![(0.0, 0.005)]]),
-        None
+        poses_kind("data/tracking/training/ego_poses_orbslam3_stereo/0005.txt"),
+        "ego_poses_orbslam3_stereo"
+    );
+    assert_eq!(
+        poses_kind("lidar odometry, as it has no oxts and no poses file (detected cars left out)"),
+        "lidar odometry"
     );
 }
