@@ -35,7 +35,9 @@ pub struct LaunchOptions {
     pub sequence: Option<String>,
     /// The detections (a file or a folder of `SSSS.txt`).
     pub detections: Option<PathBuf>,
-    /// A `ttl refine --out` folder to show instead of refining on open.
+    /// A `ttl refine --out` folder to show instead of refining on open (what its run
+    /// measured, the depth-scale spread and common scales, is used where `config` leaves
+    /// them open).
     pub refined: Option<PathBuf>,
     /// The frame to start on.
     pub frame: Option<u32>,
@@ -230,6 +232,9 @@ fn open_loaded(
         match &opts.refined {
             Some(dir) => {
                 let r = model.source.read_refined(dir)?;
+                // A track re-refined after an override is measured against what the run
+                // measured over all its sequences (unless the settings fix it).
+                model.config = model.config.with_measured_of(&r.report.config);
                 model.on_refined(&r, false);
             }
             None => {
@@ -427,6 +432,12 @@ impl TtlApp {
                     partial,
                     seconds,
                 } => {
+                    if !partial {
+                        // What made these boxes, with what the worker measured over the
+                        // dataset: the session records it, and a track re-refined after
+                        // an override uses it.
+                        l.model.config = result.report.config.clone();
+                    }
                     l.model.on_refined(&result, partial);
                     l.model.stage = None;
                     l.refine_seconds = Some(seconds);

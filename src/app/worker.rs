@@ -2,6 +2,7 @@
 //! frame loading (decode image, scan and mask, prepare draw data) ahead of the cursor.
 //! Both talk to the UI over bounded channels and wake it with `request_repaint`.
 
+use crate::pipeline::batch::with_dataset_depth_scales;
 use crate::pipeline::config::RefineConfig;
 use crate::pipeline::refine::{
     Overrides, Progress, RefinedSequence, SequenceInput, refine_sequence_progress,
@@ -77,18 +78,64 @@ fn injected_fault() -> u8 {
     }
 }
 
+/// What the worker keeps between jobs: the prepared input (and the settings it was
+/// prepared for), and the settings a whole-sequence job asked for with what the dataset's
+/// survey made of them.
+#[derive(Default)]
+struct Kept {
+    input: Option<(RefineConfig, SequenceInput)>,
+    surveyed: Option<(RefineConfig, RefineConfig)>,
+}
+
+/// `config` with the detector's depth-scale spread and the poses' common scale measured
+/// over the dataset's sequences with detections ([`with_dataset_depth_scales`]) where it
+/// leaves them open: once per configuration asked for.
+fn surveyed(
+    source: &ReviewSource,
+    kept: &mut Kept,
+    config: RefineConfig,
+    events: &SyncSender<WorkerEvent>,
+) -> RefineConfig {
+    if config.static_depth_scale_spread.is_some() && !config.static_depth_scale_common.is_empty() {
+        return config;
+    }
+    if let Some((asked, got)) = &kept.surveyed
+        && *asked == config
+    {
+        return got.clone();
+    }
+    let _ = events.try_send(WorkerEvent::Stage(
+        "measuring the detector's depth scales over the dataset",
+    ));
+    // A survey that fails leaves the sequence to measure its own (the refinement then
+    // reports what is wrong with its own inputs).
+    let got = with_dataset_depth_scales(
+        &source.dataset,
+        &source.sequence,
+        &source.detections_path,
+        &source.poses_choice,
+        &config,
+    )
+    .unwrap_or_else(|_| config.clone());
+    kept.surveyed = Some((config, got.clone()));
+    got
+}
+
 fn run_job(
     source: &ReviewSource,
-    input: &mut Option<(RefineConfig, SequenceInput)>,
+    kept: &mut Kept,
     job: Job,
     progress: &Progress,
     events: &SyncSender<WorkerEvent>,
 ) -> Option<WorkerEvent> {
     let cancel = &progress.cancel;
     let (config, overrides, partial) = match job {
-        Job::All { config, overrides } => (config, overrides, false),
+        Job::All { config, overrides } => {
+            (surveyed(source, kept, config, events), overrides, false)
+        }
         Job::Tracks { config, overrides } => (config, overrides, true),
     };
+    let input = &mut kept.input;
     let t0 = std::time::Instant::now();
     let stale = input
         .as_ref()
@@ -138,12 +185,12 @@ impl RefineWorker {
         let spawned = std::thread::Builder::new()
             .name("ttl-refine".into())
             .spawn(move || {
-                let mut input = None;
+                let mut kept = Kept::default();
                 while let Ok(job) = job_rx.recv() {
                     c.cancel.store(false, Ordering::Relaxed);
                     c.done.store(0, Ordering::Relaxed);
                     c.total.store(0, Ordering::Relaxed);
-                    if let Some(ev) = run_job(&source, &mut input, job, &c, &ev_tx) {
+                    if let Some(ev) = run_job(&source, &mut kept, job, &c, &ev_tx) {
                         if ev_tx.send(ev).is_err() {
                             return;
                         }

@@ -355,16 +355,18 @@ pub struct RefineConfig {
     /// τ itself, the σ of the detector's per-car depth scales: a property of the detector,
     /// not of a sequence. Absent: measured — over every sequence of a `ttl refine` run
     /// without lidar scans (a sequence whose static cars are mostly slow traffic would
-    /// otherwise measure its queue's slides as the detector's spread), on the sequence
-    /// alone where it is refined alone; a run writes the value it measured into each
-    /// report's configuration.
+    /// otherwise measure its queue's slides as the detector's spread; the app measures it
+    /// over the sequences of the reviewed one's split with detections beside its file), on
+    /// the sequence alone where fewer than three sequences can be measured; a run writes
+    /// the value it measured into each report's configuration.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub static_depth_scale_spread: Option<f64>,
     /// The depth scale all static cars share (the ego poses' scale error and the
     /// detector's overall depth bias: properties of the run's sources, not of a sequence's
     /// cars), keyed by the kind of ego poses (`oxts`, `lidar odometry`, a poses folder's
     /// name; `*`: any kind not named). Absent (empty): measured — over every sequence of a
-    /// `ttl refine` run with each kind of poses (the median of the sequences' own, so that one
+    /// `ttl refine` run (or, in the app, of the reviewed sequence's split with detections)
+    /// with each kind of poses (the median of the sequences' own, so that one
     /// sequence whose "static" cars are mostly slow traffic cannot drag its parked cars by
     /// the queue's slide), on the sequence alone for a kind not named (fewer than three of
     /// its sequences with enough static cars); a run writes what it measured into each
@@ -540,6 +542,21 @@ impl RefineConfig {
         c.validate()
             .map_err(|what| crate::Error::dataset(path, what))?;
         Ok(c)
+    }
+
+    /// These settings with what they leave to be measured (the detector's depth-scale
+    /// spread, the poses' common scales) taken from `run`'s, the settings a refinement
+    /// recorded with what it measured: a reviewer re-refining part of a run's output
+    /// refines it against what the run measured over all its sequences.
+    pub fn with_measured_of(&self, run: &RefineConfig) -> RefineConfig {
+        let mut c = self.clone();
+        if c.static_depth_scale_spread.is_none() {
+            c.static_depth_scale_spread = run.static_depth_scale_spread;
+        }
+        if c.static_depth_scale_common.is_empty() {
+            c.static_depth_scale_common = run.static_depth_scale_common.clone();
+        }
+        c
     }
 
     /// Checks the values make sense.

@@ -43,6 +43,8 @@ pub struct ReviewSource {
     pub ground_truth: Vec<Label>,
     /// What is missing, in words, for the views to show.
     pub missing: Vec<String>,
+    /// Where the ego poses were asked to come from (`--poses`).
+    pub poses_choice: PosesChoice,
 }
 
 /// One frame's heavy data, loaded in the background.
@@ -166,6 +168,7 @@ impl ReviewSource {
             ground_truth,
             missing,
             dataset,
+            poses_choice: poses_choice.clone(),
         })
     }
 

@@ -580,3 +580,123 @@ fn the_table_shows_each_static_cars_depth_scale() {
         "view_table_monocular",
     );
 }
+
+/// A `ttl refine` output opened in the app keeps what its run measured: a track re-refined
+/// after an override uses the depth-scale spread and common scale of the run (here given in
+/// its configuration), not the ones measured on this sequence alone; settings passed that
+/// fix them win, and the app's other settings stay its own.
+#[test]
+fn a_refined_folder_keeps_what_its_run_measured() {
+    let t = tempfile::tempdir().unwrap();
+    let root = demo();
+    let cfg = t.path().join("c.json");
+    std::fs::write(
+        &cfg,
+        r#"{"static_depth_scale_spread": 0.02, "static_depth_scale_common": {"*": -0.01}}"#,
+    )
+    .unwrap();
+    let out = t.path().join("run");
+    let det = root.join("training/detections");
+    common::ttl_ok(&[
+        "refine".as_ref(),
+        root.as_os_str(),
+        "--detections".as_ref(),
+        det.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--config".as_ref(),
+        cfg.as_os_str(),
+    ]);
+    let mut opts = options(&root, &t.path().join("sessions"));
+    opts.refined = Some(out.clone());
+    let mut h = harness(opts.clone());
+    settle(&mut h);
+    let m = &h.state().loaded().unwrap().model;
+    let measured = time_to_label::pipeline::RefineConfig {
+        static_depth_scale_spread: Some(0.02),
+        static_depth_scale_common: [("*".to_string(), -0.01)].into(),
+        ..Default::default()
+    };
+    assert_eq!(m.config, measured);
+    let s = m.session.as_ref().expect("a session");
+    assert_eq!(s.config, m.config, "the session records them");
+    // Settings of the user's own that fix them win.
+    opts.sessions_dir = Some(t.path().join("sessions2"));
+    let own = time_to_label::pipeline::RefineConfig {
+        static_depth_scale_spread: Some(0.05),
+        ..Default::default()
+    };
+    opts.config = Some(own.clone());
+    let mut h = harness(opts);
+    settle(&mut h);
+    let m = &h.state().loaded().unwrap().model;
+    assert_eq!(m.config.static_depth_scale_spread, Some(0.05));
+    assert_eq!(
+        m.config.static_depth_scale_common,
+        measured.static_depth_scale_common
+    );
+}
+
+/// A sequence opened with a folder of many sequences' detections is refined as `ttl
+/// refine` of them all refines it: the detector's depth-scale spread and the poses' common
+/// scale are measured over the dataset's sequences with detections, and the session
+/// records them (four real tracking sequences, `runs` noise).
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn a_sequence_is_refined_with_the_depth_scales_of_its_dataset() {
+    let tracking = common::kitti().join("tracking");
+    let t = tempfile::tempdir().unwrap();
+    let det = t.path().join("det");
+    let seqs = ["0001", "0002", "0005", "0007"];
+    for s in seqs {
+        time_to_label::scene::noise::perturb_path(
+            &tracking.join(format!("training/label_02/{s}.txt")),
+            &det.join(format!("{s}.txt")),
+            1,
+            &time_to_label::scene::NoiseModel::preset(
+                time_to_label::scene::noise::NoisePreset::Runs,
+            ),
+            Default::default(),
+        )
+        .unwrap();
+    }
+    let out = t.path().join("run");
+    common::ttl_ok(&[
+        "refine".as_ref(),
+        tracking.as_os_str(),
+        "--detections".as_ref(),
+        det.as_os_str(),
+        "--seq".as_ref(),
+        seqs.join(",").as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report/0001.json")).unwrap()).unwrap();
+    let run: time_to_label::pipeline::RefineConfig =
+        serde_json::from_value(report["config"].clone()).unwrap();
+    assert!(run.static_depth_scale_spread.is_some());
+    assert!(!run.static_depth_scale_common.is_empty());
+    let mut opts = options(&tracking, &t.path().join("sessions"));
+    opts.sequence = Some("0001".into());
+    opts.detections = Some(det);
+    let mut h = harness(opts);
+    settle(&mut h);
+    let m = &h.state().loaded().expect("0001 opened").model;
+    assert_eq!(m.config, run, "the run's settings");
+    let s = m.session.as_ref().expect("refined");
+    assert_eq!(s.config, run);
+    let tracks = report["tracks"].as_array().unwrap();
+    let common = tracks
+        .iter()
+        .find_map(|t| t["depth_scale"]["common"].as_f64())
+        .expect("a static car's common scale");
+    for t in &s.tracks {
+        if let Some(d) = t.report.depth_scale {
+            assert_eq!(d.common, common);
+        }
+    }
+}

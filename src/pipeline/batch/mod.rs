@@ -641,10 +641,54 @@ pub fn with_run_depth_scales(
     )
 }
 
+/// [`with_run_depth_scales`] for one sequence reviewed alone (its detections file
+/// `detections`, named `SEQUENCE.txt`): measured over every sequence of its split with a
+/// file beside it, as `ttl refine` of the whole dataset measures them, so the app refines a
+/// sequence as that run does. `cfg` itself where fewer than
+/// [`super::refine::MIN_SURVEYED_SEQUENCES`] sequences have detections there.
+pub fn with_dataset_depth_scales(
+    ds: &Dataset,
+    sequence: &str,
+    detections: &Path,
+    poses: &PosesChoice,
+    cfg: &RefineConfig,
+) -> Result<RefineConfig> {
+    // The folder `detections` lies in as `ttl refine` names it (`DIR/SEQ.txt`, or
+    // `DIR/SPLIT/SEQ.txt` for a sequence named with its split).
+    let dir = (0..sequence.matches('/').count()).fold(detections.parent(), |d, _| d?.parent());
+    let (Some(dir), Some(me)) = (dir, ds.sequence(sequence)) else {
+        return Ok(cfg.clone());
+    };
+    if dir.join(format!("{sequence}.txt")) != detections {
+        return Ok(cfg.clone());
+    }
+    // The sequences of its split, named as it is.
+    let qualified = sequence.contains('/');
+    let names: Vec<String> = ds
+        .sequences
+        .iter()
+        .filter(|s| s.split == me.split)
+        .map(|s| {
+            if qualified {
+                s.qualified_name()
+            } else {
+                s.name.clone()
+            }
+        })
+        .filter(|n| ds.sequence(n).is_some_and(|s| s.split == me.split))
+        .collect();
+    let (with, _) = with_detections(names, dir)?;
+    if with.len() < super::refine::MIN_SURVEYED_SEQUENCES {
+        return Ok(cfg.clone());
+    }
+    with_run_depth_scales(ds, &with, dir, poses, cfg)
+}
+
 /// `cfg` with what the run's static cars say of the detector's depth and the poses'
 /// scale, measured over all `sequences` ([`super::refine::depth_scale_survey`]) where the
-/// configuration leaves it open (it gives the common scale when it names any kind): `static_depth_scale_spread`, the spread of per-car depth
-/// scales ([`super::refine::pooled_scale_spread`]: the detector's, and one sequence of slow
+/// configuration leaves it open (it gives the common scale when it names any kind):
+/// `static_depth_scale_spread`, the spread of per-car depth scales
+/// ([`super::refine::pooled_scale_spread`]: the detector's, and one sequence of slow
 /// traffic must not set it for itself), and `static_depth_scale_common`, the scale each
 /// kind of poses' sequences share ([`super::refine::pooled_common_scales`]). `None` (each
 /// sequence measures its own) with fewer sequences than
