@@ -96,7 +96,7 @@ fn surveyed(
     config: RefineConfig,
     events: &SyncSender<WorkerEvent>,
 ) -> RefineConfig {
-    if config.static_depth_scale_spread.is_some() && !config.static_depth_scale_common.is_empty() {
+    if !config.measures_depth_scales() {
         return config;
     }
     if let Some((asked, got)) = &kept.surveyed

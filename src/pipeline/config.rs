@@ -544,6 +544,16 @@ impl RefineConfig {
         Ok(c)
     }
 
+    /// Whether the refinement fits static cars' depth scales (temporal mode,
+    /// `static_depth_scale_sigma` above 0) and these settings leave the spread or the common
+    /// scale to be measured over the sequences refined together.
+    pub fn measures_depth_scales(&self) -> bool {
+        self.mode == Mode::Temporal
+            && self.static_depth_scale_sigma > 0.0
+            && (self.static_depth_scale_spread.is_none()
+                || self.static_depth_scale_common.is_empty())
+    }
+
     /// These settings with what they leave to be measured (the detector's depth-scale
     /// spread, the poses' common scales) taken from `run`'s, the settings a refinement
     /// recorded with what it measured: a reviewer re-refining part of a run's output

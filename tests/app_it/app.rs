@@ -511,6 +511,23 @@ fn a_raw_drive_opens_with_lidar_tracks_and_tracklet_ground_truth() {
     check_snapshot(&img, "app_raw_drive");
 }
 
+/// Monocular-like detections of real tracking sequences (`seqs` of `tracking`'s training
+/// split) under the `runs` noise model, seed 1, written as `dir/SSSS.txt`.
+fn runs_detections(tracking: &std::path::Path, seqs: &[&str], dir: &std::path::Path) {
+    for s in seqs {
+        time_to_label::scene::noise::perturb_path(
+            &tracking.join(format!("training/label_02/{s}.txt")),
+            &dir.join(format!("{s}.txt")),
+            1,
+            &time_to_label::scene::NoiseModel::preset(
+                time_to_label::scene::noise::NoisePreset::Runs,
+            ),
+            Default::default(),
+        )
+        .unwrap();
+    }
+}
+
 /// A monocular sequence (tracking 0001, ORB-SLAM3 poses, no lidar; detections under the
 /// `runs` noise model, a per-car depth bias of up to ±10 %): the table's "scale %" column
 /// shows, for each static car, the depth scale its refinement undid, and sorting by it puts
@@ -525,14 +542,7 @@ fn the_table_shows_each_static_cars_depth_scale() {
     let tracking = common::kitti().join("tracking");
     let t = tempfile::tempdir().unwrap();
     let det = t.path().join("det");
-    time_to_label::scene::noise::perturb_path(
-        &tracking.join("training/label_02/0001.txt"),
-        &det,
-        1,
-        &time_to_label::scene::NoiseModel::preset(time_to_label::scene::noise::NoisePreset::Runs),
-        Default::default(),
-    )
-    .unwrap();
+    runs_detections(&tracking, &["0001"], &det);
     let mut opts = options(&tracking, &t.path().join("sessions"));
     opts.sequence = Some("0001".into());
     opts.detections = Some(det);
@@ -651,18 +661,7 @@ fn a_sequence_is_refined_with_the_depth_scales_of_its_dataset() {
     let t = tempfile::tempdir().unwrap();
     let det = t.path().join("det");
     let seqs = ["0001", "0002", "0005", "0007"];
-    for s in seqs {
-        time_to_label::scene::noise::perturb_path(
-            &tracking.join(format!("training/label_02/{s}.txt")),
-            &det.join(format!("{s}.txt")),
-            1,
-            &time_to_label::scene::NoiseModel::preset(
-                time_to_label::scene::noise::NoisePreset::Runs,
-            ),
-            Default::default(),
-        )
-        .unwrap();
-    }
+    runs_detections(&tracking, &seqs, &det);
     let out = t.path().join("run");
     common::ttl_ok(&[
         "refine".as_ref(),

@@ -634,6 +634,9 @@ pub fn with_run_depth_scales(
     poses: &PosesChoice,
     cfg: &RefineConfig,
 ) -> Result<RefineConfig> {
+    if !cfg.measures_depth_scales() || sequences.len() < super::refine::MIN_SURVEYED_SEQUENCES {
+        return Ok(cfg.clone());
+    }
     let shape_space = Some(std::sync::Arc::new(cfg.load_shape_space()?));
     Ok(
         survey_depth_scales(ds, sequences, detections, poses, cfg, &shape_space)
@@ -704,15 +707,11 @@ fn survey_depth_scales(
     cfg: &RefineConfig,
     shape_space: &Option<std::sync::Arc<crate::shape::ShapeSpace>>,
 ) -> Option<RefineConfig> {
-    // A configuration that names the common scale of any kind of poses gives it.
-    let common_given = !cfg.static_depth_scale_common.is_empty();
-    if sequences.len() < super::refine::MIN_SURVEYED_SEQUENCES
-        || (cfg.static_depth_scale_spread.is_some() && common_given)
-        || cfg.static_depth_scale_sigma <= 0.0
-        || cfg.mode != super::config::Mode::Temporal
-    {
+    if sequences.len() < super::refine::MIN_SURVEYED_SEQUENCES || !cfg.measures_depth_scales() {
         return None;
     }
+    // A configuration that names the common scale of any kind of poses gives it.
+    let common_given = !cfg.static_depth_scale_common.is_empty();
     let lidar = LidarPoints::for_config(cfg) != LidarPoints::Off;
     let surveys: Vec<super::refine::ScaleSurvey> = sequences
         .par_iter()
