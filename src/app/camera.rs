@@ -247,7 +247,10 @@ impl CameraView {
         if m.layers.refined
             && let Some(boxes) = m.by_frame.get(&m.frame)
         {
-            for fb in boxes {
+            // The selected track's box last, so that no other box is drawn over it.
+            let mut order: Vec<_> = boxes.iter().collect();
+            order.sort_by_key(|fb| m.selected == Some(fb.track));
+            for fb in order {
                 let st = m.state_of(fb.track);
                 let d = m.decision(fb.track);
                 let selected = m.selected == Some(fb.track);
@@ -258,7 +261,7 @@ impl CameraView {
                     col = col.gamma_multiply(0.35);
                 }
                 let stroke = if selected {
-                    Stroke::new(3.0, SELECTED_COLOUR)
+                    Stroke::new(4.0, SELECTED_COLOUR)
                 } else {
                     Stroke::new(2.0, col)
                 };

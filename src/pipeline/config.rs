@@ -82,6 +82,13 @@ pub struct TrackerConfig {
     pub sigma_lateral: f64,
     /// Association gate: squared Mahalanobis distance in the ground plane (χ², 2 dof).
     pub gate_chi2: f64,
+    /// The association cost is the Gaussian negative log-likelihood: the squared
+    /// Mahalanobis distance plus ln det S − ln det R, how much wider the track's
+    /// prediction makes the innovation than the detection's own noise (false: the distance
+    /// alone, as AB3DMOT); not for positions the lidar pre-pass fitted. Without it a track
+    /// just born from a stray detection, whose prediction is wide, takes a car's detection
+    /// from the car's own confirmed track.
+    pub association_log_det: bool,
     /// Acceleration σ of the constant-velocity model (m/s²).
     pub accel_sigma: f64,
     /// Detections below this score are not tracked (`null` in JSON: no minimum).
@@ -206,6 +213,7 @@ impl Default for TrackerConfig {
             sigma_ray_min: 0.3,
             sigma_lateral: 0.3,
             gate_chi2: 11.8,
+            association_log_det: true,
             accel_sigma: 3.0,
             min_score: f64::NEG_INFINITY,
             lidar_sigma: 0.3,
@@ -338,7 +346,7 @@ pub struct RefineConfig {
     pub interpolate_moving: bool,
     /// With `propagate`, also extend a moving track this many frames past each end along
     /// its path (its end targets' velocity), where the car was not detected yet or any
-    /// more (beyond the paper; 0: off).
+    /// more (beyond the paper; 0: off, as the paper).
     pub extrapolate_moving: u32,
     /// A static car's pose may drift with the ego poses' error by this σ per √frame
     /// (metres): its targets follow a smoothed random walk instead of one median pose
@@ -437,7 +445,7 @@ impl Default for RefineConfig {
             propagate_frames: 20,
             propagate_max_distance: 70.0,
             interpolate_moving: true,
-            extrapolate_moving: 0,
+            extrapolate_moving: 6,
             static_drift: 0.03,
             static_depth_scale_sigma: 0.1,
             static_depth_scale_spread: None,
@@ -498,6 +506,7 @@ impl RefineConfig {
                         box2d_sigma_px: 0.0,
                         box2d_in_association: false,
                         split_min_switches: 0,
+                        association_log_det: false,
                         ..d.tracker.clone()
                     },
                     ..d

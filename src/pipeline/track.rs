@@ -281,18 +281,31 @@ impl Live {
 /// shape changes with the viewpoint), relative.
 const RATIO_SLACK: f64 = 0.05;
 
-/// Squared Mahalanobis distance of a detection to a predicted track, ground plane.
-fn ground_mahalanobis(x: &S10, p: &M10, d: &WorldDet, cfg: &TrackerConfig) -> f64 {
+/// The ground-plane association distance of a detection to a predicted track: the squared
+/// Mahalanobis distance v' S⁻¹ v, plus, with `association_log_det`, ln det S − ln det R
+/// (≥ 0): how much wider the track's prediction makes the innovation S than the
+/// detection's own covariance R, the part of the Gaussian negative log-likelihood the
+/// distance leaves out. Not for positions fitted to lidar: against a σ of decimetres any
+/// track's prediction is wide, and the term would shut the gate on every track that
+/// missed a frame.
+fn ground_distance(x: &S10, p: &M10, d: &WorldDet, cfg: &TrackerConfig) -> f64 {
     let r = meas_cov(d, cfg);
-    let s = nalgebra::Matrix2::new(
-        p[(0, 0)] + r[(0, 0)],
-        p[(0, 2)] + r[(0, 2)],
-        p[(2, 0)] + r[(2, 0)],
-        p[(2, 2)] + r[(2, 2)],
-    );
+    let rr = nalgebra::Matrix2::new(r[(0, 0)], r[(0, 2)], r[(2, 0)], r[(2, 2)]);
+    let s = rr + nalgebra::Matrix2::new(p[(0, 0)], p[(0, 2)], p[(2, 0)], p[(2, 2)]);
     let v = nalgebra::Vector2::new(d.p.x - x[0], d.p.z - x[2]);
-    s.try_inverse()
-        .map_or(f64::INFINITY, |si| (v.transpose() * si * v)[(0, 0)])
+    let Some(si) = s.try_inverse() else {
+        return f64::INFINITY;
+    };
+    let d2 = (v.transpose() * si * v)[(0, 0)];
+    if !cfg.association_log_det || d.lidar_sigma.is_some() {
+        return d2;
+    }
+    let (ds, dr) = (s.determinant(), rr.determinant());
+    d2 + if ds > 0.0 && dr > 0.0 {
+        (ds / dr).ln().max(0.0)
+    } else {
+        0.0
+    }
 }
 
 /// The χ² quantile of `dof` degrees of freedom at 0.999: exact for 1 and 2 dof, else
@@ -312,8 +325,9 @@ fn chi2_999(dof: usize) -> f64 {
 }
 
 /// Association cost of a detection to a predicted track: the ground-plane Mahalanobis
-/// distance, plus the shape codes' (σ `code_sigma` per component) where both have them;
-/// `None` outside either gate.
+/// distance and its log-det term ([`ground_distance`], gated at `gate_chi2`), plus
+/// the shape codes' (σ `code_sigma` per component) where both have them; `None` outside
+/// either gate.
 fn association_cost(
     t: &Live,
     (x, p): &(S10, M10),
@@ -321,7 +335,8 @@ fn association_cost(
     cfg: &TrackerConfig,
     code_sigma: Option<f64>,
 ) -> Option<f64> {
-    let mut m = ground_mahalanobis(x, p, d, cfg);
+    // The gate is on the negative log-likelihood: a wide prediction must lie nearer.
+    let mut m = ground_distance(x, p, d, cfg);
     if m >= cfg.gate_chi2 {
         return None;
     }
@@ -693,6 +708,39 @@ pub(super) mod tests {
         let apart = track_with(&dets, &off, 0.1, Some(0.3));
         let sigma = code_sigma_within(&dets, &apart).unwrap();
         assert!((0.25..0.35).contains(&sigma), "{sigma}");
+    }
+
+    #[test]
+    fn a_track_just_born_beside_a_car_does_not_take_its_detection() {
+        // A parked car detected by a lidar detector (σ 0.3 m + 1.5 % of the depth along the
+        // ray, 0.3 m across: PointRCNN's, estimated) in frames 0–20; in frame 10 a stray
+        // detection 1 m beside it starts a tentative track, and in frame 11 the car's own
+        // detection lies 0.5 m towards the stray. By Mahalanobis distance alone the
+        // newcomer, whose prediction is metres wide, is nearer (0.5² / 1.2 against 0.5² /
+        // 0.1) and takes it; with the log-det term the car's track keeps it.
+        let mut dets: Vec<WorldDet> = (0..=20)
+            .map(|f| det(f, if f == 11 { 5.5 } else { 5.0 }, 25.0, 0.0))
+            .collect();
+        dets.push(det(10, 6.0, 25.0, 0.0));
+        let frame_11 = 11;
+        let keeps = |cfg: &TrackerConfig| {
+            let tracks = track(&dets, cfg, 0.1);
+            tracks
+                .iter()
+                .find(|t| t.dets.contains(&0))
+                .is_some_and(|t| t.dets.contains(&frame_11))
+        };
+        let cfg = TrackerConfig {
+            link_gap_frames: 0,
+            sigma_ray_frac: 0.015,
+            ..TrackerConfig::default()
+        };
+        assert!(keeps(&cfg));
+        let distance_alone = TrackerConfig {
+            association_log_det: false,
+            ..cfg
+        };
+        assert!(!keeps(&distance_alone));
     }
 
     #[test]

@@ -88,11 +88,11 @@ fn row(seed: u64) -> Row {
 fn heavy_lidar_table_on_demo_seeds_11_to_15() {
     // seed, AP BEV none / chamfer / temporal, AP 3D temporal, moving precision (measured).
     let measured: [(u64, [f64; 3], f64, f64); 5] = [
-        (11, [28.4, 61.2, 74.7], 57.5, 100.0),
-        (12, [21.3, 69.2, 87.2], 82.8, 98.6),
-        (13, [23.9, 72.4, 84.8], 78.5, 94.8),
-        (14, [26.4, 66.9, 73.5], 72.2, 98.9),
-        (15, [25.1, 66.8, 88.7], 87.9, 100.0),
+        (11, [28.4, 61.1, 76.1], 59.2, 100.0),
+        (12, [21.3, 69.2, 86.5], 82.2, 97.7),
+        (13, [23.9, 72.5, 85.5], 79.1, 93.0),
+        (14, [26.4, 67.2, 76.1], 74.6, 97.7),
+        (15, [25.1, 66.8, 88.6], 86.0, 100.0),
     ];
     let mut failures = Vec::new();
     for (seed, bev, d3, moving) in measured {
@@ -175,8 +175,8 @@ fn heavy_lidar_table_on_demo_seeds_11_to_15() {
 }
 
 /// `docs/benchmarks.md`, "Review effort on the default demo": `ttl demo --seed 1` (200
-/// frames, 32 cars) refined with the defaults has 43 tracks, of which 35 have an automatic
-/// state at least [`BULK_ACCEPT_CONFIDENCE`] sure (24 static, 11 moving) and 8 are
+/// frames, 32 cars) refined with the defaults has 45 tracks, of which 35 have an automatic
+/// state at least [`BULK_ACCEPT_CONFIDENCE`] sure (25 static, 10 moving) and 10 are
 /// undecided; the key presses the table counts follow from these.
 ///
 /// [`BULK_ACCEPT_CONFIDENCE`]: time_to_label::review::queue::BULK_ACCEPT_CONFIDENCE
@@ -223,11 +223,12 @@ fn heavy_review_effort_on_the_default_demo() {
     println!(
         "{tracks} tracks: {sure_static} static and {sure_moving} moving ≥ {BULK_ACCEPT_CONFIDENCE} sure, {undecided} undecided"
     );
-    // Measured: 43 tracks, 24 + 11 sure, 8 undecided. One track more or less of each.
-    assert!((42..=44).contains(&tracks), "{tracks} tracks");
+    // Measured: 45 tracks, 25 + 10 sure, 10 undecided (43, 24 + 11, 8 before the
+    // association's log-det term). One track more or less of each.
+    assert!((44..=46).contains(&tracks), "{tracks} tracks");
     assert!(
-        sure_static >= 23 && sure_moving >= 10,
+        sure_static >= 24 && sure_moving >= 9,
         "{sure_static} + {sure_moving} sure"
     );
-    assert!(undecided <= 9, "{undecided} undecided");
+    assert!(undecided <= 11, "{undecided} undecided");
 }

@@ -299,25 +299,25 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            full_row(26.77, 50.76, 99.87, 6785, 94.00, 3081, 13.3, 1.08, 57.0),
-            full_row(28.69, 44.66, 93.03, 4952, 98.34, 4586, 13.1, 1.16, 40.7),
-            e21(28.20, 48.25, 96.98, 11737, 96.60, 7667, 1707),
-            Some((31.80, 35.90)),
+            full_row(26.77, 51.03, 99.89, 7009, 95.59, 3084, 12.2, 1.07, 58.9),
+            full_row(28.69, 44.56, 94.09, 4992, 99.26, 4589, 12.2, 1.05, 44.8),
+            e21(28.20, 48.28, 97.48, 12001, 97.78, 7673, 1417),
+            Some((31.80, 34.59)),
             100.0,
         ),
         (
             "runs",
-            full_row(22.54, 45.49, 100.00, 6567, 95.32, 2587, 11.6, 1.07, 58.4),
-            full_row(22.89, 31.07, 90.48, 4548, 95.62, 4153, 12.0, 1.29, 37.1),
-            e21(22.69, 37.21, 96.10, 11115, 95.50, 6740, 1725),
-            Some((28.20, 31.64)),
-            99.17,
+            full_row(22.54, 47.22, 100.00, 6786, 97.06, 2654, 10.1, 1.00, 60.6),
+            full_row(22.89, 31.30, 93.49, 4452, 98.47, 4255, 11.1, 1.09, 42.5),
+            e21(22.69, 38.74, 97.42, 11238, 97.93, 6906, 1309),
+            Some((28.20, 31.58)),
+            100.0,
         ),
         (
             "per-frame",
-            full_row(41.14, 69.13, 100.00, 7674, 97.56, 3694, 10.6, 1.06, 71.8),
-            full_row(44.63, 68.88, 91.69, 5400, 99.65, 5482, 11.1, 1.10, 62.4),
-            e21(43.54, 69.00, 96.57, 13074, 98.81, 9176, 1018),
+            full_row(41.14, 71.14, 100.00, 7686, 98.14, 3772, 10.0, 1.06, 72.6),
+            full_row(44.63, 68.87, 92.22, 5426, 99.77, 5638, 10.1, 0.98, 66.5),
+            e21(43.54, 69.12, 96.78, 13112, 99.12, 9410, 779),
             None,
             100.0,
         ),
@@ -367,8 +367,8 @@ fn real_tracks_figures() {
             assert!(got >= a_out - Bounds::AP, "{noise}: moving-only {got}");
         }
     }
-    // The tracker on PointRCNN (`--mode none`): 468 of 579 Cars mostly tracked (tune
-    // 82.4 %, held out 78.3 %), 546 half tracked, 1.08 tracks per car, 82 switches.
+    // The tracker on PointRCNN (`--mode none`): 471 of 579 Cars mostly tracked (tune
+    // 82.4 %, held out 79.6 %), 547 half tracked, 1.02 tracks per car, 34 switches.
     let s = pointrcnn_figures(
         &truth,
         t.path(),
@@ -377,69 +377,70 @@ fn real_tracks_figures() {
         PointRcnnRow {
             ap: 95.09,
             ap07: 92.40,
-            mostly: 468,
-            half: 546,
-            switches: 82,
-            tracks: 1.08,
+            mostly: 471,
+            half: 547,
+            switches: 34,
+            tracks: 1.02,
             tune: 82.4,
-            held: 78.3,
+            held: 79.6,
         },
     );
     // What the detections themselves cover (`--mode none` passes every one through): the
     // bound on what any tracking of them can cover.
     assert_eq!((s.detected, s.spanned), (482, 532), "{}", s.format());
-    // The default refinement (gaps filled, the detector's own noise estimated, its per-car
-    // depth-scale spread and the poses' common scale measured over the run): 522 mostly
-    // tracked (tune 91.3 %, held out 88.2 %), 554 half, 1.05 tracks per car, 61 switches.
+    // The default refinement (gaps filled, moving tracks extended 6 frames past their ends,
+    // the detector's own noise estimated, its per-car depth-scale spread and the poses'
+    // common scale measured over the run): 529 mostly tracked (tune 92.2 %, held out
+    // 90.0 %), 555 half, 1.01 tracks per car, 30 switches.
     pointrcnn_figures(
         &truth,
         t.path(),
         "the default refinement",
         &[],
         PointRcnnRow {
-            ap: 92.70,
-            ap07: 86.56,
-            mostly: 522,
-            half: 554,
-            switches: 61,
-            tracks: 1.05,
-            tune: 91.3,
-            held: 88.2,
+            ap: 92.66,
+            ap07: 87.72,
+            mostly: 529,
+            half: 555,
+            switches: 30,
+            tracks: 1.01,
+            tune: 92.2,
+            held: 90.0,
         },
     );
     // Over a configuration file: without the depth-scale fit (a lidar detector's boxes have
     // no per-car scale; 0020's slow traffic called static is rescaled by the one its motion
-    // imitates): 524 mostly tracked (tune 91.3 %, held out 89.1 %), 554 half, 1.06 tracks
-    // per car, 66 switches; moving tracks extended 6 frames past their ends
-    // (`extrapolate_moving`, off by default): 528 (tune 92.7 %, held out 88.7 %), 555 half,
-    // 1.05 tracks per car, 63 switches, AP 92.52.
+    // imitates): 531 mostly tracked (tune 92.2 %, held out 91.0 %), 555 half, 1.01 tracks
+    // per car, 30 switches; moving tracks not extended past their ends (`extrapolate_moving`
+    // 0, the paper): 521 (tune 90.5 %, held out 89.1 %), 554 half, 1.01 tracks per car, 31
+    // switches, AP 92.81.
     let rows = [
         (
             "no depth-scale fit",
             r#"{"static_depth_scale_sigma": 0}"#,
             PointRcnnRow {
-                ap: 92.95,
-                ap07: 86.65,
-                mostly: 524,
-                half: 554,
-                switches: 66,
-                tracks: 1.06,
-                tune: 91.3,
-                held: 89.1,
+                ap: 92.93,
+                ap07: 86.70,
+                mostly: 531,
+                half: 555,
+                switches: 30,
+                tracks: 1.01,
+                tune: 92.2,
+                held: 91.0,
             },
         ),
         (
-            "moving tracks extended",
-            r#"{"extrapolate_moving": 6}"#,
+            "moving tracks not extended",
+            r#"{"extrapolate_moving": 0}"#,
             PointRcnnRow {
-                ap: 92.52,
-                ap07: 86.41,
-                mostly: 528,
-                half: 555,
-                switches: 63,
-                tracks: 1.05,
-                tune: 92.7,
-                held: 88.7,
+                ap: 92.81,
+                ap07: 87.85,
+                mostly: 521,
+                half: 554,
+                switches: 31,
+                tracks: 1.01,
+                tune: 90.5,
+                held: 89.1,
             },
         ),
     ];
@@ -565,98 +566,110 @@ fn held_out_one_change_at_a_time() {
         (
             "the defaults",
             Change::Flags(&[]),
-            x(39.64, 92.84, 98.26, 13.1, 1.19),
-            x(31.01, 90.46, 95.62, 12.0, 1.28),
+            x(43.64, 94.78, 99.22, 12.2, 1.05),
+            x(31.16, 93.66, 98.47, 11.1, 1.08),
         ),
         (
             "one static pose",
             Change::Config(r#"{"static_drift": 0}"#),
-            x(37.20, 92.75, 98.26, 13.1, 1.19),
-            x(31.12, 90.26, 95.64, 12.0, 1.28),
+            x(40.97, 94.71, 99.19, 12.2, 1.07),
+            x(31.15, 93.61, 98.50, 11.1, 1.08),
         ),
         (
             "the configured noise",
             Change::Config(r#"{"tracker": {"estimate_noise": false}}"#),
-            x(40.44, 92.45, 98.21, 13.1, 1.17),
-            x(28.93, 94.13, 92.74, 14.4, 1.38),
+            x(40.28, 94.08, 99.19, 12.4, 1.06),
+            x(28.28, 92.14, 94.06, 12.0, 1.12),
         ),
         (
             "no fragment linking",
             Change::Config(r#"{"tracker": {"link_gap_frames": 0}}"#),
-            x(37.73, 92.92, 97.25, 14.3, 1.26),
-            x(24.74, 90.69, 97.57, 18.0, 1.80),
+            x(44.20, 94.67, 98.17, 13.4, 1.12),
+            x(28.16, 94.30, 98.58, 19.0, 1.67),
         ),
         (
             "moving gaps not filled",
             Change::Config(r#"{"interpolate_moving": false}"#),
-            x(37.11, 92.75, 98.17, 14.6, 1.21),
-            x(29.69, 90.44, 95.57, 12.9, 1.31),
+            x(42.22, 94.78, 99.22, 13.4, 1.05),
+            x(29.78, 93.66, 98.35, 12.0, 1.08),
         ),
         (
             "no static lean",
             Change::Config(r#"{"robust": {"static_lean": 2}}"#),
-            x(38.74, 95.55, 97.90, 18.7, 1.19),
-            x(28.82, 93.09, 95.39, 16.4, 1.29),
+            x(40.39, 95.95, 98.91, 18.0, 1.07),
+            x(29.41, 93.22, 98.38, 14.6, 1.09),
         ),
         (
             "depth-bias allowance 0.08",
             Change::Config(r#"{"robust": {"depth_bias": 0.08}}"#),
-            x(38.26, 92.72, 98.17, 14.1, 1.19),
-            x(28.32, 91.04, 95.16, 13.4, 1.27),
+            x(43.90, 94.64, 99.15, 13.2, 1.06),
+            x(29.18, 93.66, 98.08, 13.0, 1.08),
         ),
         (
             "no yaw fusion",
             Change::Config(r#"{"fuse_detected_yaw": false}"#),
-            x(37.62, 92.84, 98.24, 13.1, 1.19),
-            x(28.72, 90.46, 95.62, 12.0, 1.28),
+            x(41.42, 94.78, 99.22, 12.2, 1.05),
+            x(28.70, 93.66, 98.47, 11.1, 1.08),
         ),
         (
             "no size smoothing",
             Change::Config(r#"{"smooth_size": false}"#),
-            x(39.62, 92.84, 98.26, 13.1, 1.19),
-            x(30.93, 90.46, 95.62, 12.0, 1.28),
+            x(43.58, 94.78, 99.22, 12.2, 1.05),
+            x(31.16, 93.66, 98.47, 11.1, 1.08),
+        ),
+        (
+            "moving tracks not extended",
+            Change::Config(r#"{"extrapolate_moving": 0}"#),
+            x(43.75, 94.78, 99.23, 12.6, 1.05),
+            x(31.24, 93.66, 98.59, 11.5, 1.08),
+        ),
+        (
+            "association by distance alone",
+            Change::Config(r#"{"tracker": {"association_log_det": false}}"#),
+            x(39.57, 93.21, 98.14, 12.7, 1.21),
+            x(30.95, 92.24, 94.91, 11.8, 1.31),
         ),
         (
             "death after 2 misses",
             Change::Config(r#"{"tracker": {"max_age": 2}}"#),
-            x(39.81, 92.55, 97.91, 14.9, 1.29),
-            x(30.85, 91.54, 98.97, 13.2, 1.24),
+            x(38.05, 93.91, 98.40, 13.6, 1.12),
+            x(30.97, 92.68, 99.02, 10.9, 1.08),
         ),
         (
             "2D boxes in association",
             Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
-            x(40.59, 93.73, 98.99, 13.7, 1.18),
-            x(31.14, 91.60, 97.37, 12.8, 1.37),
+            x(40.60, 93.24, 98.93, 12.3, 1.07),
+            x(32.02, 92.36, 98.12, 11.5, 1.10),
         ),
         (
             "hopping tracks split",
             Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
-            x(39.60, 92.84, 98.23, 13.5, 1.20),
-            x(30.97, 89.32, 95.59, 12.0, 1.29),
+            x(43.61, 94.78, 99.20, 12.6, 1.07),
+            x(31.15, 93.66, 98.47, 11.1, 1.09),
         ),
         (
             "unconfirmed tracks live 5 misses",
             Change::Config(r#"{"tracker": {"tentative_max_age": 5}}"#),
-            x(36.69, 92.47, 96.32, 13.2, 1.35),
-            x(30.56, 90.95, 97.47, 12.5, 1.48),
+            x(43.77, 95.09, 99.48, 11.8, 1.07),
+            x(32.79, 93.64, 98.47, 11.3, 1.19),
         ),
         (
             "no depth-scale fit",
             Change::Config(r#"{"static_depth_scale_sigma": 0}"#),
-            x(38.71, 92.88, 98.32, 13.1, 1.19),
-            x(25.97, 90.30, 95.57, 12.0, 1.26),
+            x(38.68, 93.43, 99.15, 12.2, 1.07),
+            x(25.78, 91.86, 98.47, 11.1, 1.07),
         ),
         (
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
-            x(12.18, 75.41, 95.02, 7.9, 1.12),
-            x(18.67, 84.99, 99.16, 7.8, 1.16),
+            x(12.49, 84.90, 99.52, 7.8, 0.94),
+            x(18.03, 88.91, 99.41, 7.2, 0.99),
         ),
         (
             "all of the paper",
             Change::Flags(&["--preset", "paper"]),
-            full_row(28.69, 15.25, 71.91, 6789, 100.00, 500, 9.2, 1.90, 30.3),
-            full_row(22.89, 16.55, 73.36, 6054, 99.71, 1752, 7.5, 2.00, 27.1),
+            full_row(28.69, 15.27, 72.45, 6610, 99.80, 501, 9.6, 1.97, 27.6),
+            full_row(22.89, 16.52, 74.93, 5679, 99.71, 1752, 7.9, 2.05, 23.1),
         ),
     ];
     let same_as_defaults = ["no yaw fusion", "no size smoothing"];
@@ -703,7 +716,7 @@ fn held_out_one_change_at_a_time() {
         }
         // Moving cars only: piecewise linear (the defaults, in real_tracks_figures) beats
         // one line and the spline.
-        for (model, default_ap, runs_ap) in [("linear", 22.83, 13.22), ("spline", 20.61, 10.07)] {
+        for (model, default_ap, runs_ap) in [("linear", 17.47, 13.11), ("spline", 16.42, 9.55)] {
             let out = t.path().join(format!("{noise}-{model}"));
             refine(
                 &det,
@@ -728,6 +741,6 @@ fn held_out_one_change_at_a_time() {
     println!("per-frame, --preset paper: {}", m.line());
     m.check(
         "per-frame, --preset paper",
-        &full_row(44.63, 27.48, 73.98, 7355, 98.98, 684, 9.3, 1.90, 35.7),
+        &full_row(44.63, 27.59, 74.09, 7168, 98.98, 684, 9.8, 1.99, 32.6),
     );
 }

@@ -525,21 +525,21 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
             &none,
             [19.90, 13.40, 13.52],
             [16.44, 10.51, 10.78],
-            Some((109, 1, 3, 7)),
+            Some((114, 1, 4, 2)),
         ),
         (
             "chamfer",
             &chamfer,
-            [63.15, 48.79, 43.52],
-            [62.27, 44.25, 39.35],
-            Some((165, 1, 7, 13)),
+            [62.27, 47.13, 42.11],
+            [61.57, 40.91, 36.35],
+            Some((173, 2, 7, 4)),
         ),
         (
             "temporal",
             &out,
-            [89.52, 81.38, 73.90],
-            [75.11, 63.03, 60.06],
-            Some((273, 10, 10, 3)),
+            [94.11, 81.76, 76.08],
+            [80.65, 61.87, 58.63],
+            Some((285, 10, 10, 1)),
         ),
         (
             "paper chamfer",
@@ -669,14 +669,14 @@ fn demo_label_quality_with_the_defaults() {
         table.format().replace('\n', " | "),
         tracks.format().replace('\n', " ")
     );
-    // Measured: none 31.98, chamfer 66.49, temporal 82.42; static 568 boxes at 100 %,
-    // moving 176 at 96.02 %; of 25 cars 12 mostly and 19 half tracked, 64 identity
-    // switches (moving gaps filled and the static lean: more boxes, more matches, a few
-    // more switches; before: 79.44, 521, 145 at 96.55 %, 10 / 19, 57).
+    // Measured: none 31.98, chamfer 66.49, temporal 82.41; static 582 boxes at 100 %,
+    // moving 191 at 100 %; of 25 cars 12 mostly and 20 half tracked, 52 identity switches
+    // (moving tracks extended, the hand-over; before: 82.42, 568, 176 at 96.02 %, 12 / 19,
+    // 64).
     // Each AP near its figure: the input to rounding, the refinements 0.5 under.
     assert!((ap[0] - 31.98).abs() < 0.05, "none {:.2}", ap[0]);
     assert!(ap[1] >= 66.49 - 0.5, "chamfer {:.2}", ap[1]);
-    assert!(ap[2] >= 82.42 - 0.5, "temporal {:.2}", ap[2]);
+    assert!(ap[2] >= 82.41 - 0.5, "temporal {:.2}", ap[2]);
     assert!(
         ap[1] >= ap[0] + 32.0,
         "chamfer {:.2} vs none {:.2}",

@@ -489,6 +489,11 @@ fn run(
         .get(&poses_kind(&input.poses_source))
         .or_else(|| cfg.static_depth_scale_common.get(ANY_POSES))
         .copied();
+    let states: BTreeMap<u32, MotionState> = evidence
+        .iter()
+        .map(|(id, e)| (*id, overrides.states.get(id).copied().unwrap_or(e.state)))
+        .collect();
+    let handovers = handover_bounds(&tracks, &world, &states, cfg.propagate_frames);
     // A task per track (and per detection below): their costs differ tenfold, and rayon's
     // default splitting leaves runs of them that cannot be stolen.
     let results: Vec<Option<(TrackReport, Vec<Label>)>> = chosen
@@ -502,6 +507,7 @@ fn run(
                 forced: overrides.states.get(&t.id).copied(),
                 scale: sequence_scale_of(&scales, spread, run_common, t, cfg),
                 evidence: evidence[&t.id].clone(),
+                fill: handovers.get(&t.id).copied().unwrap_or((0, u32::MAX)),
             };
             let r = refine_track(
                 t,
@@ -679,6 +685,61 @@ struct Given {
     scale: Option<SequenceScale>,
     /// The classifier's evidence on its observations.
     evidence: MotionEvidence,
+    /// The frames its boxes may be propagated or extrapolated into ([`handover_bounds`]).
+    fill: (u32, u32),
+}
+
+/// Within this distance (metres, ground plane) a track that ends and another that starts
+/// soon after are one car handed from one track to the next (a car that stops, or starts).
+pub const HANDOVER_RADIUS_M: f64 = 3.0;
+
+/// Per track, the frames (first, last, inclusive) that its filled boxes may take: a track
+/// that another one of another state, ended at most `within` frames before its first
+/// detection and within [`HANDOVER_RADIUS_M`] of it, handed the car to (a car that drove
+/// up and stopped: the moving track ends, a static one starts) fills nothing back into
+/// the frames the other track saw, nor into the first half of the gap between them;
+/// likewise forward, up to the middle of the gap before a track that takes the car over
+/// after it. Otherwise a parked car's propagated box would stand where the car was still
+/// driving, and a moving track's extrapolation would drive on past where the car stopped.
+fn handover_bounds(
+    tracks: &[TrackOut],
+    world: &[WorldDet],
+    states: &BTreeMap<u32, MotionState>,
+    within: u32,
+) -> BTreeMap<u32, (u32, u32)> {
+    // (id, (first frame, where), (last frame, where)).
+    type End = (u32, Point2<f64>);
+    let ends: Vec<(u32, End, End)> = tracks
+        .iter()
+        .filter_map(|t| {
+            let (a, b) = (&world[*t.dets.first()?], &world[*t.dets.last()?]);
+            let g = |d: &WorldDet| Point2::new(d.p.x, d.p.z);
+            Some((t.id, (a.frame, g(a)), (b.frame, g(b))))
+        })
+        .collect();
+    ends.iter()
+        .map(|&(id, (f0, p0), (f1, p1))| {
+            let near = |a: Point2<f64>, b: Point2<f64>| (a - b).norm() <= HANDOVER_RADIUS_M;
+            let other = |o: u32| o != id && states.get(&o) != states.get(&id);
+            let lo = ends
+                .iter()
+                .filter(|&&(o, _, (g1, q1))| {
+                    other(o) && g1 < f0 && f0 - g1 <= within && near(q1, p0)
+                })
+                .map(|&(_, _, (g1, _))| (g1 + f0) / 2 + 1)
+                .max()
+                .unwrap_or(0);
+            let hi = ends
+                .iter()
+                .filter(|&&(o, (g0, q0), _)| {
+                    other(o) && g0 > f1 && g0 - f1 <= within && near(q0, p1)
+                })
+                .map(|&(_, (g0, _), _)| (f1 + g0) / 2)
+                .min()
+                .unwrap_or(u32::MAX);
+            (id, (lo, hi))
+        })
+        .collect()
 }
 
 fn refine_track(
@@ -694,6 +755,7 @@ fn refine_track(
         forced,
         scale,
         evidence,
+        fill,
     } = given;
     let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
     let obs = ground_observations(&ds, cfg);
@@ -780,7 +842,10 @@ fn refine_track(
             _ => None,
         };
         if let Some(extra) = extra {
-            for (l, o) in extra {
+            for (l, o) in extra
+                .into_iter()
+                .filter(|(_, o)| (fill.0..=fill.1).contains(&o.frame.0))
+            {
                 labels.push(l);
                 observations.push(o);
             }

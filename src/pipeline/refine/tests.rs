@@ -135,11 +135,15 @@ fn a_moving_tracks_gap_is_filled_on_its_path() {
 }
 
 /// The car detected in frames 5–24 only: with `extrapolate_moving` 3 its track goes on
-/// along its path for 3 frames past each end (and not by default).
+/// along its path for 3 frames past each end (and not with 0).
 #[test]
-fn a_moving_track_is_extended_past_its_ends_on_request() {
+fn a_moving_track_is_extended_past_its_ends() {
     let input = crossing_input(|f| (5..25).contains(&f));
-    let r = refine_sequence(&input, &RefineConfig::default()).unwrap();
+    let off = RefineConfig {
+        extrapolate_moving: 0,
+        ..RefineConfig::default()
+    };
+    let r = refine_sequence(&input, &off).unwrap();
     assert_eq!(filled_frames(&r), Vec::<u32>::new());
     let on = RefineConfig {
         extrapolate_moving: 3,
@@ -371,4 +375,55 @@ fn the_common_depth_scale_is_the_runs_per_kind_of_poses() {
         poses_kind("lidar odometry, as it has no oxts and no poses file (detected cars left out)"),
         "lidar odometry"
     );
+}
+
+/// A car drives up (track 0, frames 0–18, 1 m per frame) and stops (track 1 from frame 20,
+/// 1.5 m on): the moving track may fill frame 19, the gap's middle, and nothing after it,
+/// the parked one nothing before frame 20; a parked car elsewhere (track 2), a track that
+/// ends 30 frames before another starts beside it (3 and 4) and two parked fragments of
+/// one car (5 and 6: each fills the other's frames as one static pose) are not bounded.
+#[test]
+fn a_car_handed_from_one_track_to_the_next_is_filled_by_neither_past_the_handover() {
+    use crate::pipeline::track::tests::det;
+    let mut world: Vec<WorldDet> = Vec::new();
+    let mut track =
+        |id: u32, frames: std::ops::RangeInclusive<u32>, at: &dyn Fn(u32) -> (f64, f64)| {
+            let dets = frames
+                .map(|f| {
+                    let (x, z) = at(f);
+                    world.push(det(f, x, z, 0.0));
+                    world.len() - 1
+                })
+                .collect();
+            TrackOut { id, dets }
+        };
+    let tracks = vec![
+        track(0, 0..=18, &|f| (0.0, 10.0 + f64::from(f))),
+        track(1, 20..=79, &|_| (0.0, 29.5)),
+        track(2, 30..=40, &|_| (10.0, 50.0)),
+        track(3, 0..=10, &|_| (-8.0, 40.0)),
+        track(4, 41..=60, &|_| (-8.0, 40.5)),
+        track(5, 0..=10, &|_| (8.0, 60.0)),
+        track(6, 15..=30, &|_| (8.0, 60.5)),
+    ];
+    let states: BTreeMap<u32, MotionState> = [0, 1, 2, 3, 4, 5, 6]
+        .into_iter()
+        .map(|id| {
+            (
+                id,
+                if id == 0 {
+                    MotionState::Moving
+                } else {
+                    MotionState::Static
+                },
+            )
+        })
+        .collect();
+    let b = handover_bounds(&tracks, &world, &states, 20);
+    assert_eq!(b[&0], (0, 19));
+    assert_eq!(b[&1], (20, u32::MAX));
+    assert_eq!(b[&2], (0, u32::MAX));
+    assert_eq!(b[&3], (0, u32::MAX));
+    assert_eq!(b[&4], (0, u32::MAX));
+    assert_eq!((b[&5], b[&6]), ((0, u32::MAX), (0, u32::MAX)));
 }
