@@ -419,6 +419,12 @@ pub struct RefineConfig {
     pub chamfer_prior: Option<ChamferPrior>,
     /// Give every box of a static or moving track the track's mean score.
     pub track_score: bool,
+    /// In `--mode temporal`, the factor on the detector's score of each Car box that no
+    /// static or moving track placed (an undecided track's, a detection in no track):
+    /// such a box keeps the detector's pose, which a decided track's temporal target
+    /// corrects, so it ranks below a placed box of the same detector score (1: every box
+    /// keeps the detector's score, as the paper).
+    pub unplaced_score_factor: f64,
     /// The tracker.
     pub tracker: TrackerConfig,
     /// The robust motion rule.
@@ -455,6 +461,7 @@ impl Default for RefineConfig {
             detected_yaw_sigma: 0.15,
             smooth_size: true,
             track_score: false,
+            unplaced_score_factor: 0.5,
             use_lidar: true,
             use_masks: true,
             lidar_prepass: true,
@@ -496,6 +503,7 @@ impl RefineConfig {
                     static_drift: 0.0,
                     static_depth_scale_sigma: 0.0,
                     track_score: false,
+                    unplaced_score_factor: 1.0,
                     tracker: TrackerConfig {
                         min_hits: 3,
                         max_age: 2,
@@ -625,6 +633,12 @@ impl RefineConfig {
         if !(0.0..=1.0).contains(&self.zero_crossing_rate) {
             return Err("zero_crossing_rate must lie in 0…1".into());
         }
+        if !(self.unplaced_score_factor > 0.0 && self.unplaced_score_factor <= 1.0) {
+            return Err(format!(
+                "unplaced_score_factor must lie in (0, 1], not {}",
+                self.unplaced_score_factor
+            ));
+        }
         Ok(())
     }
 }
@@ -721,5 +735,22 @@ mod tests {
             ..RefineConfig::default()
         };
         assert!(c.validate().unwrap_err().contains("code_sigma"));
+    }
+
+    #[test]
+    fn the_unplaced_score_factor_lies_in_0_to_1() {
+        for (f, ok) in [
+            (0.5, true),
+            (1.0, true),
+            (0.0, false),
+            (1.5, false),
+            (f64::NAN, false),
+        ] {
+            let c = RefineConfig {
+                unplaced_score_factor: f,
+                ..RefineConfig::default()
+            };
+            assert_eq!(c.validate().is_ok(), ok, "{f}");
+        }
     }
 }

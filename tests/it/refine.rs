@@ -537,8 +537,8 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         (
             "temporal",
             &out,
-            [94.11, 81.76, 76.08],
-            [80.65, 61.87, 58.63],
+            [97.19, 84.70, 78.14],
+            [83.32, 64.09, 60.86],
             Some((285, 10, 10, 1)),
         ),
         (
@@ -669,14 +669,13 @@ fn demo_label_quality_with_the_defaults() {
         table.format().replace('\n', " | "),
         tracks.format().replace('\n', " ")
     );
-    // Measured: none 31.98, chamfer 66.49, temporal 82.41; static 582 boxes at 100 %,
+    // Measured: none 31.98, chamfer 66.49, temporal 80.71; static 582 boxes at 100 %,
     // moving 191 at 100 %; of 25 cars 12 mostly and 20 half tracked, 52 identity switches
-    // (moving tracks extended, the hand-over; before: 82.42, 568, 176 at 96.02 %, 12 / 19,
-    // 64).
+    // (the boxes no decided track placed at half their score: temporal 82.41 before).
     // Each AP near its figure: the input to rounding, the refinements 0.5 under.
     assert!((ap[0] - 31.98).abs() < 0.05, "none {:.2}", ap[0]);
     assert!(ap[1] >= 66.49 - 0.5, "chamfer {:.2}", ap[1]);
-    assert!(ap[2] >= 82.41 - 0.5, "temporal {:.2}", ap[2]);
+    assert!(ap[2] >= 80.71 - 0.5, "temporal {:.2}", ap[2]);
     assert!(
         ap[1] >= ap[0] + 32.0,
         "chamfer {:.2} vs none {:.2}",

@@ -528,7 +528,11 @@ fn run(
     let mut labels: Vec<Label> = Vec::new();
     let mut reports = Vec::new();
     let mut per_state = [0usize; 3];
-    for (r, l) in results {
+    let unplaced = unplaced_score_factor(cfg);
+    for (r, mut l) in results {
+        if r.state == MotionState::Undecided {
+            rescore(&mut l, unplaced);
+        }
         per_state[match r.state {
             MotionState::Static => 0,
             MotionState::Moving => 1,
@@ -548,6 +552,9 @@ fn run(
         .map(|(i, d)| {
             let mut d = d.clone();
             d.track_id = None;
+            if d.class == ObjectClass::Car {
+                rescore(std::slice::from_mut(&mut d), unplaced);
+            }
             let prefitted = fitted.get(i).copied().unwrap_or(false);
             if let Some(b) = (!prefitted)
                 .then(|| chamfer_untracked(input, &d, i, cfg))
@@ -740,6 +747,24 @@ fn handover_bounds(
             (id, (lo, hi))
         })
         .collect()
+}
+
+/// The factor on the score of a Car box that no static or moving track placed: the
+/// configuration's in `--mode temporal`, 1 in the modes without temporal targets (where
+/// no box is placed by one, and a lidar detector's boxes keep their scores as they are).
+fn unplaced_score_factor(cfg: &RefineConfig) -> f64 {
+    if cfg.mode == Mode::Temporal {
+        cfg.unplaced_score_factor
+    } else {
+        1.0
+    }
+}
+
+/// Scales the scores of `labels` by `factor` (boxes without a score keep none).
+fn rescore(labels: &mut [Label], factor: f64) {
+    for l in labels {
+        l.score = l.score.map(|s| s * factor);
+    }
 }
 
 fn refine_track(

@@ -54,25 +54,27 @@ fn crossing(f: u32) -> Box3d {
     }
 }
 
+/// A Car detection of box `b` in frame `f`, its 2D box the projection, score 0.9.
+fn car_label(f: u32, b: Box3d) -> Label {
+    let p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
+    Label::new(
+        Some(FrameIdx(f)),
+        None,
+        ObjectClass::Car,
+        0.0,
+        0,
+        0.0,
+        project_box(&p2, &b, ImageSize::KITTI).unwrap(),
+        b,
+        Some(0.9),
+    )
+}
+
 /// 30 frames of [`crossing`], detected (exactly) in the frames `seen` keeps.
 fn crossing_input(seen: impl Fn(u32) -> bool) -> SequenceInput {
-    let p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
     let detections: Vec<Label> = (0..30)
         .filter(|f| seen(*f))
-        .map(|f| {
-            let b = crossing(f);
-            Label::new(
-                Some(FrameIdx(f)),
-                None,
-                ObjectClass::Car,
-                0.0,
-                0,
-                0.0,
-                project_box(&p2, &b, ImageSize::KITTI).unwrap(),
-                b,
-                Some(0.9),
-            )
-        })
+        .map(|f| car_label(f, crossing(f)))
         .collect();
     monocular_input(detections, vec![Matrix4::identity(); 30])
 }
@@ -426,4 +428,74 @@ fn a_car_handed_from_one_track_to_the_next_is_filled_by_neither_past_the_handove
     assert_eq!(b[&3], (0, u32::MAX));
     assert_eq!(b[&4], (0, u32::MAX));
     assert_eq!((b[&5], b[&6]), ((0, u32::MAX), (0, u32::MAX)));
+}
+
+/// A car crossing in all 30 frames (a moving track), a parked car seen in frames 0–4 only
+/// (a track too short for a state: undecided) and one stray detection (in no track): in
+/// `--mode temporal` the boxes no decided track placed keep half the detector's score, the
+/// moving track's keep theirs; in `--mode none` and under the paper's preset every box
+/// keeps the detector's score.
+#[test]
+fn boxes_no_decided_track_placed_rank_below_the_placed_ones() {
+    let mut input = crossing_input(|_| true);
+    let label = |f: u32, location: Point3<f64>| {
+        car_label(
+            f,
+            Box3d {
+                location,
+                ..crossing(0)
+            },
+        )
+    };
+    input
+        .detections
+        .extend((0..5).map(|f| label(f, Point3::new(6.0, 1.65, 35.0))));
+    input
+        .detections
+        .push(label(15, Point3::new(-6.0, 1.65, 45.0)));
+    let scores = |cfg: &RefineConfig| {
+        let r = refine_sequence(&input, cfg).unwrap();
+        let states: BTreeMap<TrackId, MotionState> = r
+            .report
+            .tracks
+            .iter()
+            .map(|t| (TrackId(t.id), t.state))
+            .collect();
+        let mut by: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+        for l in &r.labels {
+            let kind = match l.track_id.and_then(|id| states.get(&id)) {
+                Some(MotionState::Moving) => "moving",
+                Some(MotionState::Undecided) => "undecided",
+                Some(MotionState::Static) => "static",
+                None => "untracked",
+            };
+            by.entry(kind).or_default().push(l.score.unwrap());
+        }
+        by
+    };
+    let all = |v: &[f64], s: f64| v.iter().all(|x| (x - s).abs() < 1e-9);
+    let t = scores(&RefineConfig::default());
+    assert_eq!(
+        t.keys().copied().collect::<Vec<_>>(),
+        ["moving", "undecided", "untracked"]
+    );
+    assert!(all(&t["moving"], 0.9), "{t:?}");
+    assert!(
+        all(&t["undecided"], 0.45) && t["undecided"].len() == 5,
+        "{t:?}"
+    );
+    assert!(
+        all(&t["untracked"], 0.45) && t["untracked"].len() == 1,
+        "{t:?}"
+    );
+    for cfg in [
+        RefineConfig {
+            mode: Mode::None,
+            ..RefineConfig::default()
+        },
+        RefineConfig::preset(crate::pipeline::Preset::Paper),
+    ] {
+        let s = scores(&cfg);
+        assert!(s.values().all(|v| all(v, 0.9)), "{s:?}");
+    }
 }
