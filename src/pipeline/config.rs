@@ -425,6 +425,11 @@ pub struct RefineConfig {
     /// corrects, so it ranks below a placed box of the same detector score (1: every box
     /// keeps the detector's score, as the paper).
     pub unplaced_score_factor: f64,
+    /// The score of a box filled where the car was not detected (a static pose
+    /// propagated, a moving gap interpolated, a moving track extended): this factor of
+    /// the track's mean detector score. The detector never saw the car there, so such a
+    /// box ranks below the track's detected ones (the paper gives filled boxes no score).
+    pub filled_score_factor: f64,
     /// The tracker.
     pub tracker: TrackerConfig,
     /// The robust motion rule.
@@ -462,6 +467,7 @@ impl Default for RefineConfig {
             smooth_size: true,
             track_score: false,
             unplaced_score_factor: 0.5,
+            filled_score_factor: 0.5,
             use_lidar: true,
             use_masks: true,
             lidar_prepass: true,
@@ -633,11 +639,13 @@ impl RefineConfig {
         if !(0.0..=1.0).contains(&self.zero_crossing_rate) {
             return Err("zero_crossing_rate must lie in 0…1".into());
         }
-        if !(self.unplaced_score_factor > 0.0 && self.unplaced_score_factor <= 1.0) {
-            return Err(format!(
-                "unplaced_score_factor must lie in (0, 1], not {}",
-                self.unplaced_score_factor
-            ));
+        for (k, v) in [
+            ("unplaced_score_factor", self.unplaced_score_factor),
+            ("filled_score_factor", self.filled_score_factor),
+        ] {
+            if !(v > 0.0 && v <= 1.0) {
+                return Err(format!("{k} must lie in (0, 1], not {v}"));
+            }
         }
         Ok(())
     }
@@ -738,7 +746,7 @@ mod tests {
     }
 
     #[test]
-    fn the_unplaced_score_factor_lies_in_0_to_1() {
+    fn the_score_factors_lie_in_0_to_1() {
         for (f, ok) in [
             (0.5, true),
             (1.0, true),
@@ -746,11 +754,18 @@ mod tests {
             (1.5, false),
             (f64::NAN, false),
         ] {
-            let c = RefineConfig {
+            let unplaced = RefineConfig {
                 unplaced_score_factor: f,
                 ..RefineConfig::default()
             };
-            assert_eq!(c.validate().is_ok(), ok, "{f}");
+            assert_eq!(unplaced.validate().is_ok(), ok, "{f}");
+            let filled = RefineConfig {
+                filled_score_factor: f,
+                ..RefineConfig::default()
+            };
+            let e = filled.validate();
+            assert_eq!(e.is_ok(), ok, "{f}");
+            assert!(e.is_ok() || e.unwrap_err().contains("filled_score_factor"));
         }
     }
 }

@@ -537,8 +537,8 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         (
             "temporal",
             &out,
-            [97.19, 84.70, 78.14],
-            [83.32, 64.09, 60.86],
+            [96.73, 85.21, 78.41],
+            [81.95, 63.26, 59.75],
             Some((285, 10, 10, 1)),
         ),
         (
@@ -551,8 +551,8 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         (
             "paper temporal",
             &paper_temporal,
-            [32.18, 28.07, 22.20],
-            [28.97, 25.86, 19.56],
+            [30.09, 25.04, 20.42],
+            [25.98, 22.47, 17.85],
             None,
         ),
     ];
@@ -669,13 +669,14 @@ fn demo_label_quality_with_the_defaults() {
         table.format().replace('\n', " | "),
         tracks.format().replace('\n', " ")
     );
-    // Measured: none 31.98, chamfer 66.49, temporal 80.71; static 582 boxes at 100 %,
+    // Measured: none 31.98, chamfer 66.49, temporal 84.68; static 582 boxes at 100 %,
     // moving 191 at 100 %; of 25 cars 12 mostly and 20 half tracked, 52 identity switches
-    // (the boxes no decided track placed at half their score: temporal 82.41 before).
+    // (temporal 82.41 with every score as detected and filled boxes at 0.8 of the track's;
+    // 80.71 with the unplaced boxes' scores halved alone).
     // Each AP near its figure: the input to rounding, the refinements 0.5 under.
     assert!((ap[0] - 31.98).abs() < 0.05, "none {:.2}", ap[0]);
     assert!(ap[1] >= 66.49 - 0.5, "chamfer {:.2}", ap[1]);
-    assert!(ap[2] >= 80.71 - 0.5, "temporal {:.2}", ap[2]);
+    assert!(ap[2] >= 84.68 - 0.5, "temporal {:.2}", ap[2]);
     assert!(
         ap[1] >= ap[0] + 32.0,
         "chamfer {:.2} vs none {:.2}",

@@ -8,8 +8,8 @@ use nalgebra::Point3;
 
 impl TrackFit<'_> {
     /// A static track's pose propagated into the nearby frames where the car was missed
-    /// (within `propagate_frames` of its ends), scored 0.8 × the track's mean score.
-    /// `None` without targets or a camera projection.
+    /// (within `propagate_frames` of its ends), scored `filled_score_factor` × the track's
+    /// mean score. `None` without targets or a camera projection.
     pub(super) fn propagate_static(
         &self,
         frames: &[u32],
@@ -48,7 +48,8 @@ impl TrackFit<'_> {
 
     /// A moving track's boxes in the frames it was missed between two observations (gaps
     /// of up to `propagate_frames`): on the path between the two targets, the yaw turned
-    /// the shorter way, scored 0.8 × the track's mean score. `None` without targets.
+    /// the shorter way, scored `filled_score_factor` × the track's
+    /// mean score. `None` without targets.
     pub(super) fn interpolate_moving(
         &self,
         frames: &[u32],
@@ -77,7 +78,8 @@ impl TrackFit<'_> {
     /// A moving track's boxes in the `extrapolate_moving` frames before its first and after
     /// its last observation: its end target moved on at the velocity between the end target
     /// and the one up to 5 observations in (the last stretch's direction), its height and
-    /// yaw the end target's, scored 0.8 × the track's mean score. `None` without targets.
+    /// yaw the end target's, scored `filled_score_factor` × the track's
+    /// mean score. `None` without targets.
     pub(super) fn extrapolate_moving(
         &self,
         frames: &[u32],
@@ -123,7 +125,7 @@ impl TrackFit<'_> {
         let (input, cfg) = (self.input, self.cfg);
         let p2 = input.p2.as_ref()?;
         let pose = *input.poses.cam0_from_cami.get(f as usize)?;
-        let score = 0.8 * self.mean_score;
+        let score = cfg.filled_score_factor * self.mean_score;
         let loc = rigid_inverse(&pose).transform_point(&target_w);
         let dist = (loc.x * loc.x + loc.z * loc.z).sqrt();
         if loc.z < 1.0 || dist > cfg.propagate_max_distance {

@@ -123,6 +123,12 @@ fn a_moving_tracks_gap_is_filled_on_its_path() {
     let input = crossing_input(|f| !(10..18).contains(&f));
     let r = refine_sequence(&input, &RefineConfig::default()).unwrap();
     assert_eq!(filled_frames(&r), (10..18).collect::<Vec<_>>());
+    // The filled boxes score `filled_score_factor` (½) × the track's mean, 0.9.
+    for l in &r.labels {
+        let filled = (10..18).contains(&l.frame.map_or(0, |f| f.0));
+        let want = if filled { 0.45 } else { 0.9 };
+        assert!((l.score.unwrap() - want).abs() < 1e-9, "{l:?}");
+    }
     let off = RefineConfig {
         interpolate_moving: false,
         ..RefineConfig::default()
