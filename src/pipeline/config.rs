@@ -430,6 +430,12 @@ pub struct RefineConfig {
     /// the track's mean detector score. The detector never saw the car there, so such a
     /// box ranks below the track's detected ones (the paper gives filled boxes no score).
     pub filled_score_factor: f64,
+    /// In `--mode temporal`, write the Car detections in no confirmed track to the label
+    /// files too (scored `unplaced_score_factor` × the detector's). Off: they are left
+    /// out, as AB3DMOT reports tracks alone: no track supports them, and no review can
+    /// accept them (an export holds accepted tracks only). Other classes, and the modes
+    /// without temporal targets, keep every detection. The report counts them either way.
+    pub keep_untracked: bool,
     /// The tracker.
     pub tracker: TrackerConfig,
     /// The robust motion rule.
@@ -468,6 +474,7 @@ impl Default for RefineConfig {
             track_score: false,
             unplaced_score_factor: 0.5,
             filled_score_factor: 0.5,
+            keep_untracked: false,
             use_lidar: true,
             use_masks: true,
             lidar_prepass: true,

@@ -680,10 +680,10 @@ fn lidar_and_time_on_testing_0000_with_lidar_odometry() {
         "testing 0000, PointRCNN perturbed (4 seeds, {} boxes within 40 m), refined with lidar (frustum path) and time, poses from lidar odometry: median BEV IoU with the unperturbed boxes {b:.3} → {a:.3}",
         before.len()
     );
-    // docs/benchmarks.md: 648 boxes, 0.523 → 0.663.
-    assert!(before.len() >= 640, "{} boxes", before.len());
-    assert!((b - 0.523).abs() < 0.01, "input {b:.3}");
-    assert!(a >= 0.663 - 0.02, "{b:.3} → {a:.3}");
+    // docs/benchmarks.md: 630 boxes, 0.528 → 0.661.
+    assert!(before.len() >= 620, "{} boxes", before.len());
+    assert!((b - 0.528).abs() < 0.01, "input {b:.3}");
+    assert!(a >= 0.661 - 0.02, "{b:.3} → {a:.3}");
 }
 
 /// The Chamfer-only fit on the real object samples under several settings: median BEV IoU,

@@ -299,25 +299,25 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            full_row(26.77, 53.02, 99.89, 7009, 95.59, 3084, 12.2, 1.07, 58.9),
-            full_row(28.69, 44.71, 94.09, 4992, 99.26, 4589, 12.2, 1.05, 44.8),
-            e21(28.20, 49.24, 97.48, 12001, 97.78, 7673, 1417),
-            Some((31.80, 34.04)),
+            full_row(26.77, 53.13, 99.89, 7009, 95.59, 3084, 5.1, 1.07, 58.9),
+            full_row(28.69, 44.79, 94.09, 4992, 99.26, 4589, 4.7, 1.05, 44.8),
+            e21(28.20, 48.04, 97.48, 12001, 97.78, 7673, 1417),
+            Some((31.80, 34.09)),
             100.0,
         ),
         (
             "runs",
-            full_row(22.54, 49.11, 100.00, 6786, 97.06, 2654, 10.1, 1.00, 60.6),
-            full_row(22.89, 31.73, 93.49, 4452, 98.47, 4255, 11.1, 1.09, 42.5),
-            e21(22.69, 39.76, 97.42, 11238, 97.93, 6909, 1309),
+            full_row(22.54, 47.84, 100.00, 6786, 97.06, 2654, 4.6, 1.00, 60.6),
+            full_row(22.89, 31.77, 93.49, 4452, 98.47, 4255, 4.8, 1.09, 42.5),
+            e21(22.69, 39.84, 97.42, 11238, 97.93, 6909, 1309),
             Some((28.20, 31.09)),
             100.0,
         ),
         (
             "per-frame",
-            full_row(41.14, 72.90, 100.00, 7686, 98.14, 3772, 10.0, 1.06, 72.6),
-            full_row(44.63, 69.29, 92.22, 5426, 99.77, 5638, 10.1, 0.98, 66.5),
-            e21(43.54, 70.18, 96.78, 13112, 99.12, 9410, 779),
+            full_row(41.14, 73.04, 100.00, 7686, 98.14, 3772, 2.8, 1.06, 72.6),
+            full_row(44.63, 69.39, 92.22, 5426, 99.77, 5638, 2.4, 0.98, 66.5),
+            e21(43.54, 70.31, 96.78, 13112, 99.12, 9410, 779),
             None,
             100.0,
         ),
@@ -398,8 +398,8 @@ fn real_tracks_figures() {
         "the default refinement",
         &[],
         PointRcnnRow {
-            ap: 93.89,
-            ap07: 88.72,
+            ap: 94.04,
+            ap07: 87.80,
             mostly: 529,
             half: 555,
             switches: 30,
@@ -413,14 +413,14 @@ fn real_tracks_figures() {
     // imitates): 531 mostly tracked (tune 92.2 %, held out 91.0 %), 555 half, 1.01 tracks
     // per car, 30 switches; moving tracks not extended past their ends (`extrapolate_moving`
     // 0, the paper): 521 (tune 90.5 %, held out 89.1 %), 554 half, 1.01 tracks per car, 31
-    // switches, AP 92.81.
+    // switches, AP 94.10.
     let rows = [
         (
             "no depth-scale fit",
             r#"{"static_depth_scale_sigma": 0}"#,
             PointRcnnRow {
-                ap: 94.11,
-                ap07: 87.66,
+                ap: 94.27,
+                ap07: 87.79,
                 mostly: 531,
                 half: 555,
                 switches: 30,
@@ -433,8 +433,8 @@ fn real_tracks_figures() {
             "moving tracks not extended",
             r#"{"extrapolate_moving": 0}"#,
             PointRcnnRow {
-                ap: 93.95,
-                ap07: 88.78,
+                ap: 94.10,
+                ap07: 87.86,
                 mostly: 521,
                 half: 554,
                 switches: 31,
@@ -566,125 +566,135 @@ fn held_out_one_change_at_a_time() {
         (
             "the defaults",
             Change::Flags(&[]),
-            x(43.78, 94.78, 99.22, 12.2, 1.05),
-            x(31.59, 93.66, 98.47, 11.1, 1.08),
+            x(43.85, 94.78, 99.22, 4.7, 1.05),
+            x(31.63, 93.66, 98.47, 4.8, 1.08),
         ),
         (
             "filled boxes at 0.8 of the track's score",
             Change::Config(r#"{"filled_score_factor": 0.8}"#),
-            x(43.94, 94.78, 99.22, 12.2, 1.05),
-            x(31.43, 93.66, 98.47, 11.1, 1.08),
+            x(44.00, 94.78, 99.22, 4.7, 1.05),
+            x(31.47, 93.66, 98.47, 4.8, 1.08),
         ),
         (
             "the detector's scores kept",
             Change::Config(r#"{"unplaced_score_factor": 1}"#),
-            x(43.26, 94.78, 99.22, 12.2, 1.05),
-            x(31.11, 93.66, 98.47, 11.1, 1.08),
+            x(43.58, 94.78, 99.22, 4.7, 1.05),
+            x(31.32, 93.66, 98.47, 4.8, 1.08),
+        ),
+        (
+            "untracked detections kept",
+            Change::Config(r#"{"keep_untracked": true}"#),
+            x(43.78, 94.78, 99.22, 12.2, 1.05),
+            x(31.59, 93.66, 98.47, 11.1, 1.08),
         ),
         (
             "one static pose",
             Change::Config(r#"{"static_drift": 0}"#),
-            x(41.06, 94.71, 99.19, 12.2, 1.07),
-            x(31.59, 93.61, 98.50, 11.1, 1.08),
+            x(41.13, 94.71, 99.19, 4.7, 1.07),
+            x(31.62, 93.61, 98.50, 4.8, 1.08),
         ),
         (
             "the configured noise",
             Change::Config(r#"{"tracker": {"estimate_noise": false}}"#),
-            x(40.35, 94.08, 99.19, 12.4, 1.06),
-            x(28.13, 92.14, 94.06, 12.0, 1.12),
+            x(40.42, 94.08, 99.19, 4.8, 1.06),
+            x(28.16, 92.14, 94.06, 6.0, 1.12),
         ),
         (
             "no fragment linking",
             Change::Config(r#"{"tracker": {"link_gap_frames": 0}}"#),
-            x(44.57, 94.67, 98.17, 13.4, 1.12),
-            x(28.34, 94.36, 98.58, 18.0, 1.67),
+            x(44.64, 94.67, 98.17, 5.8, 1.12),
+            x(28.35, 94.36, 98.58, 11.9, 1.67),
         ),
         (
             "moving gaps not filled",
             Change::Config(r#"{"interpolate_moving": false}"#),
-            x(42.40, 94.78, 99.22, 13.4, 1.05),
-            x(30.33, 93.66, 98.35, 12.0, 1.08),
+            x(42.48, 94.78, 99.22, 5.2, 1.05),
+            x(30.37, 93.66, 98.35, 5.2, 1.08),
         ),
         (
             "no static lean",
             Change::Config(r#"{"robust": {"static_lean": 2}}"#),
-            x(40.15, 95.95, 98.91, 18.0, 1.07),
-            x(29.05, 93.22, 98.38, 14.6, 1.09),
+            x(40.20, 95.95, 98.91, 10.4, 1.07),
+            x(29.09, 93.22, 98.38, 8.2, 1.09),
         ),
         (
             "depth-bias allowance 0.08",
             Change::Config(r#"{"robust": {"depth_bias": 0.08}}"#),
-            x(43.96, 94.64, 99.15, 13.2, 1.06),
-            x(28.95, 93.66, 98.08, 12.9, 1.08),
+            x(44.04, 94.64, 99.15, 5.6, 1.06),
+            x(28.98, 93.66, 98.08, 6.6, 1.08),
         ),
         (
             "no yaw fusion",
             Change::Config(r#"{"fuse_detected_yaw": false}"#),
-            x(41.48, 94.78, 99.22, 12.2, 1.05),
-            x(28.99, 93.66, 98.47, 11.1, 1.08),
+            x(41.55, 94.78, 99.22, 4.7, 1.05),
+            x(29.02, 93.66, 98.47, 4.8, 1.08),
         ),
         (
             "no size smoothing",
             Change::Config(r#"{"smooth_size": false}"#),
-            x(43.71, 94.78, 99.22, 12.2, 1.05),
-            x(31.59, 93.66, 98.47, 11.1, 1.08),
+            x(43.79, 94.78, 99.22, 4.7, 1.05),
+            x(31.63, 93.66, 98.47, 4.8, 1.08),
         ),
         (
             "moving tracks not extended",
             Change::Config(r#"{"extrapolate_moving": 0}"#),
-            x(43.83, 94.78, 99.23, 12.6, 1.05),
-            x(31.64, 93.66, 98.59, 11.5, 1.08),
+            x(43.91, 94.78, 99.23, 4.8, 1.05),
+            x(31.68, 93.66, 98.59, 5.0, 1.08),
         ),
         (
             "association by distance alone",
             Change::Config(r#"{"tracker": {"association_log_det": false}}"#),
-            x(39.60, 93.21, 98.14, 12.7, 1.21),
-            x(31.22, 92.26, 94.89, 11.7, 1.31),
+            x(39.66, 93.21, 98.14, 5.5, 1.21),
+            x(31.24, 92.26, 94.89, 6.1, 1.31),
         ),
         (
             "death after 2 misses",
             Change::Config(r#"{"tracker": {"max_age": 2}}"#),
-            x(38.25, 93.91, 98.40, 13.6, 1.12),
-            x(31.34, 92.68, 99.02, 10.9, 1.08),
+            x(38.32, 93.91, 98.40, 5.8, 1.12),
+            x(31.37, 92.68, 99.02, 4.5, 1.08),
         ),
         (
             "2D boxes in association",
             Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
-            x(40.64, 93.24, 98.93, 12.3, 1.07),
-            x(32.35, 92.36, 98.12, 11.5, 1.10),
+            x(40.70, 93.24, 98.93, 4.6, 1.07),
+            x(32.40, 92.36, 98.12, 4.5, 1.10),
         ),
         (
             "hopping tracks split",
             Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
-            x(43.59, 94.78, 99.20, 12.6, 1.07),
-            x(31.57, 93.66, 98.47, 11.1, 1.09),
+            x(43.67, 94.78, 99.20, 5.2, 1.07),
+            x(31.61, 93.66, 98.47, 4.8, 1.09),
         ),
         (
             "unconfirmed tracks live 5 misses",
             Change::Config(r#"{"tracker": {"tentative_max_age": 5}}"#),
-            x(43.94, 95.09, 99.48, 11.8, 1.07),
-            x(33.01, 93.64, 98.47, 11.3, 1.19),
+            x(44.00, 95.09, 99.48, 5.2, 1.07),
+            x(33.05, 93.64, 98.47, 5.8, 1.19),
         ),
         (
             "no depth-scale fit",
             Change::Config(r#"{"static_depth_scale_sigma": 0}"#),
-            x(38.54, 93.43, 99.15, 12.2, 1.07),
-            x(25.32, 91.86, 98.47, 11.1, 1.07),
+            x(38.61, 93.43, 99.15, 4.7, 1.07),
+            x(25.34, 91.86, 98.47, 4.8, 1.07),
         ),
         (
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
-            x(12.89, 84.90, 99.52, 7.8, 0.94),
-            x(18.39, 88.91, 99.41, 7.2, 0.99),
+            x(12.94, 84.90, 99.52, 0.6, 0.94),
+            x(17.61, 88.91, 99.41, 1.1, 0.99),
         ),
         (
             "all of the paper",
             Change::Flags(&["--preset", "paper"]),
-            full_row(28.69, 15.47, 72.45, 6610, 99.80, 501, 9.6, 1.97, 27.6),
-            full_row(22.89, 16.62, 74.93, 5679, 99.71, 1752, 7.9, 2.05, 23.1),
+            full_row(28.69, 15.56, 72.45, 6610, 99.80, 501, 3.1, 1.97, 27.6),
+            full_row(22.89, 16.63, 74.93, 5679, 99.71, 1752, 3.3, 2.05, 23.1),
         ),
     ];
-    let same_as_defaults = ["no yaw fusion", "no size smoothing"];
+    let same_as_defaults = [
+        "untracked detections kept",
+        "no yaw fusion",
+        "no size smoothing",
+    ];
     for (n, noise) in ["default", "runs"].into_iter().enumerate() {
         let det = perturb(t.path(), noise);
         let mut defaults: Option<Measured> = None;
@@ -728,7 +738,7 @@ fn held_out_one_change_at_a_time() {
         }
         // Moving cars only: piecewise linear (the defaults, in real_tracks_figures) beats
         // one line and the spline.
-        for (model, default_ap, runs_ap) in [("linear", 16.92, 12.70), ("spline", 16.44, 9.21)] {
+        for (model, default_ap, runs_ap) in [("linear", 16.96, 12.71), ("spline", 16.44, 9.21)] {
             let out = t.path().join(format!("{noise}-{model}"));
             refine(
                 &det,
@@ -753,6 +763,6 @@ fn held_out_one_change_at_a_time() {
     println!("per-frame, --preset paper: {}", m.line());
     m.check(
         "per-frame, --preset paper",
-        &full_row(44.63, 28.10, 74.09, 7168, 98.98, 684, 9.8, 1.99, 32.6),
+        &full_row(44.63, 28.24, 74.09, 7168, 98.98, 684, 3.0, 1.99, 32.6),
     );
 }

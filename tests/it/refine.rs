@@ -537,8 +537,8 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         (
             "temporal",
             &out,
-            [96.73, 85.21, 78.41],
-            [81.95, 63.26, 59.75],
+            [97.50, 85.48, 78.81],
+            [83.06, 63.85, 60.24],
             Some((285, 10, 10, 1)),
         ),
         (
@@ -551,8 +551,8 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         (
             "paper temporal",
             &paper_temporal,
-            [30.09, 25.04, 20.42],
-            [25.98, 22.47, 17.85],
+            [30.75, 25.85, 21.15],
+            [26.85, 23.25, 18.49],
             None,
         ),
     ];
@@ -669,14 +669,15 @@ fn demo_label_quality_with_the_defaults() {
         table.format().replace('\n', " | "),
         tracks.format().replace('\n', " ")
     );
-    // Measured: none 31.98, chamfer 66.49, temporal 84.68; static 582 boxes at 100 %,
+    // Measured: none 31.98, chamfer 66.49, temporal 85.16; static 582 boxes at 100 %,
     // moving 191 at 100 %; of 25 cars 12 mostly and 20 half tracked, 52 identity switches
     // (temporal 82.41 with every score as detected and filled boxes at 0.8 of the track's;
-    // 80.71 with the unplaced boxes' scores halved alone).
+    // 80.71 with the unplaced boxes' scores halved alone; 84.68 with the detections in no
+    // track kept).
     // Each AP near its figure: the input to rounding, the refinements 0.5 under.
     assert!((ap[0] - 31.98).abs() < 0.05, "none {:.2}", ap[0]);
     assert!(ap[1] >= 66.49 - 0.5, "chamfer {:.2}", ap[1]);
-    assert!(ap[2] >= 84.68 - 0.5, "temporal {:.2}", ap[2]);
+    assert!(ap[2] >= 85.16 - 0.5, "temporal {:.2}", ap[2]);
     assert!(
         ap[1] >= ap[0] + 32.0,
         "chamfer {:.2} vs none {:.2}",

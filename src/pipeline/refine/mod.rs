@@ -131,7 +131,8 @@ pub struct RefineReport {
     pub poses: String,
     /// Detections read.
     pub detections: usize,
-    /// Detections in no confirmed track (written through unchanged, track id −1).
+    /// Detections in no confirmed track (track id −1 in the label files; Car detections
+    /// there only with `keep_untracked` or outside `--mode temporal`).
     pub untracked_detections: usize,
     /// Tracks per state: static, moving, undecided.
     pub tracks_per_state: [usize; 3],
@@ -548,7 +549,11 @@ fn run(
         .detections
         .par_iter()
         .enumerate()
-        .filter(|(i, _)| !in_track[*i] && overrides.only.is_none())
+        .filter(|(i, d)| {
+            !in_track[*i]
+                && overrides.only.is_none()
+                && (keeps_untracked(cfg) || d.class != ObjectClass::Car)
+        })
         .map(|(i, d)| {
             let mut d = d.clone();
             d.track_id = None;
@@ -566,7 +571,11 @@ fn run(
             d
         })
         .collect();
-    let n_untracked = untracked.len();
+    let n_untracked = if overrides.only.is_none() {
+        in_track.iter().filter(|t| !**t).count()
+    } else {
+        0
+    };
     labels.extend(untracked);
     labels.sort_by_key(|l| (l.frame, l.track_id.map_or(u32::MAX, |t| t.0)));
     Ok(Outcome::Refined(Box::new(RefinedSequence {
@@ -758,6 +767,12 @@ fn unplaced_score_factor(cfg: &RefineConfig) -> f64 {
     } else {
         1.0
     }
+}
+
+/// Whether the Car detections in no track go to the label files: in `--mode temporal` as
+/// `keep_untracked` says, in the modes without temporal targets always.
+fn keeps_untracked(cfg: &RefineConfig) -> bool {
+    cfg.mode != Mode::Temporal || cfg.keep_untracked
 }
 
 /// Scales the scores of `labels` by `factor` (boxes without a score keep none).

@@ -480,7 +480,10 @@ fn boxes_no_decided_track_placed_rank_below_the_placed_ones() {
         by
     };
     let all = |v: &[f64], s: f64| v.iter().all(|x| (x - s).abs() < 1e-9);
-    let t = scores(&RefineConfig::default());
+    let t = scores(&RefineConfig {
+        keep_untracked: true,
+        ..RefineConfig::default()
+    });
     assert_eq!(
         t.keys().copied().collect::<Vec<_>>(),
         ["moving", "undecided", "untracked"]
@@ -503,5 +506,57 @@ fn boxes_no_decided_track_placed_rank_below_the_placed_ones() {
     ] {
         let s = scores(&cfg);
         assert!(s.values().all(|v| all(v, 0.9)), "{s:?}");
+    }
+}
+
+/// In `--mode temporal` a Car detection in no track is left out of the label files unless
+/// `keep_untracked` says otherwise (the report counts it either way); another class's
+/// detection, and every detection in the modes without temporal targets, stays.
+#[test]
+fn car_detections_in_no_track_are_left_out_unless_kept() {
+    let mut input = crossing_input(|_| true);
+    let lone = car_label(
+        15,
+        Box3d {
+            location: Point3::new(-6.0, 1.65, 45.0),
+            ..crossing(0)
+        },
+    );
+    let mut walker = lone.clone();
+    walker.class = ObjectClass::Pedestrian;
+    walker.box3d.location = Point3::new(4.0, 1.65, 20.0);
+    input.detections.push(lone);
+    input.detections.push(walker);
+    let untracked = |cfg: &RefineConfig| {
+        let r = refine_sequence(&input, cfg).unwrap();
+        let classes: Vec<ObjectClass> = r
+            .labels
+            .iter()
+            .filter(|l| l.track_id.is_none())
+            .map(|l| l.class.clone())
+            .collect();
+        (classes, r.report.untracked_detections)
+    };
+    assert_eq!(
+        untracked(&RefineConfig::default()),
+        (vec![ObjectClass::Pedestrian], 2)
+    );
+    let kept = RefineConfig {
+        keep_untracked: true,
+        ..RefineConfig::default()
+    };
+    for cfg in [
+        kept,
+        RefineConfig {
+            mode: Mode::None,
+            ..RefineConfig::default()
+        },
+    ] {
+        let (mut classes, n) = untracked(&cfg);
+        classes.sort_by_key(|c| format!("{c:?}"));
+        assert_eq!(
+            (classes, n),
+            (vec![ObjectClass::Car, ObjectClass::Pedestrian], 2)
+        );
     }
 }
