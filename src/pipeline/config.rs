@@ -120,10 +120,13 @@ pub struct TrackerConfig {
     /// 98–100 % without).
     pub link_with_lidar: bool,
     /// σ of a 2D box edge, pixels: the 2D boxes' ranges ([`super::track::WorldDet::range_2d`])
-    /// take part in fragment linking with this σ (0: not used).
+    /// take part in fragment linking with this σ (0: not used). With `estimate_noise`, the
+    /// 2D boxes' noise estimated from the detections ([`super::noise::estimate_box2d`])
+    /// takes its place.
     pub box2d_sigma_px: f64,
-    /// Whether the 2D boxes' range factors take part in association too (their agreement
-    /// with the track's added to the cost, and gated).
+    /// Whether the 2D boxes take part in association too: the range a detection's 2D box
+    /// gives against the range the track's prediction gives it, added to the cost, and
+    /// gated.
     pub box2d_in_association: bool,
     /// Splitting a track that hops between two cars ([`super::split`]): the fewest
     /// switches back and forth between its two places (0: off, as AB3DMOT).

@@ -24,6 +24,31 @@ pub struct NoiseEstimate {
     pub sigma_lateral: f64,
     /// Second differences it was estimated from.
     pub samples: usize,
+    /// The 2D boxes' range noise ([`estimate_box2d`]), where it was estimated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub box2d: Option<Box2dNoise>,
+}
+
+/// The per-frame noise of the range a detection's 2D box gives (σ of ln(s·r), [`WorldDet::range_2d`]):
+/// `√((√2 σ_px / h)² + σ_rel²)` for a box `h` pixels high — its edges' pixel σ, and
+/// what moves with neither (the detector's box height, the projection's shape), as
+/// estimated, times [`MARGIN`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Box2dNoise {
+    /// σ of a 2D box edge (pixels).
+    pub sigma_px: f64,
+    /// The relative part.
+    pub sigma_rel: f64,
+    /// Second differences it was estimated from.
+    pub samples: usize,
+}
+
+impl Box2dNoise {
+    /// The relative σ of the range of a 2D box `h` pixels high.
+    pub fn sigma(&self, h: f64) -> f64 {
+        ((std::f64::consts::SQRT_2 * self.sigma_px / h.max(1.0)).powi(2) + self.sigma_rel.powi(2))
+            .sqrt()
+    }
 }
 
 /// Fewer second differences than this leave the configured noise as it is.
@@ -55,35 +80,42 @@ struct Sample {
     across: f64,
 }
 
+/// Every run of three detections of one track on consecutive frames.
+fn consecutive_triples<'d, 'a>(
+    dets: &'d [WorldDet<'a>],
+    tracks: &'d [TrackOut],
+) -> impl Iterator<Item = [&'d WorldDet<'a>; 3]> {
+    tracks.iter().flat_map(move |t| {
+        t.dets.windows(3).filter_map(move |w| {
+            let (a, b, c) = (&dets[w[0]], &dets[w[1]], &dets[w[2]]);
+            (b.frame == a.frame + 1 && c.frame == b.frame + 1).then_some([a, b, c])
+        })
+    })
+}
+
 /// The second differences of every run of three consecutive frames in `tracks`
 /// (monocular detections only: lidar-fitted positions have their own σ).
 fn samples(dets: &[WorldDet<'_>], tracks: &[TrackOut]) -> Vec<Sample> {
     let g = |d: &WorldDet| Point2::new(d.p.x, d.p.z);
     let mut out = Vec::new();
-    for t in tracks {
-        for w in t.dets.windows(3) {
-            let (a, b, c) = (&dets[w[0]], &dets[w[1]], &dets[w[2]]);
-            if b.frame != a.frame + 1 || c.frame != b.frame + 1 {
-                continue;
-            }
-            if a.lidar_sigma.is_some() || b.lidar_sigma.is_some() || c.lidar_sigma.is_some() {
-                continue;
-            }
-            let mid = g(b);
-            let r: Vector2<f64> = mid - Point2::from((g(a).coords + g(c).coords) / 2.0);
-            let ray = mid - b.cam;
-            let depth = ray.norm();
-            if depth < 0.5 {
-                continue;
-            }
-            let u = ray / depth;
-            let s = 1.5f64.sqrt();
-            out.push(Sample {
-                depth,
-                along: r.dot(&u) / s,
-                across: (r.x * u.y - r.y * u.x) / s,
-            });
+    for [a, b, c] in consecutive_triples(dets, tracks) {
+        if a.lidar_sigma.is_some() || b.lidar_sigma.is_some() || c.lidar_sigma.is_some() {
+            continue;
         }
+        let mid = g(b);
+        let r: Vector2<f64> = mid - Point2::from((g(a).coords + g(c).coords) / 2.0);
+        let ray = mid - b.cam;
+        let depth = ray.norm();
+        if depth < 0.5 {
+            continue;
+        }
+        let u = ray / depth;
+        let s = 1.5f64.sqrt();
+        out.push(Sample {
+            depth,
+            along: r.dot(&u) / s,
+            across: (r.x * u.y - r.y * u.x) / s,
+        });
     }
     out
 }
@@ -155,6 +187,22 @@ fn fit_lateral(s: &[Sample]) -> f64 {
 /// are left out of the next (Huber's linear tail alone still lets a 20 m hop widen σ).
 const TRIM_SIGMAS: f64 = 3.0;
 
+/// `fit` of `all`, refitted without the samples `keep` rejects under the last fit until
+/// none more drop out (at most 8 rounds, never below [`MIN_SAMPLES`]).
+fn trimmed_fit<S: Copy, F>(all: &[S], fit: impl Fn(&[S]) -> F, keep: impl Fn(&S, &F) -> bool) -> F {
+    let mut kept = all.to_vec();
+    let mut f = fit(&kept);
+    for _ in 0..8 {
+        let next: Vec<S> = all.iter().filter(|x| keep(x, &f)).copied().collect();
+        if next.len() == kept.len() || next.len() < MIN_SAMPLES {
+            break;
+        }
+        kept = next;
+        f = fit(&kept);
+    }
+    f
+}
+
 /// Estimates the monocular detections' per-frame noise from the second differences of
 /// `tracks` (a first pass by position). `None` with fewer than [`MIN_SAMPLES`].
 ///
@@ -166,28 +214,107 @@ pub fn estimate(dets: &[WorldDet<'_>], tracks: &[TrackOut]) -> Option<NoiseEstim
     if all.len() < MIN_SAMPLES {
         return None;
     }
-    let mut kept = all.clone();
-    let ((mut m, mut f), mut lat) = (fit_ray(&kept), fit_lateral(&kept));
-    for _ in 0..8 {
-        let next: Vec<Sample> = all
-            .iter()
-            .filter(|x| {
-                x.along.abs() <= TRIM_SIGMAS * (m + f * x.depth)
-                    && x.across.abs() <= TRIM_SIGMAS * lat
-            })
-            .copied()
-            .collect();
-        if next.len() == kept.len() || next.len() < MIN_SAMPLES {
-            break;
-        }
-        kept = next;
-        (m, f) = fit_ray(&kept);
-        lat = fit_lateral(&kept);
-    }
+    let ((m, f), lat) = trimmed_fit(
+        &all,
+        |kept| (fit_ray(kept), fit_lateral(kept)),
+        |x, &((m, f), lat)| {
+            x.along.abs() <= TRIM_SIGMAS * (m + f * x.depth) && x.across.abs() <= TRIM_SIGMAS * lat
+        },
+    );
     Some(NoiseEstimate {
         sigma_ray_min: MARGIN * m,
         sigma_ray_frac: MARGIN * f,
         sigma_lateral: MARGIN * lat,
+        samples: all.len(),
+        box2d: None,
+    })
+}
+
+/// Floors of the 2D noise: half a pixel, and half a per cent.
+const FLOOR_PX: f64 = 0.5;
+const FLOOR_REL: f64 = 0.005;
+
+/// One second difference of the 2D boxes' log range: `ln Rᵢ − (ln Rᵢ₋₁ + ln Rᵢ₊₁)/2`, and
+/// the three boxes' heights (pixels).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sample2d {
+    r: f64,
+    h: [f64; 3],
+}
+
+impl Sample2d {
+    /// Its σ under edge σ `px` and relative σ `rel`: σᵢ² + (σᵢ₋₁² + σᵢ₊₁²)/4.
+    fn sigma(&self, px: f64, rel: f64) -> f64 {
+        let v = |h: f64| (std::f64::consts::SQRT_2 * px / h).powi(2) + rel * rel;
+        (v(self.h[1]) + (v(self.h[0]) + v(self.h[2])) / 4.0).sqrt()
+    }
+}
+
+/// The second differences of the 2D boxes' log range over every run of three consecutive
+/// frames in `tracks`; `px` is the edge σ the detections' `range_2d` σ were computed
+/// with (σ_s / s = √2 px / h gives back each box's height).
+fn samples_2d(dets: &[WorldDet<'_>], tracks: &[TrackOut], px: f64) -> Vec<Sample2d> {
+    let range = |d: &WorldDet| -> Option<(f64, f64)> {
+        let (s, ss) = d.range_2d?;
+        let r = (Point2::new(d.p.x, d.p.z) - d.cam).norm();
+        (r > 0.5 && s > 0.0 && ss > 0.0)
+            .then(|| ((s * r).ln(), std::f64::consts::SQRT_2 * px / (ss / s)))
+    };
+    let mut out = Vec::new();
+    for [a, b, c] in consecutive_triples(dets, tracks) {
+        let (Some(ra), Some(rb), Some(rc)) = (range(a), range(b), range(c)) else {
+            continue;
+        };
+        out.push(Sample2d {
+            r: rb.0 - (ra.0 + rc.0) / 2.0,
+            h: [ra.1, rb.1, rc.1],
+        });
+    }
+    out
+}
+
+/// (σ_px, σ_rel) minimising Σ ln σᵢ + ρ(rᵢ/σᵢ) over log grids (σ_px from its floor to
+/// 20 px, σ_rel from its floor to 0.3).
+fn fit_2d(s: &[Sample2d]) -> (f64, f64) {
+    let cost = |px: f64, rel: f64| -> f64 {
+        s.iter()
+            .map(|x| {
+                let sg = x.sigma(px, rel);
+                sg.ln() + huber(x.r / sg)
+            })
+            .sum()
+    };
+    let mut best = (f64::INFINITY, FLOOR_PX, FLOOR_REL);
+    for px in grid(FLOOR_PX, 20.0, 24) {
+        for rel in grid(FLOOR_REL, 0.3, 24) {
+            let c = cost(px, rel);
+            if c < best.0 {
+                best = (c, px, rel);
+            }
+        }
+    }
+    best.1 = best.1.max(FLOOR_PX);
+    (best.1, best.2)
+}
+
+/// Estimates the 2D boxes' range noise from the second differences of `tracks` (a first
+/// pass), the detections' `range_2d` σ having been computed with edge σ `px`; `None`
+/// with fewer than [`MIN_SAMPLES`] or without 2D boxes. Trimmed at [`TRIM_SIGMAS`] as
+/// [`estimate`] is, then widened by [`MARGIN`].
+pub fn estimate_box2d(dets: &[WorldDet<'_>], tracks: &[TrackOut], px: f64) -> Option<Box2dNoise> {
+    if px <= 0.0 {
+        return None;
+    }
+    let all = samples_2d(dets, tracks, px);
+    if all.len() < MIN_SAMPLES {
+        return None;
+    }
+    let (p, rel) = trimmed_fit(&all, fit_2d, |x, &(p, rel)| {
+        x.r.abs() <= TRIM_SIGMAS * x.sigma(p, rel)
+    });
+    Some(Box2dNoise {
+        sigma_px: MARGIN * p,
+        sigma_rel: MARGIN * rel,
         samples: all.len(),
     })
 }
@@ -274,6 +401,50 @@ mod tests {
             rel(e.sigma_lateral, MARGIN * FLOOR_LATERAL_M) < 1e-9,
             "{e:?}"
         );
+    }
+
+    /// 2D ranges on [`noisy_tracks`]: each box `h` = 721 × 1.5 / range pixels high, its
+    /// 2D range the true range times e^ε, ε ~ N(0, (√2 px / h)² + rel²), its `range_2d` σ
+    /// computed at 3 px (s = the 2D range / the detected 3D range).
+    fn with_2d(dets: &mut [WorldDet<'static>], tracks: &[TrackOut], px: f64, rel: f64) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let n01 = Normal::new(0.0, 1.0).unwrap();
+        for (k, t) in tracks.iter().enumerate() {
+            for (f, &i) in t.dets.iter().enumerate() {
+                let (k, f) = (k as f64, f as f64);
+                let truth = Vector2::new(-6.0 + k + 0.03 * f, 10.0 + 5.0 * k + 0.08 * f).norm();
+                let d = &mut dets[i];
+                let r = (Point2::new(d.p.x, d.p.z) - d.cam).norm();
+                let h = 721.0 * 1.5 / truth;
+                let sd = ((std::f64::consts::SQRT_2 * px / h).powi(2) + rel * rel).sqrt();
+                let s = truth * (sd * n01.sample(&mut rng)).exp() / r;
+                d.range_2d = Some((s, s * std::f64::consts::SQRT_2 * 3.0 / h));
+            }
+        }
+    }
+
+    #[test]
+    fn the_2d_boxes_noise_is_estimated_in_pixels_and_in_proportion() {
+        for (px, rel) in [(2.0, 0.04), (5.0, 0.02), (1.0, 0.08)] {
+            let (mut dets, tracks) = noisy_tracks(0.3, 0.05, 0.3, 11);
+            with_2d(&mut dets, &tracks, px, rel);
+            let b = estimate_box2d(&dets, &tracks, 3.0).expect("enough samples");
+            // The σ of a 40 px and of a 20 px box within 15 % of the truth.
+            for h in [20.0, 40.0] {
+                let want = ((std::f64::consts::SQRT_2 * px / h).powi(2) + rel * rel).sqrt();
+                let got = b.sigma(h) / MARGIN;
+                assert!(
+                    (got - want).abs() / want < 0.15,
+                    "{b:?} at {h} px: {got} for {want}"
+                );
+            }
+        }
+        // Without 2D boxes, or without an edge σ to read their heights by: none.
+        let (dets, tracks) = noisy_tracks(0.3, 0.05, 0.3, 11);
+        assert_eq!(estimate_box2d(&dets, &tracks, 3.0), None);
+        let (mut dets, tracks) = noisy_tracks(0.3, 0.05, 0.3, 11);
+        with_2d(&mut dets, &tracks, 2.0, 0.04);
+        assert_eq!(estimate_box2d(&dets, &tracks, 0.0), None);
     }
 
     #[test]

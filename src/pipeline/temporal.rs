@@ -135,8 +135,9 @@ pub fn static_depth_scale(
     (b.is_finite() && b > -0.9).then(|| (b, fit.1[(2, 2)].max(0.0).sqrt()))
 }
 
-/// The depth scale the static cars of a sequence share: the weighted median of the cars'
-/// [`static_depth_scale`]s `(b, σ)` (each fitted without a prior to speak of), a car
+/// The depth scale the static cars of a sequence share: the weighted Huber location
+/// ([`weighted_huber_location`]) of the cars' [`static_depth_scale`]s `(b, σ)` (each
+/// fitted without a prior to speak of), a car
 /// weighed by 1 / (σ² + `spread`²), `spread` the σ by which cars' own scales differ; cars
 /// whose scale is not measured to [`COMMON_SCALE_MAX_SIGMA`] are left out; 0 without one.
 /// A detector misjudges each car differently, while ego poses whose travel is off by a
@@ -151,7 +152,51 @@ pub fn common_depth_scale(fits: &[(f64, f64)], spread: f64) -> f64 {
     if weighed.len() < MIN_SCALE_FITS {
         return 0.0;
     }
-    weighted_median(weighed).unwrap_or(0.0)
+    weighted_huber_location(weighed).unwrap_or(0.0)
+}
+
+/// Huber's k of [`weighted_huber_location`], in robust σ of the values about it.
+const LOCATION_HUBER_K: f64 = 1.5;
+/// Values further than this many robust σ from the weighted median take no part in
+/// [`weighted_huber_location`].
+const LOCATION_TRIM: f64 = 3.0;
+
+/// The weighted Huber M-estimate of location of (value, weight) pairs: from the weighted
+/// median `m`, with `s` 1.4826 × the weighted median absolute deviation, the values within
+/// [`LOCATION_TRIM`] `s` of `m` reweighted (each weight times min(1, k·s / |v − m|)) to
+/// convergence. Within k·s of the centre it is the weighted mean — of a detector whose
+/// cars are misjudged by ±5 … 10 % either way the median lands on one side or the other,
+/// the mean between — and a value far out (a queue of slow traffic among parked cars)
+/// takes no part. `None` when empty.
+fn weighted_huber_location(v: Vec<(f64, f64)>) -> Option<f64> {
+    let median = weighted_median(v.clone())?;
+    let dev: Vec<(f64, f64)> = v.iter().map(|&(b, w)| ((b - median).abs(), w)).collect();
+    let s = (1.4826 * weighted_median(dev)?).max(1e-4);
+    let near: Vec<(f64, f64)> = v
+        .into_iter()
+        .filter(|(b, _)| (b - median).abs() <= LOCATION_TRIM * s)
+        .collect();
+    let k = LOCATION_HUBER_K * s;
+    let mut m = median;
+    for _ in 0..50 {
+        let (mut num, mut den) = (0.0, 0.0);
+        for &(b, w) in &near {
+            let r = (b - m).abs();
+            let w = if r > k { w * k / r } else { w };
+            num += w * b;
+            den += w;
+        }
+        if den <= 0.0 {
+            break;
+        }
+        let next = num / den;
+        let done = (next - m).abs() < 1e-7;
+        m = next;
+        if done {
+            break;
+        }
+    }
+    Some(m)
 }
 
 /// The σ by which static cars' own depth scales spread about the `common` one (each
@@ -693,6 +738,30 @@ mod tests {
         assert_eq!(common_depth_scale(&fits[..4], 0.1), 0.0);
         assert_eq!(own_scale_spread(&fits[..4], &[common; 4]), 0.0);
         assert_eq!(own_scale_spread(&fits[..2], &[common; 2]), 0.0);
+    }
+
+    /// A detector that misjudges each car by 5–10 % either way: the cars' scales gather
+    /// on both sides of the common one, and the median lands on one side; the Huber
+    /// location lands between. A queue of slow traffic far out weighs little.
+    #[test]
+    fn the_common_scale_lies_between_cars_misjudged_either_way() {
+        // Poses 3 % too long; own scales ±(5 … 10 %), six one way, five the other.
+        let own = [
+            0.05, 0.07, 0.06, 0.09, 0.08, 0.1, -0.06, -0.08, -0.05, -0.1, -0.07,
+        ];
+        let fits: Vec<(f64, f64)> = own.iter().map(|b| (b - 0.03, 0.01)).collect();
+        let median = weighted_median(fits.iter().map(|&(b, _)| (b, 1.0)).collect()).unwrap();
+        assert!(median > 0.015, "the median takes a side: {median}");
+        let common = common_depth_scale(&fits, 0.1);
+        assert!((common + 0.03).abs() < 0.015, "{common}");
+        // Parked cars at −3 % ± 1 % and, among them, three queued cars sliding at −30 %.
+        let mut with_queue: Vec<(f64, f64)> = [0.01, -0.01, 0.005, -0.005, 0.0, 0.008, -0.008]
+            .iter()
+            .map(|e| (e - 0.03, 0.01))
+            .collect();
+        with_queue.extend([(-0.3, 0.01), (-0.32, 0.01), (-0.28, 0.01)]);
+        let common = common_depth_scale(&with_queue, 0.1);
+        assert!((common + 0.03).abs() < 0.005, "{common}");
     }
 
     #[test]

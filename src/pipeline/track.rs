@@ -187,21 +187,33 @@ impl Live {
         }
     }
 
-    /// Squared distance (1 dof) of a detection's 2D-box range factor to the track's mean
-    /// log factor. One car's 3D depth and 2D box disagree by its own bias, frame after
-    /// frame; another car's by another: the factor tells two cars at one (biased) depth
-    /// apart. `None` without factors on both sides.
-    fn ratio_distance(&self, d: &WorldDet, cfg: &TrackerConfig) -> Option<f64> {
+    /// Squared distance (1 dof) of the range a detection's 2D box gives to the range the
+    /// track's prediction gives it: the detection's `s` × its 3D range against the
+    /// track's mean factor × its predicted range (both at the detection's frame). The
+    /// 2D box's range carries neither the depth head's per-frame error nor its per-car
+    /// bias (the track's mean factor absorbs the car's), so a car further along the same
+    /// ray — the next car of a parked row, where the track's own car was missed — shows
+    /// as a jump in range the 3D depth, metres uncertain, hides. `None` without factors
+    /// on both sides.
+    fn ratio_distance(&self, x: &S10, p: &M10, d: &WorldDet, cfg: &TrackerConfig) -> Option<f64> {
         let (s, ss) = d.range_2d?;
         let (sum, var_sum, n) = self.ratio;
         if n == 0 {
             return None;
         }
         let n = n as f64;
-        // Per frame: the 2D edges' σ and the 3D depth's own per-frame σ.
-        let per_frame = |v: f64| v + cfg.sigma_ray_frac.powi(2) + RATIO_SLACK.powi(2);
-        let var = per_frame((ss / s).powi(2)) + per_frame(var_sum / n) / n;
-        Some((s.ln() - sum / n).powi(2) / var)
+        let det_range = (Point2::new(d.p.x, d.p.z) - d.cam).norm().max(0.5);
+        let ray = nalgebra::Vector2::new(x[0] - d.cam.x, x[2] - d.cam.y);
+        let pred_range = ray.norm().max(0.5);
+        let u = ray / pred_range;
+        let pxz = nalgebra::Matrix2::new(p[(0, 0)], p[(0, 2)], p[(2, 0)], p[(2, 2)]);
+        let var_pred = (u.transpose() * pxz * u)[(0, 0)].max(0.0) / pred_range.powi(2);
+        // Each of the track's factors: its 2D edges' σ and its 3D depth's per-frame σ.
+        let per_frame_factor = var_sum / n + cfg.sigma_ray_frac.powi(2) + RATIO_SLACK.powi(2);
+        let var = (ss / s).powi(2) + RATIO_SLACK.powi(2) + per_frame_factor / n + var_pred;
+        // ln(s·r_det) − ln(r̄·r_pred): the 2D box's range against the track's.
+        let innovation = (s * det_range).ln() - (sum / n + pred_range.ln());
+        Some(innovation.powi(2) / var)
     }
 
     /// Squared Mahalanobis distance of a detection's shape code to the mean of the track's,
@@ -341,7 +353,7 @@ fn association_cost(
         return None;
     }
     if cfg.box2d_in_association
-        && let Some(r) = t.ratio_distance(d, cfg)
+        && let Some(r) = t.ratio_distance(x, p, d, cfg)
     {
         // χ² (1 dof) at 0.999.
         if r >= 10.828 {

@@ -299,25 +299,25 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            full_row(26.77, 53.13, 99.89, 7009, 95.59, 3084, 5.1, 1.07, 58.9),
-            full_row(28.69, 44.79, 94.09, 4992, 99.26, 4589, 4.7, 1.05, 44.8),
-            e21(28.20, 48.04, 97.48, 12001, 97.78, 7673, 1417),
-            Some((31.80, 34.09)),
+            full_row(26.77, 53.17, 99.89, 7015, 95.71, 3080, 5.1, 1.06, 59.2),
+            full_row(28.69, 44.85, 94.01, 4995, 99.24, 4590, 4.7, 1.05, 44.8),
+            e21(28.20, 49.49, 97.44, 12010, 97.82, 7670, 1417),
+            Some((31.80, 34.19)),
             100.0,
         ),
         (
             "runs",
-            full_row(22.54, 47.84, 100.00, 6786, 97.06, 2654, 4.6, 1.00, 60.6),
-            full_row(22.89, 31.77, 93.49, 4452, 98.47, 4255, 4.8, 1.09, 42.5),
-            e21(22.69, 39.84, 97.42, 11238, 97.93, 6909, 1309),
-            Some((28.20, 31.09)),
+            full_row(22.54, 47.07, 100.00, 6880, 97.91, 2627, 4.3, 0.99, 61.2),
+            full_row(22.89, 31.69, 92.16, 4566, 98.62, 4215, 3.9, 1.09, 42.5),
+            e21(22.69, 39.44, 96.87, 11446, 98.35, 6842, 1309),
+            Some((28.20, 30.95)),
             100.0,
         ),
         (
             "per-frame",
-            full_row(41.14, 73.04, 100.00, 7686, 98.14, 3772, 2.8, 1.06, 72.6),
-            full_row(44.63, 69.39, 92.22, 5426, 99.77, 5638, 2.4, 0.98, 66.5),
-            e21(43.54, 70.31, 96.78, 13112, 99.12, 9410, 779),
+            full_row(41.14, 73.04, 100.00, 7687, 98.14, 3772, 2.8, 1.05, 72.6),
+            full_row(44.63, 70.17, 92.07, 5438, 99.77, 5638, 2.4, 0.98, 67.4),
+            e21(43.54, 70.73, 96.72, 13125, 99.12, 9410, 779),
             None,
             100.0,
         ),
@@ -368,7 +368,7 @@ fn real_tracks_figures() {
         }
     }
     // The tracker on PointRCNN (`--mode none`): 471 of 579 Cars mostly tracked (tune
-    // 82.4 %, held out 79.6 %), 547 half tracked, 1.02 tracks per car, 34 switches.
+    // 82.4 %, held out 79.6 %), 547 half tracked, 1.02 tracks per car, 33 switches.
     let s = pointrcnn_figures(
         &truth,
         t.path(),
@@ -379,7 +379,7 @@ fn real_tracks_figures() {
             ap07: 92.40,
             mostly: 471,
             half: 547,
-            switches: 34,
+            switches: 33,
             tracks: 1.02,
             tune: 82.4,
             held: 79.6,
@@ -391,18 +391,18 @@ fn real_tracks_figures() {
     // The default refinement (gaps filled, moving tracks extended 6 frames past their ends,
     // the detector's own noise estimated, its per-car depth-scale spread and the poses'
     // common scale measured over the run): 529 mostly tracked (tune 92.2 %, held out
-    // 90.0 %), 555 half, 1.01 tracks per car, 30 switches.
+    // 90.0 %), 555 half, 1.01 tracks per car, 29 switches.
     pointrcnn_figures(
         &truth,
         t.path(),
         "the default refinement",
         &[],
         PointRcnnRow {
-            ap: 94.04,
-            ap07: 87.80,
+            ap: 93.08,
+            ap07: 86.20,
             mostly: 529,
             half: 555,
-            switches: 30,
+            switches: 29,
             tracks: 1.01,
             tune: 92.2,
             held: 90.0,
@@ -413,14 +413,14 @@ fn real_tracks_figures() {
     // imitates): 531 mostly tracked (tune 92.2 %, held out 91.0 %), 555 half, 1.01 tracks
     // per car, 30 switches; moving tracks not extended past their ends (`extrapolate_moving`
     // 0, the paper): 521 (tune 90.5 %, held out 89.1 %), 554 half, 1.01 tracks per car, 31
-    // switches, AP 94.10.
+    // switches, AP 93.13.
     let rows = [
         (
             "no depth-scale fit",
             r#"{"static_depth_scale_sigma": 0}"#,
             PointRcnnRow {
-                ap: 94.27,
-                ap07: 87.79,
+                ap: 94.28,
+                ap07: 87.80,
                 mostly: 531,
                 half: 555,
                 switches: 30,
@@ -433,8 +433,8 @@ fn real_tracks_figures() {
             "moving tracks not extended",
             r#"{"extrapolate_moving": 0}"#,
             PointRcnnRow {
-                ap: 94.10,
-                ap07: 87.86,
+                ap: 93.13,
+                ap07: 86.26,
                 mostly: 521,
                 half: 554,
                 switches: 31,
@@ -566,122 +566,122 @@ fn held_out_one_change_at_a_time() {
         (
             "the defaults",
             Change::Flags(&[]),
-            x(43.85, 94.78, 99.22, 4.7, 1.05),
-            x(31.63, 93.66, 98.47, 4.8, 1.08),
+            x(40.79, 95.21, 99.15, 4.7, 1.05),
+            x(30.33, 92.34, 98.62, 3.9, 1.09),
         ),
         (
             "filled boxes at 0.8 of the track's score",
             Change::Config(r#"{"filled_score_factor": 0.8}"#),
-            x(44.00, 94.78, 99.22, 4.7, 1.05),
-            x(31.47, 93.66, 98.47, 4.8, 1.08),
+            x(40.85, 95.21, 99.15, 4.7, 1.05),
+            x(30.17, 92.34, 98.62, 3.9, 1.09),
         ),
         (
             "the detector's scores kept",
             Change::Config(r#"{"unplaced_score_factor": 1}"#),
-            x(43.58, 94.78, 99.22, 4.7, 1.05),
-            x(31.32, 93.66, 98.47, 4.8, 1.08),
+            x(40.61, 95.21, 99.15, 4.7, 1.05),
+            x(30.16, 92.34, 98.62, 3.9, 1.09),
         ),
         (
             "untracked detections kept",
             Change::Config(r#"{"keep_untracked": true}"#),
-            x(43.78, 94.78, 99.22, 12.2, 1.05),
-            x(31.59, 93.66, 98.47, 11.1, 1.08),
+            x(40.72, 95.21, 99.15, 12.2, 1.05),
+            x(30.30, 92.34, 98.62, 10.2, 1.09),
         ),
         (
             "one static pose",
             Change::Config(r#"{"static_drift": 0}"#),
-            x(41.13, 94.71, 99.19, 4.7, 1.07),
-            x(31.62, 93.61, 98.50, 4.8, 1.08),
+            x(37.93, 95.20, 99.13, 4.7, 1.06),
+            x(30.87, 92.38, 98.65, 3.9, 1.09),
         ),
         (
             "the configured noise",
             Change::Config(r#"{"tracker": {"estimate_noise": false}}"#),
-            x(40.42, 94.08, 99.19, 4.8, 1.06),
-            x(28.16, 92.14, 94.06, 6.0, 1.12),
+            x(37.90, 94.33, 99.22, 4.8, 1.06),
+            x(27.77, 92.16, 94.11, 6.0, 1.12),
         ),
         (
             "no fragment linking",
             Change::Config(r#"{"tracker": {"link_gap_frames": 0}}"#),
-            x(44.64, 94.67, 98.17, 5.8, 1.12),
-            x(28.35, 94.36, 98.58, 11.9, 1.67),
+            x(41.03, 95.18, 98.04, 5.8, 1.14),
+            x(28.89, 95.13, 98.56, 11.9, 1.67),
         ),
         (
             "moving gaps not filled",
             Change::Config(r#"{"interpolate_moving": false}"#),
-            x(42.48, 94.78, 99.22, 5.2, 1.05),
-            x(30.37, 93.66, 98.35, 5.2, 1.08),
+            x(39.43, 95.21, 99.14, 5.2, 1.05),
+            x(29.13, 92.34, 98.52, 4.2, 1.09),
         ),
         (
             "no static lean",
             Change::Config(r#"{"robust": {"static_lean": 2}}"#),
-            x(40.20, 95.95, 98.91, 10.4, 1.07),
-            x(29.09, 93.22, 98.38, 8.2, 1.09),
+            x(39.12, 95.73, 98.91, 10.4, 1.07),
+            x(29.27, 91.87, 98.53, 7.3, 1.10),
         ),
         (
             "depth-bias allowance 0.08",
             Change::Config(r#"{"robust": {"depth_bias": 0.08}}"#),
-            x(44.04, 94.64, 99.15, 5.6, 1.06),
-            x(28.98, 93.66, 98.08, 6.6, 1.08),
+            x(41.08, 95.12, 99.09, 5.6, 1.05),
+            x(28.09, 92.48, 98.23, 5.8, 1.09),
         ),
         (
             "no yaw fusion",
             Change::Config(r#"{"fuse_detected_yaw": false}"#),
-            x(41.55, 94.78, 99.22, 4.7, 1.05),
-            x(29.02, 93.66, 98.47, 4.8, 1.08),
+            x(39.80, 95.21, 99.15, 4.7, 1.05),
+            x(27.84, 92.34, 98.62, 3.9, 1.09),
         ),
         (
             "no size smoothing",
             Change::Config(r#"{"smooth_size": false}"#),
-            x(43.79, 94.78, 99.22, 4.7, 1.05),
-            x(31.63, 93.66, 98.47, 4.8, 1.08),
+            x(40.68, 95.21, 99.15, 4.7, 1.05),
+            x(29.28, 92.34, 98.62, 3.9, 1.09),
         ),
         (
             "moving tracks not extended",
             Change::Config(r#"{"extrapolate_moving": 0}"#),
-            x(43.91, 94.78, 99.23, 4.8, 1.05),
-            x(31.68, 93.66, 98.59, 5.0, 1.08),
+            x(40.84, 95.21, 99.18, 4.8, 1.05),
+            x(29.30, 92.34, 98.61, 4.1, 1.08),
         ),
         (
             "association by distance alone",
             Change::Config(r#"{"tracker": {"association_log_det": false}}"#),
-            x(39.66, 93.21, 98.14, 5.5, 1.21),
-            x(31.24, 92.26, 94.89, 6.1, 1.31),
+            x(39.64, 93.72, 98.16, 5.5, 1.21),
+            x(31.02, 90.50, 92.11, 6.3, 1.33),
         ),
         (
             "death after 2 misses",
             Change::Config(r#"{"tracker": {"max_age": 2}}"#),
-            x(38.32, 93.91, 98.40, 5.8, 1.12),
-            x(31.37, 92.68, 99.02, 4.5, 1.08),
+            x(35.50, 94.77, 98.37, 5.8, 1.11),
+            x(30.40, 91.57, 99.17, 3.7, 1.09),
         ),
         (
             "2D boxes in association",
             Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
-            x(40.70, 93.24, 98.93, 4.6, 1.07),
-            x(32.40, 92.36, 98.12, 4.5, 1.10),
+            x(44.53, 94.53, 99.65, 4.4, 1.01),
+            x(31.16, 91.56, 98.90, 3.7, 1.07),
         ),
         (
             "hopping tracks split",
             Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
-            x(43.67, 94.78, 99.20, 5.2, 1.07),
-            x(31.61, 93.66, 98.47, 4.8, 1.09),
+            x(40.56, 95.21, 99.14, 5.2, 1.07),
+            x(30.31, 92.34, 98.62, 3.9, 1.10),
         ),
         (
             "unconfirmed tracks live 5 misses",
             Change::Config(r#"{"tracker": {"tentative_max_age": 5}}"#),
-            x(44.00, 95.09, 99.48, 5.2, 1.07),
-            x(33.05, 93.64, 98.47, 5.8, 1.19),
+            x(42.37, 95.39, 99.52, 5.2, 1.06),
+            x(32.01, 91.64, 97.99, 4.8, 1.19),
         ),
         (
             "no depth-scale fit",
             Change::Config(r#"{"static_depth_scale_sigma": 0}"#),
             x(38.61, 93.43, 99.15, 4.7, 1.07),
-            x(25.34, 91.86, 98.47, 4.8, 1.07),
+            x(25.31, 90.44, 98.62, 3.9, 1.08),
         ),
         (
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
-            x(12.94, 84.90, 99.52, 0.6, 0.94),
-            x(17.61, 88.91, 99.41, 1.1, 0.99),
+            x(13.96, 84.51, 99.52, 0.6, 0.94),
+            x(18.45, 87.50, 99.41, 1.0, 1.01),
         ),
         (
             "all of the paper",
@@ -738,7 +738,7 @@ fn held_out_one_change_at_a_time() {
         }
         // Moving cars only: piecewise linear (the defaults, in real_tracks_figures) beats
         // one line and the spline.
-        for (model, default_ap, runs_ap) in [("linear", 16.96, 12.71), ("spline", 16.44, 9.21)] {
+        for (model, default_ap, runs_ap) in [("linear", 16.83, 12.24), ("spline", 16.35, 8.93)] {
             let out = t.path().join(format!("{noise}-{model}"));
             refine(
                 &det,

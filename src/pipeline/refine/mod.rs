@@ -435,9 +435,22 @@ fn run(
         .estimate_noise
         .then(|| {
             let first = super::track::track_with(&world, &cfg.tracker, cfg.frame_dt, None);
+            let box2d = super::noise::estimate_box2d(&world, &first, cfg.tracker.box2d_sigma_px);
             super::noise::estimate(&world, &first)
+                .map(|n| super::noise::NoiseEstimate { box2d, ..n })
         })
         .flatten();
+    // The 2D boxes' range σ as estimated (each box's height from its σ at the configured
+    // edge σ: σ_s / s = √2 px / h).
+    if let Some(b) = noise.and_then(|n| n.box2d) {
+        let px = cfg.tracker.box2d_sigma_px;
+        for d in &mut world {
+            if let Some((s, ss)) = d.range_2d {
+                let h = std::f64::consts::SQRT_2 * px / (ss / s);
+                d.range_2d = Some((s, s * b.sigma(h)));
+            }
+        }
+    }
     let estimated = noise.map(|n| {
         let mut c = cfg.clone();
         c.tracker.sigma_ray_min = n.sigma_ray_min;
