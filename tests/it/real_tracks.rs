@@ -235,20 +235,80 @@ impl Truth {
 /// `ttl perturb --seed 1 --noise-model NAME` of the 21 sequences' ground truth into
 /// `dir/NAME-det`.
 fn perturb(dir: &Path, name: &str) -> PathBuf {
+    perturb_as(dir, name, 1, &["--noise-model".as_ref(), name.as_ref()])
+}
+
+/// `ttl perturb --seed 7 --noise assets/noise/NAME.json` of the 21 sequences' ground truth
+/// into `dir/NAME-det`.
+fn perturb_file(dir: &Path, name: &str) -> PathBuf {
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("assets/noise/{name}.json"));
+    perturb_as(dir, name, 7, &["--noise".as_ref(), model.as_os_str()])
+}
+
+/// `ttl perturb --seed SEED MODEL…` of the 21 sequences' ground truth into `dir/NAME-det`.
+fn perturb_as(dir: &Path, name: &str, seed: u64, model: &[&OsStr]) -> PathBuf {
     let det = dir.join(format!("{name}-det"));
     let gt = common::kitti().join("tracking/training/label_02");
-    common::ttl_ok(&[
+    let seed = seed.to_string();
+    let mut a = vec![
         OsStr::new("perturb"),
         "--gt".as_ref(),
         gt.as_os_str(),
         "--out".as_ref(),
         det.as_os_str(),
         "--seed".as_ref(),
-        "1".as_ref(),
-        "--noise-model".as_ref(),
-        name.as_ref(),
-    ]);
+        seed.as_ref(),
+    ];
+    a.extend_from_slice(model);
+    common::ttl_ok(&a);
     det
+}
+
+/// "Two noise models written after the defaults" (docs/benchmarks.md): nothing was chosen
+/// on them. Per model one refinement of all 21 sequences with the defaults, measured on the
+/// tune and the held-out split.
+#[test]
+#[cfg_attr(
+    not(shared_kitti),
+    ignore = "needs ../shared/data/kitti, absent beside this clone"
+)]
+fn noise_models_written_after_the_defaults() {
+    let truth = Truth::read();
+    let t = tempfile::tempdir().unwrap();
+    let (tune, held) = (names(TUNE), names(HELD));
+    let all: Vec<String> = tune.iter().chain(&held).cloned().collect();
+    let row = |ap_in, ap, st, sn, mv, mn, und, tr| Expect {
+        ap_in: Some(ap_in),
+        ap,
+        static_: (st, Some(sn)),
+        moving: (mv, Some(mn)),
+        undecided: Some(und),
+        undecided_boxes: None,
+        tracks: Some(tr),
+        mostly: None,
+    };
+    let rows = [
+        (
+            "bias-either-way",
+            row(10.02, 31.07, 99.73, 5547, 89.91, 1685, 10.5, 1.12),
+            row(11.36, 14.36, 90.08, 3771, 96.40, 2861, 9.6, 1.20),
+        ),
+        (
+            "normal-bias",
+            row(17.79, 44.39, 100.00, 6154, 91.56, 2677, 5.6, 1.03),
+            row(20.19, 34.97, 94.61, 3787, 95.02, 4100, 8.3, 1.17),
+        ),
+    ];
+    for (name, e_tune, e_held) in rows {
+        let det = perturb_file(t.path(), name);
+        let out = t.path().join(name);
+        refine(&det, &out, &all, &[]);
+        for (split, seqs, e) in [("tune", &tune, e_tune), ("held out", &held, e_held)] {
+            let m = truth.measure(&det, &out, seqs);
+            println!("{name}, {split}: {}", m.line());
+            m.check(&format!("{name}, {split}"), &e);
+        }
+    }
 }
 
 /// `ttl refine` of `seqs` from `det` into `out`, with `extra` arguments.
