@@ -10,6 +10,8 @@
 #   TTL=BIN     a ttl binary (default: a release build of this checkout)
 #   SEEDS="1 2" perturb seeds (default 1)
 #   SPLITS=tune only the tune split: choose a setting without seeing the held-out rows
+#   MODELS="…"  noise models (default: "default runs per-frame"); a path to a JSON file is
+#               passed as `--noise FILE` (e.g. assets/noise/bias-either-way.json)
 # e.g. tools/held-out-tracks.sh /tmp/ho --preset paper
 # Needs jq.
 set -euo pipefail
@@ -50,10 +52,12 @@ tracks_line() { # eval --tracks text → "tracks/GT mostly%"
 
 printf '%-9s %-5s %4s | %-15s | %-16s | %-16s | %-10s | %-9s | %s\n' \
   noise split seed "AP BEV in → out" "static % (boxes)" "moving % (boxes)" "undecided" "tracks/GT" "mostly tracked"
-for noise in default runs per-frame; do
+for model in ${MODELS:-default runs per-frame}; do
+  noise=$(basename "$model" .json)
+  if [ "${model%.json}" != "$model" ]; then how=(--noise "$model"); else how=(--noise-model "$model"); fi
   for seed in ${SEEDS:-1}; do
     det="$W/$noise-$seed/det"
-    [ -d "$det" ] || $T perturb --gt "$GT" --out "$det" --seed "$seed" --noise-model "$noise" > /dev/null
+    [ -d "$det" ] || $T perturb --gt "$GT" --out "$det" --seed "$seed" "${how[@]}" > /dev/null
     # One run over the splits asked for, as a user refines a dataset (the detector's
     # per-car depth-scale spread is measured over every sequence of a run).
     out="$W/$noise-$seed/run"
