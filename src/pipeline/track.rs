@@ -195,7 +195,7 @@ impl Live {
     /// ray — the next car of a parked row, where the track's own car was missed — shows
     /// as a jump in range the 3D depth, metres uncertain, hides. `None` without factors
     /// on both sides.
-    fn ratio_distance(&self, x: &S10, p: &M10, d: &WorldDet, cfg: &TrackerConfig) -> Option<f64> {
+    fn range_distance(&self, x: &S10, p: &M10, d: &WorldDet, cfg: &TrackerConfig) -> Option<f64> {
         let (s, ss) = d.range_2d?;
         let (sum, var_sum, n) = self.ratio;
         if n == 0 {
@@ -353,7 +353,7 @@ fn association_cost(
         return None;
     }
     if cfg.box2d_in_association
-        && let Some(r) = t.ratio_distance(x, p, d, cfg)
+        && let Some(r) = t.range_distance(x, p, d, cfg)
     {
         // χ² (1 dof) at 0.999.
         if r >= 10.828 {
@@ -562,6 +562,39 @@ pub(super) mod tests {
             code: &[],
             range_2d: None,
         }
+    }
+
+    /// A parked car seen for ten frames, missed for three, and then the car behind it on the
+    /// same ray, 6 m further: by position alone (σ 1.7 m along the ray there) the track takes
+    /// it; with the 2D boxes in association the jump in the 2D box's range (22 → 28 m, against
+    /// a few per cent) keeps it out.
+    #[test]
+    fn the_2d_range_keeps_the_next_car_on_the_ray_out_of_a_track() {
+        let ray = |z: f64| (4.0 * z / 22.0, z);
+        let with_2d = |mut d: WorldDet<'static>| {
+            d.range_2d = Some((1.0, 0.03));
+            d
+        };
+        let mut dets: Vec<WorldDet<'static>> = (0..10)
+            .map(|f| {
+                let (x, z) = ray(22.0 + 0.3 * ((f as f64) * 2.1).sin());
+                with_2d(det(f, x, z, 0.0))
+            })
+            .collect();
+        let (x, z) = ray(28.0);
+        dets.push(with_2d(det(13, x, z, 0.0)));
+        let joined = |cfg: &TrackerConfig| {
+            track(&dets, cfg, 0.1)
+                .iter()
+                .any(|t| t.dets.contains(&0) && t.dets.contains(&10))
+        };
+        let cfg = TrackerConfig::default();
+        assert!(joined(&cfg), "by position alone the next car joins");
+        let cfg = TrackerConfig {
+            box2d_in_association: true,
+            ..cfg
+        };
+        assert!(!joined(&cfg), "the 2D range keeps it out");
     }
 
     #[test]
