@@ -230,6 +230,12 @@ pub fn estimate(dets: &[WorldDet<'_>], tracks: &[TrackOut]) -> Option<NoiseEstim
     })
 }
 
+/// The height (pixels) of the 2D box a range factor `(s, σ_s)` was read from, its σ having
+/// been computed at edge σ `px` (σ_s / s = √2 px / h).
+pub fn box_height((s, ss): (f64, f64), px: f64) -> f64 {
+    std::f64::consts::SQRT_2 * px / (ss / s)
+}
+
 /// Floors of the 2D noise: half a pixel, and half a per cent.
 const FLOOR_PX: f64 = 0.5;
 const FLOOR_REL: f64 = 0.005;
@@ -257,8 +263,7 @@ fn samples_2d(dets: &[WorldDet<'_>], tracks: &[TrackOut], px: f64) -> Vec<Sample
     let range = |d: &WorldDet| -> Option<(f64, f64)> {
         let (s, ss) = d.range_2d?;
         let r = (Point2::new(d.p.x, d.p.z) - d.cam).norm();
-        (r > 0.5 && s > 0.0 && ss > 0.0)
-            .then(|| ((s * r).ln(), std::f64::consts::SQRT_2 * px / (ss / s)))
+        (r > 0.5 && s > 0.0 && ss > 0.0).then(|| ((s * r).ln(), box_height((s, ss), px)))
     };
     let mut out = Vec::new();
     for [a, b, c] in consecutive_triples(dets, tracks) {

@@ -441,12 +441,12 @@ fn run(
         })
         .flatten();
     // The 2D boxes' range σ as estimated (each box's height from its σ at the configured
-    // edge σ: σ_s / s = √2 px / h).
+    // edge σ).
     if let Some(b) = noise.and_then(|n| n.box2d) {
         let px = cfg.tracker.box2d_sigma_px;
         for d in &mut world {
             if let Some((s, ss)) = d.range_2d {
-                let h = std::f64::consts::SQRT_2 * px / (ss / s);
+                let h = super::noise::box_height((s, ss), px);
                 d.range_2d = Some((s, s * b.sigma(h)));
             }
         }
