@@ -47,7 +47,8 @@ pub struct Row {
     pub distance: f64,
     /// Zero-crossing rate.
     pub zcr: f64,
-    /// The car's own depth scale the refinement undid (a static monocular track), if any.
+    /// The car's own depth scale the refinement undid, if any: a static monocular track's
+    /// fitted one, or the one a moving or undecided track's 2D boxes gave (1 / factor − 1).
     pub depth_scale: Option<f64>,
     /// Mean loss before.
     pub loss_before: f64,
@@ -115,7 +116,11 @@ pub fn rows(m: &Model, view: &TableView) -> Vec<Row> {
                 confidence: ev.confidence(),
                 distance: ev.distance,
                 zcr: ev.zero_crossing_rate,
-                depth_scale: t.report.depth_scale.map(|d| d.own),
+                depth_scale: t
+                    .report
+                    .depth_scale
+                    .map(|d| d.own)
+                    .or(t.report.box2d_scale.map(|f| 1.0 / f - 1.0)),
                 loss_before: loss(false),
                 loss_after: loss(true),
                 mark: verdict_mark(m.verdict(id)),

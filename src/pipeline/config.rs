@@ -293,6 +293,13 @@ pub struct RobustRuleConfig {
     /// A track that passes neither confident test is still static when P(static) is at
     /// least this and P(moving) under ½ (above 1: never; such tracks stay undecided).
     pub static_lean: f64,
+    /// The gate (χ², 2 dof) of the test that a moving track moves only across its gaps
+    /// ([`super::motion::moves_between_runs`]): its velocity within its runs of
+    /// consecutive frames is within this of zero, and its whole-track velocity beyond
+    /// this of the within-run one. Such a track hops along a row of parked cars, taking
+    /// the next car's detection when its own is missed; it is undecided, not moving
+    /// (0: off, as the paper).
+    pub hop_chi2: f64,
 }
 
 impl Default for RobustRuleConfig {
@@ -304,6 +311,7 @@ impl Default for RobustRuleConfig {
             confidence_sigmas: 2.0,
             min_displacement: 3.0,
             static_lean: 0.6,
+            hop_chi2: 9.2,
         }
     }
 }
@@ -439,6 +447,13 @@ pub struct RefineConfig {
     /// accept them (an export holds accepted tracks only). Other classes, and the modes
     /// without temporal targets, keep every detection. The report counts them either way.
     pub keep_untracked: bool,
+    /// The depth of a car no static depth-scale fit placed (a moving or undecided track's)
+    /// from its 2D boxes too ([`super::temporal::box2d_shrinkage`]): its boxes move along
+    /// their rays by exp(k (ln s − m̄)), its 2D boxes' log scale against the sequence's,
+    /// shrunk by how much of the tracks' spread in it the static cars' measured depth bias
+    /// explains. Such a car's per-car depth bias is otherwise left in its boxes: no motion
+    /// tells it (false: as the paper).
+    pub box2d_depth_scale: bool,
     /// The tracker.
     pub tracker: TrackerConfig,
     /// The robust motion rule.
@@ -478,6 +493,7 @@ impl Default for RefineConfig {
             unplaced_score_factor: 0.5,
             filled_score_factor: 0.5,
             keep_untracked: false,
+            box2d_depth_scale: true,
             use_lidar: true,
             use_masks: true,
             lidar_prepass: true,
@@ -520,6 +536,7 @@ impl RefineConfig {
                     static_depth_scale_sigma: 0.0,
                     track_score: false,
                     unplaced_score_factor: 1.0,
+                    box2d_depth_scale: false,
                     tracker: TrackerConfig {
                         min_hits: 3,
                         max_age: 2,

@@ -66,6 +66,14 @@ pub struct MotionEvidence {
     /// moving bounds.
     #[serde(default)]
     pub p_moving: f64,
+    /// The speed within the track's runs of consecutive frames
+    /// ([`within_run_velocity`]), m/s; `None` where the runs cannot tell.
+    #[serde(default)]
+    pub within_speed: Option<f64>,
+    /// Whether the track moves only across its gaps ([`moves_between_runs`]): a track
+    /// hopping along a row of parked cars, undecided under the robust rule.
+    #[serde(default)]
+    pub hops: bool,
 }
 
 impl MotionEvidence {
@@ -297,6 +305,107 @@ pub fn robust_mean(obs: &[GroundObs], cfg: &RefineConfig) -> Option<(Point2<f64>
     Some((Point2::from(mean), cov * (chi2 / dof).max(1.0)))
 }
 
+/// The velocity within a track's runs of consecutive frames (a gap of a missed frame or
+/// more starts a new run): `p(t) = aᵣ + v t` with one offset aᵣ per run and one velocity,
+/// by Huber-reweighted generalised least squares (k = 2.5) with ray-aligned covariances,
+/// the offsets eliminated (`J = Σᵣ (Dᵣ − Bᵣ Aᵣ⁻¹ Bᵣ)`, `b = Σᵣ (eᵣ − Bᵣ Aᵣ⁻¹ cᵣ)`, with
+/// `Aᵣ = Σ Wᵢ`, `Bᵣ = Σ tᵢ Wᵢ`, `cᵣ = Σ Wᵢ pᵢ`, `Dᵣ = Σ tᵢ² Wᵢ`, `eᵣ = Σ tᵢ Wᵢ pᵢ` over
+/// run r). Returns (v, covariance of v, scaled up when the residuals exceed the noise
+/// model); `None` when the runs leave too few degrees of freedom. What a car does between
+/// its runs takes no part: a car that drives moves within them as well, a track that
+/// hops from one parked car to the next across its gaps does not.
+pub fn within_run_velocity(
+    obs: &[GroundObs],
+    cfg: &RefineConfig,
+) -> Option<(Vector2<f64>, Matrix2<f64>)> {
+    let n = obs.len();
+    if n < 3 {
+        return None;
+    }
+    let gap = 1.5 * cfg.frame_dt;
+    let mut run = Vec::with_capacity(n);
+    let mut r = 0usize;
+    for (k, o) in obs.iter().enumerate() {
+        if k > 0 && o.t - obs[k - 1].t > gap {
+            r += 1;
+        }
+        run.push(r);
+    }
+    let runs = r + 1;
+    let dof = (2 * n).checked_sub(2 * runs + 2).filter(|&d| d > 0)? as f64;
+    let t0 = obs[0].t;
+    let info = information(obs, cfg);
+    let mut huber = vec![1.0; n];
+    let mut v = Vector2::zeros();
+    let mut jinv = Matrix2::identity();
+    let mut offsets = vec![Vector2::zeros(); runs];
+    for _ in 0..10 {
+        // Per run: A, B, c, D, e.
+        let mut a = vec![Matrix2::zeros(); runs];
+        let mut b = vec![Matrix2::zeros(); runs];
+        let mut c = vec![Vector2::zeros(); runs];
+        let mut d = vec![Matrix2::zeros(); runs];
+        let mut e = vec![Vector2::zeros(); runs];
+        for (k, o) in obs.iter().enumerate() {
+            let (w, t, g) = (info[k] * huber[k], o.t - t0, run[k]);
+            a[g] += w;
+            b[g] += w * t;
+            c[g] += w * o.p.coords;
+            d[g] += w * t * t;
+            e[g] += w * o.p.coords * t;
+        }
+        let mut j = Matrix2::zeros();
+        let mut rhs = Vector2::zeros();
+        let mut ainv = Vec::with_capacity(runs);
+        for g in 0..runs {
+            let ai = a[g].try_inverse()?;
+            j += d[g] - b[g] * ai * b[g];
+            rhs += e[g] - b[g] * ai * c[g];
+            ainv.push(ai);
+        }
+        jinv = j.try_inverse()?;
+        v = jinv * rhs;
+        for g in 0..runs {
+            offsets[g] = ainv[g] * (c[g] - b[g] * v);
+        }
+        for (k, o) in obs.iter().enumerate() {
+            let res = o.p.coords - offsets[run[k]] - v * (o.t - t0);
+            let m = (res.transpose() * info[k] * res)[(0, 0)].max(0.0).sqrt();
+            huber[k] = if m <= 2.5 { 1.0 } else { 2.5 / m };
+        }
+    }
+    let chi2: f64 = obs
+        .iter()
+        .enumerate()
+        .map(|(k, o)| {
+            let res = o.p.coords - offsets[run[k]] - v * (o.t - t0);
+            huber[k] * (res.transpose() * info[k] * res)[(0, 0)]
+        })
+        .sum();
+    Some((v, jinv * (chi2 / dof).max(1.0)))
+}
+
+/// Whether a track moves only across its gaps: its velocity within its runs
+/// ([`within_run_velocity`], v_w ± C_w) is within `gate` of zero, `v_wᵀ C_w⁻¹ v_w < gate`,
+/// and its whole-track velocity `v` beyond `gate` of it, `(v − v_w)ᵀ C_w⁻¹ (v − v_w) >
+/// gate` (a test of the constant-velocity model against the within-run one, with C_w
+/// for the difference's covariance: the within-run fit is the less certain one). A track
+/// without gaps, or with runs too short to tell, never hops.
+pub fn moves_between_runs(
+    v: Vector2<f64>,
+    within: Option<(Vector2<f64>, Matrix2<f64>)>,
+    gate: f64,
+) -> bool {
+    let Some((vw, cw)) = within else {
+        return false;
+    };
+    let Some(ci) = cw.try_inverse() else {
+        return false;
+    };
+    let m2 = |x: Vector2<f64>| (x.transpose() * ci * x)[(0, 0)];
+    gate > 0.0 && m2(vw) < gate && m2(v - vw) > gate
+}
+
 /// Net displacement between the robust means of the first and last thirds of a track:
 /// (displacement, σ along it, the ego car's displacement between the thirds' mean times).
 pub fn net_displacement(obs: &[GroundObs], cfg: &RefineConfig) -> Option<(f64, f64, f64)> {
@@ -360,7 +469,8 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
         0.0
     };
     let bias_speed = cfg.robust.depth_bias * ego_speed;
-    let (speed, speed_sigma) = match fit_constant_velocity(obs, cfg) {
+    let cv = fit_constant_velocity(obs, cfg);
+    let (speed, speed_sigma) = match cv {
         Some((v, cov)) => {
             let s = v.norm();
             let sigma = if s > 1e-6 {
@@ -373,6 +483,9 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
         }
         None => (0.0, f64::INFINITY),
     };
+    let within = within_run_velocity(obs, cfg);
+    let hops = cfg.motion_rule == MotionRule::Robust
+        && cv.is_some_and(|(v, _)| moves_between_runs(v, within, cfg.robust.hop_chi2));
     let (displacement, displacement_sigma, ego_disp) =
         net_displacement(obs, cfg).unwrap_or((0.0, f64::INFINITY, 0.0));
     let bias_displacement = cfg.robust.depth_bias * ego_disp;
@@ -427,7 +540,12 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
                 let near =
                     displacement + k * displacement_sigma < r.min_displacement + bias_displacement;
                 if fast || far {
-                    MotionState::Moving
+                    if hops {
+                        // It moved, but only across its gaps: a hop along parked cars.
+                        MotionState::Undecided
+                    } else {
+                        MotionState::Moving
+                    }
                 } else if slow && near && !strayed {
                     MotionState::Static
                 } else if p_static >= r.static_lean && p_moving < 0.5 && !strayed {
@@ -459,6 +577,8 @@ pub fn classify(obs: &[GroundObs], cfg: &RefineConfig) -> MotionEvidence {
         strayed,
         p_static,
         p_moving,
+        within_speed: within.map(|(v, _)| v.norm()),
+        hops,
     }
 }
 
@@ -725,5 +845,54 @@ mod tests {
         let e = classify(&parked, &c);
         assert!(!e.strayed, "{e:?}");
         assert_eq!(e.state, MotionState::Static, "{e:?}");
+    }
+
+    #[test]
+    fn a_track_that_moves_only_across_its_gaps_hops_and_is_not_moving() {
+        let c = cfg(MotionRule::Robust);
+        // Runs of 8 frames seen, 5 missed (frames 0–7, 13–20, …).
+        let seen = |i: usize| i % 13 < 8;
+        let gappy = |obs: Vec<GroundObs>| -> Vec<GroundObs> {
+            obs.into_iter()
+                .enumerate()
+                .filter(|(i, _)| seen(*i))
+                .map(|(_, o)| o)
+                .collect()
+        };
+        let mut hopped = 0;
+        for seed in 0..20 {
+            // Cars parked 6 m apart along the kerb, 4 m to the side; the track holds one
+            // through each run and takes the next one after each gap. The ego drives by at
+            // 8 m/s; 4 % depth noise.
+            let row = |t: f64| Point2::new(4.0, 30.0 + 6.0 * ((t / 1.3).floor()));
+            let hop = gappy(track(65, row, 8.0, 0.04, 400 + seed));
+            let e = classify(&hop, &c);
+            assert_ne!(e.state, MotionState::Moving, "seed {seed}: {e:?}");
+            hopped += usize::from(e.hops);
+            // The same gaps on a car driving at 4 m/s: moving.
+            let car = |t: f64| Point2::new(4.0, 30.0 + 4.0 * t);
+            let e = classify(&gappy(track(65, car, 8.0, 0.04, 500 + seed)), &c);
+            assert!(!e.hops, "seed {seed}: {e:?}");
+            assert_eq!(e.state, MotionState::Moving, "seed {seed}: {e:?}");
+        }
+        assert!(hopped >= 18, "{hopped} of 20");
+        // The test off: the hopping track is moving.
+        let off = RefineConfig {
+            robust: crate::pipeline::config::RobustRuleConfig {
+                hop_chi2: 0.0,
+                ..crate::pipeline::config::RobustRuleConfig::default()
+            },
+            ..c.clone()
+        };
+        let row = |t: f64| Point2::new(4.0, 30.0 + 6.0 * ((t / 1.3).floor()));
+        let e = classify(&gappy(track(65, row, 8.0, 0.04, 400)), &off);
+        assert_eq!(e.state, MotionState::Moving, "{e:?}");
+        // Without gaps there are no runs to compare: never a hop.
+        let moving = track(40, |t| Point2::new(4.0, 30.0 + 4.0 * t), 8.0, 0.04, 9);
+        assert_eq!(
+            within_run_velocity(&moving, &c).map(|w| w.0.norm() > 3.0),
+            Some(true)
+        );
+        assert!(!classify(&moving, &c).hops);
     }
 }

@@ -220,6 +220,43 @@ pub fn own_scale_spread(fits: &[(f64, f64)], common: &[f64]) -> f64 {
     (robust * robust - noise * noise).max(0.0).sqrt()
 }
 
+/// Fewest 2D boxes of a track for its 2D-box depth scale ([`box2d_log_scale`]).
+pub const MIN_BOX2D_BOXES: usize = 5;
+/// Fewest tracks with a 2D-box depth scale before any is used ([`box2d_shrinkage`]).
+pub const MIN_BOX2D_TRACKS: usize = 8;
+
+/// A track's depth scale as its 2D boxes tell it: the median of ln sᵢ over its
+/// detections' 2D-box range factors (sᵢ moves the 3D box along its ray until it projects
+/// to the 2D box's height, [`super::track::WorldDet::range_2d`]); `None` with fewer than
+/// [`MIN_BOX2D_BOXES`]. The 3D box's own height enters sᵢ, so each car's ln s carries its
+/// size bias beside its depth bias: ln s ≈ −b + e.
+pub fn box2d_log_scale(factors: &[f64]) -> Option<f64> {
+    let logs: Vec<f64> = factors
+        .iter()
+        .filter(|s| s.is_finite() && **s > 0.0)
+        .map(|s| s.ln())
+        .collect();
+    (logs.len() >= MIN_BOX2D_BOXES).then(|| median(&logs))
+}
+
+/// How far to trust the tracks' 2D-box log scales `logs` ([`box2d_log_scale`]) as a
+/// measure of each car's depth bias: (m̄, k), m̄ their median (what the detector's 2D and
+/// 3D boxes disagree on for every car) and k = spread² / σₘ² in [0, 1], σₘ their robust σ
+/// (1.4826 × the median absolute deviation about m̄) and `spread` the σ of the cars' own
+/// depth biases ([`own_scale_spread`]). With ln s = −b + e, b and e independent, the
+/// posterior mean of −b is k (ln s − m̄) (σₘ² = spread² + σₑ²: a car's 2D boxes count as
+/// much as the noise they carry beside its bias). `None` with fewer than
+/// [`MIN_BOX2D_TRACKS`] tracks or no spread.
+pub fn box2d_shrinkage(logs: &[f64], spread: f64) -> Option<(f64, f64)> {
+    if logs.len() < MIN_BOX2D_TRACKS || spread <= 0.0 {
+        return None;
+    }
+    let m = median(logs);
+    let dev: Vec<f64> = logs.iter().map(|l| (l - m).abs()).collect();
+    let sigma = 1.4826 * median(&dev);
+    (sigma > 0.0).then(|| (m, (spread * spread / (sigma * sigma)).min(1.0)))
+}
+
 /// The weighted median of (value, weight) pairs; `None` when empty.
 fn weighted_median(mut v: Vec<(f64, f64)>) -> Option<f64> {
     v.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -712,6 +749,41 @@ mod tests {
             "{fit} ± {sigma}"
         );
         assert_eq!(static_depth_scale(&p, &cams, &covs, 0.0, 0.0), None);
+    }
+
+    #[test]
+    fn a_cars_2d_boxes_tell_its_depth_bias_as_far_as_their_own_noise_allows() {
+        // 200 cars: depth bias b of σ 0.06, their 2D boxes' log scale −b + e with e of σ
+        // 0.05 (a size bias) and an offset of 0.02 that every car shares.
+        let (sb, se) = (0.06, 0.05);
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let n01 = Normal::new(0.0, 1.0).unwrap();
+        let b: Vec<f64> = (0..200).map(|_| sb * n01.sample(&mut rng)).collect();
+        let logs: Vec<f64> = b
+            .iter()
+            .map(|x| -x + se * n01.sample(&mut rng) + 0.02)
+            .collect();
+        let (m, k) = box2d_shrinkage(&logs, sb).expect("enough tracks");
+        assert!((m - 0.02).abs() < 0.015, "{m}");
+        let ideal = sb * sb / (sb * sb + se * se);
+        assert!((k - ideal).abs() < 0.15, "k {k}, ideal {ideal}");
+        // The corrected depth errors b + k (ln s − m̄) are smaller than b.
+        let rms = |v: Vec<f64>| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+        let before = rms(b.clone());
+        let after = rms((0..200).map(|i| b[i] + k * (logs[i] - m)).collect());
+        assert!(after < 0.85 * before, "{after} vs {before}");
+        // No depth bias measured, or too few cars: nothing.
+        assert_eq!(box2d_shrinkage(&logs, 0.0), None);
+        assert_eq!(box2d_shrinkage(&logs[..MIN_BOX2D_TRACKS - 1], sb), None);
+        // 2D boxes no noisier than the bias's spread tells: trusted fully, never more.
+        let exact: Vec<f64> = b.iter().map(|x| -x).collect();
+        assert!(box2d_shrinkage(&exact, 2.0 * sb).expect("tracks").1 == 1.0);
+        // A track's log scale: the median of its boxes', with enough of them.
+        assert_eq!(box2d_log_scale(&[1.0, 1.1, 0.9, 1.05, 1.0]), Some(0.0));
+        assert_eq!(box2d_log_scale(&[1.0, 1.1, 0.9, 1.05]), None);
+        assert_eq!(box2d_log_scale(&[1.0, f64::NAN, 0.9, 1.05, -1.0]), None);
     }
 
     #[test]

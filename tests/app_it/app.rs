@@ -558,6 +558,15 @@ fn the_table_shows_each_static_cars_depth_scale() {
         .filter(|t| t.report.depth_scale.is_some())
         .count();
     assert!(fitted >= 10, "{fitted} static cars with a depth scale");
+    let from_2d = s
+        .tracks
+        .iter()
+        .filter(|t| t.report.box2d_scale.is_some())
+        .count();
+    assert!(
+        from_2d >= 1,
+        "{from_2d} moving or undecided cars scaled by their 2D boxes"
+    );
     let mut view = TableView::default();
     view.sort = SortBy::DepthScale;
     view.ascending = false;
@@ -572,10 +581,18 @@ fn the_table_shows_each_static_cars_depth_scale() {
         sizes[0] > 0.02,
         "a car's own scale of some per cent: {sizes:?}"
     );
-    assert_eq!(r.iter().filter(|r| r.depth_scale.is_some()).count(), fitted);
+    assert_eq!(
+        r.iter().filter(|r| r.depth_scale.is_some()).count(),
+        fitted + from_2d
+    );
     for row in &r {
         let rep = s.tracks.iter().find(|t| t.id() == row.track).unwrap();
-        assert_eq!(row.depth_scale, rep.report.depth_scale.map(|d| d.own));
+        let want = rep
+            .report
+            .depth_scale
+            .map(|d| d.own)
+            .or(rep.report.box2d_scale.map(|f| 1.0 / f - 1.0));
+        assert_eq!(row.depth_scale, want);
     }
     // Sorted by the column, largest first (a click sorts ascending, a second descending).
     h.get_by_label("scale %").click();

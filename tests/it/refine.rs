@@ -537,8 +537,8 @@ fn a_raw_drive_is_perturbed_refined_and_evaluated_against_its_tracklets() {
         (
             "temporal",
             &out,
-            [97.50, 85.48, 78.81],
-            [83.06, 63.85, 60.24],
+            [97.50, 87.24, 80.06],
+            [83.06, 66.10, 61.88],
             Some((285, 10, 10, 1)),
         ),
         (

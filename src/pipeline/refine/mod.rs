@@ -103,6 +103,10 @@ pub struct TrackReport {
     /// none was fitted.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub depth_scale: Option<DepthScale>,
+    /// The factor a moving or undecided track's boxes moved by along their rays, from its
+    /// 2D boxes (`box2d_depth_scale`); absent where none was applied.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub box2d_scale: Option<f64>,
 }
 
 /// A static car's fitted depth scale: its detections were rescaled about their cameras by
@@ -508,6 +512,7 @@ fn run(
         .map(|(id, e)| (*id, overrides.states.get(id).copied().unwrap_or(e.state)))
         .collect();
     let handovers = handover_bounds(&tracks, &world, &states, cfg.propagate_frames);
+    let box2d_scales = box2d_depth_scales(&tracks, &world, &states, spread, cfg);
     // A task per track (and per detection below): their costs differ tenfold, and rayon's
     // default splitting leaves runs of them that cannot be stolen.
     let results: Vec<Option<(TrackReport, Vec<Label>)>> = chosen
@@ -543,9 +548,12 @@ fn run(
     let mut reports = Vec::new();
     let mut per_state = [0usize; 3];
     let unplaced = unplaced_score_factor(cfg);
-    for (r, mut l) in results {
+    for (mut r, mut l) in results {
         if r.state == MotionState::Undecided {
             rescore(&mut l, unplaced);
+        }
+        if let Some(&f) = box2d_scales.get(&r.id) {
+            rescale_track(&mut r, &mut l, f);
         }
         per_state[match r.state {
             MotionState::Static => 0,
@@ -609,6 +617,53 @@ fn run(
         },
         labels,
     })))
+}
+
+/// The factor along its rays of every moving or undecided track (those the static
+/// depth-scale fit does not place) whose 2D boxes tell its depth bias
+/// (`box2d_depth_scale`): exp(k (ln sₜ − m̄)) ([`super::temporal::box2d_shrinkage`] over
+/// every track of the sequence with enough 2D boxes, `spread` the static cars' own).
+fn box2d_depth_scales(
+    tracks: &[TrackOut],
+    world: &[WorldDet],
+    states: &BTreeMap<u32, MotionState>,
+    spread: f64,
+    cfg: &RefineConfig,
+) -> BTreeMap<u32, f64> {
+    if !cfg.box2d_depth_scale || cfg.mode != Mode::Temporal {
+        return BTreeMap::new();
+    }
+    let logs: BTreeMap<u32, f64> = tracks
+        .iter()
+        .filter_map(|t| {
+            let s: Vec<f64> = t
+                .dets
+                .iter()
+                .filter_map(|&k| world[k].range_2d.map(|r| r.0))
+                .collect();
+            super::temporal::box2d_log_scale(&s).map(|m| (t.id, m))
+        })
+        .collect();
+    let all: Vec<f64> = logs.values().copied().collect();
+    let Some((mean, k)) = super::temporal::box2d_shrinkage(&all, spread) else {
+        return BTreeMap::new();
+    };
+    logs.into_iter()
+        .filter(|(id, _)| states.get(id).is_some_and(|s| *s != MotionState::Static))
+        .map(|(id, m)| (id, (k * (m - mean)).exp()))
+        .collect()
+}
+
+/// Moves a track's refined boxes (its labels and its report's) along their camera rays by
+/// `factor`, and records it.
+fn rescale_track(r: &mut TrackReport, labels: &mut [Label], factor: f64) {
+    for l in labels.iter_mut() {
+        l.box3d.location.coords *= factor;
+    }
+    for o in &mut r.observations {
+        o.refined.location.coords *= factor;
+    }
+    r.box2d_scale = Some(factor);
 }
 
 /// The depth scale of every track the classifier calls static (reviewers' overrides left
@@ -912,6 +967,7 @@ fn refine_track(
             evidence,
             observations,
             depth_scale,
+            box2d_scale: None,
         },
         labels,
     )

@@ -57,6 +57,11 @@ fn crossing(f: u32) -> Box3d {
 /// A Car detection of box `b` in frame `f`, its 2D box the projection, score 0.9.
 fn car_label(f: u32, b: Box3d) -> Label {
     let p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
+    car_with_box2d(f, b, project_box(&p2, &b, ImageSize::KITTI).unwrap())
+}
+
+/// A Car detection of box `b` and 2D box `bbox` in frame `f`, score 0.9.
+fn car_with_box2d(f: u32, b: Box3d, bbox: Rect) -> Label {
     Label::new(
         Some(FrameIdx(f)),
         None,
@@ -64,7 +69,7 @@ fn car_label(f: u32, b: Box3d) -> Label {
         0.0,
         0,
         0.0,
-        project_box(&p2, &b, ImageSize::KITTI).unwrap(),
+        bbox,
         b,
         Some(0.9),
     )
@@ -200,18 +205,7 @@ fn parked_cars_depth_scales_are_measured_and_undone() {
                 continue;
             }
             if let Some(r) = project_box(&p2, &b, ImageSize::KITTI) {
-                let l = Label::new(
-                    Some(FrameIdx(f)),
-                    None,
-                    ObjectClass::Car,
-                    0.0,
-                    0,
-                    0.0,
-                    r,
-                    b,
-                    Some(0.9),
-                );
-                detections.push(l);
+                detections.push(car_with_box2d(f, b, r));
             }
         }
     }
@@ -559,4 +553,96 @@ fn car_detections_in_no_track_are_left_out_unless_kept() {
             (vec![ObjectClass::Car, ObjectClass::Pedestrian], 2)
         );
     }
+}
+
+/// Parked cars along both kerbs and three cars driving ahead in the next lanes, every
+/// one with its own depth bias (its 3D box moved along its ray by 1 + b; the 2D box is
+/// the true box's projection), seen from a camera driving at 10 m/s: the parked cars
+/// measure the bias's spread, and the driving cars' 2D boxes then tell each one's.
+#[test]
+fn a_moving_cars_depth_bias_is_taken_out_by_its_2d_boxes() {
+    let p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
+    // (x, z at frame 0, speed relative to the camera in m per frame, bias).
+    let mut cars: Vec<(f64, f64, f64, f64)> = (0..10)
+        .map(|i| {
+            let side = if i % 2 == 0 { -5.5 } else { 5.5 };
+            let b = [0.06, -0.05, 0.0, 0.04, -0.06, 0.03, -0.03, 0.05, -0.04, 0.0][i];
+            (side, 24.0 + 6.0 * i as f64, -1.0, b)
+        })
+        .collect();
+    cars.extend([
+        (-3.0, 18.0, 0.4, 0.07),
+        (3.2, 25.0, 0.3, -0.07),
+        (-3.4, 30.0, 0.2, 0.05),
+    ]);
+    let dims = Dimensions {
+        h: 1.5,
+        w: 1.7,
+        l: 4.0,
+    };
+    let truth = |c: usize, f: u32| Box3d {
+        location: Point3::new(cars[c].0, 1.6, cars[c].1 + cars[c].2 * f64::from(f)),
+        dims,
+        rotation_y: 0.0,
+    };
+    let mut detections = Vec::new();
+    for f in 0..40u32 {
+        for (c, car) in cars.iter().enumerate() {
+            let t = truth(c, f);
+            if t.location.z < 5.0 {
+                continue;
+            }
+            let mut b = t;
+            b.location.x *= 1.0 + car.3;
+            b.location.z *= 1.0 + car.3;
+            if let Some(r) = project_box(&p2, &t, ImageSize::KITTI) {
+                detections.push(car_with_box2d(f, b, r));
+            }
+        }
+    }
+    let poses: Vec<Matrix4<f64>> = (0..40)
+        .map(|f| {
+            let mut t = Matrix4::identity();
+            t[(2, 3)] = f64::from(f);
+            t
+        })
+        .collect();
+    let input = monocular_input(detections, poses);
+    // The mean distance from the truth of the moving tracks' detected and refined boxes.
+    let errors = |cfg: &RefineConfig| {
+        let r = refine_sequence(&input, cfg).unwrap();
+        let (mut before, mut after, mut n) = (0.0, 0.0, 0);
+        for t in r
+            .report
+            .tracks
+            .iter()
+            .filter(|t| t.state == MotionState::Moving)
+        {
+            assert_eq!(t.box2d_scale.is_some(), cfg.box2d_depth_scale, "{t:?}");
+            for o in t.observations.iter().filter(|o| !o.propagated) {
+                let init = o.initial.unwrap().location;
+                let c = (10..cars.len())
+                    .min_by(|&a, &b| {
+                        let d = |c| (truth(c, o.frame.0).location - init).norm();
+                        d(a).total_cmp(&d(b))
+                    })
+                    .unwrap();
+                let want = truth(c, o.frame.0).location;
+                before += (init - want).norm();
+                after += (o.refined.location - want).norm();
+                n += 1;
+            }
+        }
+        assert!(n > 60, "{n} moving boxes");
+        (before / f64::from(n), after / f64::from(n))
+    };
+    let (before, on) = errors(&RefineConfig::default());
+    let off = RefineConfig {
+        box2d_depth_scale: false,
+        ..RefineConfig::default()
+    };
+    let (_, without) = errors(&off);
+    assert!(before > 1.0, "{before}");
+    assert!(without > 0.7 * before, "{without} against {before}");
+    assert!(on < 0.5 * without, "{on} against {without} m");
 }
