@@ -452,7 +452,9 @@ pub struct RefineConfig {
     /// their rays by exp(k (ln s − m̄)), its 2D boxes' log scale against the sequence's,
     /// shrunk by how much of the tracks' spread in it the static cars' measured depth bias
     /// explains. Such a car's per-car depth bias is otherwise left in its boxes: no motion
-    /// tells it (false: as the paper).
+    /// tells it. The motion rule judges every car at the depth its 2D boxes tell (a parked
+    /// car whose bias is beyond the allowance slides like a slow car otherwise), before the
+    /// static fits place the static ones (false: as the paper).
     pub box2d_depth_scale: bool,
     /// The tracker.
     pub tracker: TrackerConfig,

@@ -287,23 +287,34 @@ fn noise_models_written_after_the_defaults() {
         tracks: Some(tr),
         mostly: None,
     };
+    // All 21: AP, precisions and tracks per car (the share undecided is not reported).
+    let all21 = |ap_in, ap, st, sn, mv, mn, tr| Expect {
+        undecided: None,
+        ..row(ap_in, ap, st, sn, mv, mn, 0.0, tr)
+    };
     let rows = [
         (
             "bias-either-way",
-            row(10.02, 40.65, 99.73, 5545, 92.81, 2477, 10.9, 1.09),
-            row(11.36, 21.63, 90.08, 3770, 97.59, 3690, 10.5, 1.12),
+            row(10.02, 42.37, 100.00, 6223, 95.31, 2389, 7.3, 1.05),
+            row(11.36, 21.31, 92.28, 3927, 96.71, 3648, 8.6, 1.13),
+            all21(10.71, 29.95, 97.01, 10150, 96.16, 6037, 1.08),
         ),
         (
             "normal-bias",
-            row(17.79, 44.30, 100.00, 6154, 89.60, 3155, 5.8, 1.06),
-            row(20.19, 44.28, 94.61, 3787, 94.55, 5011, 10.7, 1.18),
+            row(17.79, 45.82, 100.00, 6764, 95.78, 2940, 3.9, 1.05),
+            row(20.19, 44.46, 94.03, 4172, 98.43, 4966, 8.8, 1.16),
+            all21(19.28, 45.78, 97.72, 10936, 97.44, 7906, 1.09),
         ),
     ];
-    for (name, e_tune, e_held) in rows {
+    for (name, e_tune, e_held, e_all) in rows {
         let det = perturb_file(t.path(), name);
         let out = t.path().join(name);
         refine(&det, &out, &all, &[]);
-        for (split, seqs, e) in [("tune", &tune, e_tune), ("held out", &held, e_held)] {
+        for (split, seqs, e) in [
+            ("tune", &tune, e_tune),
+            ("held out", &held, e_held),
+            ("all 21", &all, e_all),
+        ] {
             let m = truth.measure(&det, &out, seqs);
             println!("{name}, {split}: {}", m.line());
             m.check(&format!("{name}, {split}"), &e);
@@ -359,18 +370,18 @@ fn real_tracks_figures() {
     let rows = [
         (
             "default",
-            full_row(26.77, 53.59, 99.90, 7014, 95.42, 3163, 5.1, 1.07, 59.8),
-            full_row(28.69, 46.15, 94.02, 4996, 99.47, 4719, 4.9, 1.04, 45.2),
-            e21(28.20, 49.74, 97.45, 12010, 97.84, 7882, 1450),
-            Some((31.80, 35.87)),
+            full_row(26.77, 55.56, 100.00, 7164, 96.21, 3138, 4.5, 1.06, 61.5),
+            full_row(28.69, 46.41, 94.42, 5068, 99.47, 4693, 5.0, 1.04, 45.7),
+            e21(28.20, 51.55, 97.69, 12232, 98.16, 7831, 1372),
+            Some((31.80, 36.14)),
             100.0,
         ),
         (
             "runs",
-            full_row(22.54, 48.73, 100.00, 6883, 98.15, 2916, 4.4, 1.01, 61.7),
-            full_row(22.89, 37.66, 92.15, 4562, 99.30, 4970, 4.9, 1.09, 48.0),
-            e21(22.69, 43.61, 96.87, 11445, 98.87, 7886, 1297),
-            Some((28.20, 40.64)),
+            full_row(22.54, 48.27, 100.00, 7000, 98.15, 2916, 3.8, 1.00, 61.5),
+            full_row(22.89, 39.36, 92.29, 4669, 99.58, 4956, 4.8, 1.09, 50.7),
+            e21(22.69, 43.58, 96.91, 11669, 99.05, 7872, 1210),
+            Some((28.20, 41.17)),
             100.0,
         ),
         (
@@ -626,110 +637,110 @@ fn held_out_one_change_at_a_time() {
         (
             "the defaults",
             Change::Flags(&[]),
-            x(41.79, 95.21, 99.34, 4.9, 1.04),
-            x(34.24, 92.33, 99.27, 4.9, 1.07),
+            x(42.11, 94.99, 99.49, 4.3, 1.04),
+            x(34.90, 92.41, 99.56, 4.9, 1.08),
         ),
         (
             "filled boxes at 0.8 of the track's score",
             Change::Config(r#"{"filled_score_factor": 0.8}"#),
-            x(41.48, 95.21, 99.34, 4.9, 1.04),
-            x(33.13, 92.33, 99.27, 4.9, 1.07),
+            x(41.75, 94.99, 99.49, 4.3, 1.04),
+            x(33.78, 92.41, 99.56, 4.9, 1.08),
         ),
         (
             "the detector's scores kept",
             Change::Config(r#"{"unplaced_score_factor": 1}"#),
-            x(41.20, 95.21, 99.34, 4.9, 1.04),
-            x(33.71, 92.33, 99.27, 4.9, 1.07),
+            x(41.33, 94.99, 99.49, 4.3, 1.04),
+            x(34.27, 92.41, 99.56, 4.9, 1.08),
         ),
         (
             "untracked detections kept",
             Change::Config(r#"{"keep_untracked": true}"#),
-            x(41.71, 95.21, 99.34, 12.4, 1.04),
-            x(34.18, 92.33, 99.27, 11.3, 1.07),
+            x(42.03, 94.99, 99.49, 11.9, 1.04),
+            x(34.84, 92.41, 99.56, 11.3, 1.08),
         ),
         (
             "one static pose",
             Change::Config(r#"{"static_drift": 0}"#),
-            x(38.83, 95.18, 99.32, 4.9, 1.04),
-            x(34.75, 92.38, 99.29, 4.9, 1.07),
+            x(39.00, 95.00, 99.47, 4.3, 1.04),
+            x(35.19, 92.42, 99.58, 4.9, 1.07),
         ),
         (
             "the configured noise",
             Change::Config(r#"{"tracker": {"estimate_noise": false}}"#),
-            x(37.72, 94.29, 99.35, 5.0, 1.05),
-            x(33.53, 92.18, 98.87, 7.4, 1.09),
+            x(37.43, 94.28, 99.34, 4.5, 1.04),
+            x(34.82, 92.61, 96.38, 5.6, 1.09),
         ),
         (
             "no fragment linking",
             Change::Config(r#"{"tracker": {"link_gap_frames": 0}}"#),
-            x(41.86, 95.16, 98.40, 6.0, 1.10),
-            x(30.73, 95.12, 98.93, 12.1, 1.63),
+            x(41.80, 94.79, 98.57, 5.3, 1.10),
+            x(32.91, 94.97, 99.35, 11.6, 1.64),
         ),
         (
             "moving gaps not filled",
             Change::Config(r#"{"interpolate_moving": false}"#),
-            x(40.38, 95.21, 99.35, 5.4, 1.03),
-            x(32.85, 92.33, 99.22, 5.3, 1.07),
+            x(40.71, 95.00, 99.45, 4.7, 1.03),
+            x(33.50, 92.41, 99.56, 5.3, 1.08),
         ),
         (
             "no static lean",
             Change::Config(r#"{"robust": {"static_lean": 2}}"#),
-            x(35.07, 95.73, 99.06, 10.7, 1.05),
-            x(34.34, 91.87, 99.17, 8.4, 1.09),
+            x(35.08, 94.76, 99.25, 9.6, 1.05),
+            x(34.25, 91.68, 99.47, 8.3, 1.09),
         ),
         (
             "depth-bias allowance 0.08",
             Change::Config(r#"{"robust": {"depth_bias": 0.08}}"#),
-            x(41.10, 95.13, 99.30, 5.8, 1.03),
-            x(31.75, 92.47, 98.73, 6.9, 1.09),
+            x(41.73, 96.17, 99.50, 6.0, 1.03),
+            x(32.63, 91.94, 99.47, 6.2, 1.08),
         ),
         (
             "no yaw fusion",
             Change::Config(r#"{"fuse_detected_yaw": false}"#),
-            x(39.61, 95.21, 99.34, 4.9, 1.04),
-            x(31.24, 92.33, 99.27, 4.9, 1.07),
+            x(41.27, 94.99, 99.49, 4.3, 1.04),
+            x(31.82, 92.41, 99.56, 4.9, 1.08),
         ),
         (
             "no size smoothing",
             Change::Config(r#"{"smooth_size": false}"#),
-            x(41.76, 95.21, 99.34, 4.9, 1.04),
-            x(34.10, 92.33, 99.27, 4.9, 1.07),
+            x(42.06, 94.99, 99.49, 4.3, 1.04),
+            x(34.75, 92.41, 99.56, 4.9, 1.08),
         ),
         (
             "moving tracks not extended",
             Change::Config(r#"{"extrapolate_moving": 0}"#),
-            x(41.84, 95.21, 99.35, 5.0, 1.03),
-            x(34.31, 92.34, 99.27, 5.1, 1.06),
+            x(42.16, 95.00, 99.50, 4.4, 1.03),
+            x(34.95, 92.41, 99.57, 5.1, 1.07),
         ),
         (
             "association by distance alone",
             Change::Config(r#"{"tracker": {"association_log_det": false}}"#),
-            x(38.07, 93.33, 98.21, 5.7, 1.19),
-            x(34.23, 90.56, 98.29, 8.1, 1.28),
+            x(38.56, 93.67, 98.31, 5.5, 1.16),
+            x(34.32, 90.44, 94.83, 6.6, 1.26),
         ),
         (
             "death after 2 misses",
             Change::Config(r#"{"tracker": {"max_age": 2}}"#),
-            x(33.87, 94.75, 98.32, 5.8, 1.09),
-            x(34.64, 91.57, 99.53, 4.5, 1.07),
+            x(33.30, 93.65, 98.29, 5.7, 1.08),
+            x(35.21, 91.74, 99.82, 4.5, 1.08),
         ),
         (
             "2D boxes in association",
             Change::Config(r#"{"tracker": {"box2d_in_association": true}}"#),
-            x(46.14, 94.53, 99.85, 4.6, 1.01),
-            x(35.25, 91.56, 99.53, 4.7, 1.04),
+            x(46.35, 94.82, 99.85, 4.6, 1.01),
+            x(35.85, 91.70, 99.82, 5.0, 1.05),
         ),
         (
             "hopping tracks split",
             Change::Config(r#"{"tracker": {"split_min_switches": 4}}"#),
-            x(41.03, 95.21, 99.32, 5.4, 1.05),
-            x(33.94, 92.33, 99.27, 4.9, 1.08),
+            x(41.36, 94.94, 99.47, 5.1, 1.05),
+            x(34.55, 92.41, 99.56, 4.9, 1.08),
         ),
         (
             "no hop test",
             Change::Config(r#"{"robust": {"hop_chi2": 0}}"#),
-            x(41.68, 95.21, 99.15, 4.7, 1.04),
-            x(34.23, 92.33, 98.93, 3.9, 1.07),
+            x(42.00, 94.99, 99.30, 4.1, 1.04),
+            x(34.81, 92.41, 99.22, 3.9, 1.08),
         ),
         (
             "no depth from the 2D boxes",
@@ -740,8 +751,8 @@ fn held_out_one_change_at_a_time() {
         (
             "unconfirmed tracks live 5 misses",
             Change::Config(r#"{"tracker": {"tentative_max_age": 5}}"#),
-            x(42.21, 95.39, 99.75, 5.4, 1.04),
-            x(37.47, 91.65, 98.99, 6.1, 1.16),
+            x(42.36, 94.99, 99.89, 5.0, 1.05),
+            x(37.99, 91.49, 99.30, 5.5, 1.17),
         ),
         (
             "no depth-scale fit",
@@ -752,8 +763,8 @@ fn held_out_one_change_at_a_time() {
         (
             "the paper's motion rule",
             Change::Flags(&["--motion-rule", "paper"]),
-            x(14.03, 84.51, 99.53, 0.6, 0.94),
-            x(12.99, 87.48, 99.33, 1.0, 0.99),
+            x(14.01, 84.46, 99.50, 0.6, 0.94),
+            x(14.18, 88.18, 99.37, 1.0, 0.96),
         ),
         (
             "all of the paper",
@@ -810,7 +821,7 @@ fn held_out_one_change_at_a_time() {
         }
         // Moving cars only: piecewise linear (the defaults, in real_tracks_figures) beats
         // one line and the spline.
-        for (model, default_ap, runs_ap) in [("linear", 15.33, 18.63), ("spline", 15.55, 12.16)] {
+        for (model, default_ap, runs_ap) in [("linear", 16.35, 20.08), ("spline", 16.68, 12.57)] {
             let out = t.path().join(format!("{noise}-{model}"));
             refine(
                 &det,

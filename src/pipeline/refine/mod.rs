@@ -477,15 +477,38 @@ fn run(
         .filter(|t| overrides.only.as_ref().is_none_or(|o| o.contains(&t.id)))
         .collect();
     progress.total.store(chosen.len(), Ordering::Relaxed);
-    // Every track's motion evidence, once: the depth-scale fits need the static ones.
-    let evidence: BTreeMap<u32, MotionEvidence> = tracks
-        .par_iter()
-        .map(|t| {
-            let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
-            (t.id, classify(&ground_observations(&ds, cfg), cfg))
-        })
-        .collect();
-    let scales = static_scale_fits(&tracks, &evidence, &world, cfg);
+    // Every track's motion evidence: the depth-scale fits need the static ones.
+    let classify_all = |factors: &BTreeMap<u32, f64>| -> BTreeMap<u32, MotionEvidence> {
+        tracks
+            .par_iter()
+            .map(|t| {
+                let ds: Vec<&WorldDet> = t.dets.iter().map(|&k| &world[k]).collect();
+                let mut obs = ground_observations(&ds, cfg);
+                if let Some(&f) = factors.get(&t.id) {
+                    for o in &mut obs {
+                        o.p = o.cam + (o.p - o.cam) * f;
+                    }
+                }
+                (t.id, classify(&obs, cfg))
+            })
+            .collect()
+    };
+    let mut evidence = classify_all(&BTreeMap::new());
+    let mut scales = static_scale_fits(&tracks, &evidence, &world, cfg);
+    let logs = box2d_log_scales(&tracks, &world, cfg);
+    // The motion rule judges each car at the depth its 2D boxes tell (a parked car whose
+    // bias is beyond the allowance slides like a slow car otherwise); the survey measures
+    // the cars' own scales as the first classification leaves them.
+    if !survey {
+        let spread = cfg
+            .static_depth_scale_spread
+            .unwrap_or_else(|| own_scale_spread(&scales, cfg));
+        let all: BTreeMap<u32, f64> = box2d_factors(&logs, spread, |_| true);
+        if !all.is_empty() {
+            evidence = classify_all(&all);
+            scales = static_scale_fits(&tracks, &evidence, &world, cfg);
+        }
+    }
     if survey {
         let max = cfg.static_depth_scale_sigma;
         return Ok(Outcome::Survey(ScaleSurvey {
@@ -512,7 +535,9 @@ fn run(
         .map(|(id, e)| (*id, overrides.states.get(id).copied().unwrap_or(e.state)))
         .collect();
     let handovers = handover_bounds(&tracks, &world, &states, cfg.propagate_frames);
-    let box2d_scales = box2d_depth_scales(&tracks, &world, &states, spread, cfg);
+    let box2d_scales = box2d_factors(&logs, spread, |id| {
+        states.get(&id).is_some_and(|s| *s != MotionState::Static)
+    });
     // A task per track (and per detection below): their costs differ tenfold, and rayon's
     // default splitting leaves runs of them that cannot be stolen.
     let results: Vec<Option<(TrackReport, Vec<Label>)>> = chosen
@@ -619,21 +644,17 @@ fn run(
     })))
 }
 
-/// The factor along its rays of every moving or undecided track (those the static
-/// depth-scale fit does not place) whose 2D boxes tell its depth bias
-/// (`box2d_depth_scale`): exp(k (ln sₜ − m̄)) ([`super::temporal::box2d_shrinkage`] over
-/// every track of the sequence with enough 2D boxes, `spread` the static cars' own).
-fn box2d_depth_scales(
+/// Every track's 2D-box log scale ([`super::temporal::box2d_log_scale`]) where
+/// `box2d_depth_scale` asks for it in `--mode temporal`.
+fn box2d_log_scales(
     tracks: &[TrackOut],
     world: &[WorldDet],
-    states: &BTreeMap<u32, MotionState>,
-    spread: f64,
     cfg: &RefineConfig,
 ) -> BTreeMap<u32, f64> {
     if !cfg.box2d_depth_scale || cfg.mode != Mode::Temporal {
         return BTreeMap::new();
     }
-    let logs: BTreeMap<u32, f64> = tracks
+    tracks
         .iter()
         .filter_map(|t| {
             let s: Vec<f64> = t
@@ -643,14 +664,24 @@ fn box2d_depth_scales(
                 .collect();
             super::temporal::box2d_log_scale(&s).map(|m| (t.id, m))
         })
-        .collect();
+        .collect()
+}
+
+/// The factor along its rays, exp(k (ln sₜ − m̄)), of every track `wanted` keeps
+/// ([`super::temporal::box2d_shrinkage`] over all the sequence's `logs`, `spread` the
+/// static cars' own); empty where the shrinkage cannot be measured.
+fn box2d_factors(
+    logs: &BTreeMap<u32, f64>,
+    spread: f64,
+    wanted: impl Fn(u32) -> bool,
+) -> BTreeMap<u32, f64> {
     let all: Vec<f64> = logs.values().copied().collect();
     let Some((mean, k)) = super::temporal::box2d_shrinkage(&all, spread) else {
         return BTreeMap::new();
     };
-    logs.into_iter()
-        .filter(|(id, _)| states.get(id).is_some_and(|s| *s != MotionState::Static))
-        .map(|(id, m)| (id, (k * (m - mean)).exp()))
+    logs.iter()
+        .filter(|(id, _)| wanted(**id))
+        .map(|(&id, &m)| (id, (k * (m - mean)).exp()))
         .collect()
 }
 

@@ -555,40 +555,31 @@ fn car_detections_in_no_track_are_left_out_unless_kept() {
     }
 }
 
-/// Parked cars along both kerbs and three cars driving ahead in the next lanes, every
-/// one with its own depth bias (its 3D box moved along its ray by 1 + b; the 2D box is
-/// the true box's projection), seen from a camera driving at 10 m/s: the parked cars
-/// measure the bias's spread, and the driving cars' 2D boxes then tell each one's.
-#[test]
-fn a_moving_cars_depth_bias_is_taken_out_by_its_2d_boxes() {
-    let p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
-    // (x, z at frame 0, speed relative to the camera in m per frame, bias).
-    let mut cars: Vec<(f64, f64, f64, f64)> = (0..10)
-        .map(|i| {
-            let side = if i % 2 == 0 { -5.5 } else { 5.5 };
-            let b = [0.06, -0.05, 0.0, 0.04, -0.06, 0.03, -0.03, 0.05, -0.04, 0.0][i];
-            (side, 24.0 + 6.0 * i as f64, -1.0, b)
-        })
-        .collect();
-    cars.extend([
-        (-3.0, 18.0, 0.4, 0.07),
-        (3.2, 25.0, 0.3, -0.07),
-        (-3.4, 30.0, 0.2, 0.05),
-    ]);
-    let dims = Dimensions {
-        h: 1.5,
-        w: 1.7,
-        l: 4.0,
-    };
-    let truth = |c: usize, f: u32| Box3d {
-        location: Point3::new(cars[c].0, 1.6, cars[c].1 + cars[c].2 * f64::from(f)),
-        dims,
+/// A car of [`biased_scene`]: x, z at frame 0, speed in m per frame (along z), depth bias.
+type SceneCar = (f64, f64, f64, f64);
+
+/// The true box of `car` in frame `f`.
+fn scene_truth(car: &SceneCar, f: u32) -> Box3d {
+    Box3d {
+        location: Point3::new(car.0, 1.6, car.1 + car.2 * f64::from(f)),
+        dims: Dimensions {
+            h: 1.5,
+            w: 1.7,
+            l: 4.0,
+        },
         rotation_y: 0.0,
-    };
+    }
+}
+
+/// 40 frames of `cars` seen from a camera driving along z at 10 m/s, every car detected
+/// in every frame it is ≥ 5 m ahead, its 3D box moved along its ray by 1 + its bias and
+/// its 2D box the true box's projection.
+fn biased_scene(cars: &[SceneCar]) -> SequenceInput {
+    let p2 = Matrix3x4::from_row_slice(&crate::kitti::calib::KITTI_P2);
     let mut detections = Vec::new();
     for f in 0..40u32 {
-        for (c, car) in cars.iter().enumerate() {
-            let t = truth(c, f);
+        for car in cars {
+            let t = scene_truth(car, f);
             if t.location.z < 5.0 {
                 continue;
             }
@@ -607,7 +598,33 @@ fn a_moving_cars_depth_bias_is_taken_out_by_its_2d_boxes() {
             t
         })
         .collect();
-    let input = monocular_input(detections, poses);
+    monocular_input(detections, poses)
+}
+
+/// Ten parked cars along both kerbs, each with its own depth bias of at most 6 %.
+fn parked_kerbs() -> Vec<SceneCar> {
+    (0..10)
+        .map(|i| {
+            let side = if i % 2 == 0 { -5.5 } else { 5.5 };
+            let b = [0.06, -0.05, 0.0, 0.04, -0.06, 0.03, -0.03, 0.05, -0.04, 0.0][i];
+            (side, 24.0 + 6.0 * i as f64, -1.0, b)
+        })
+        .collect()
+}
+
+/// [`parked_kerbs`] and three cars driving ahead in the next lanes, every one with its own
+/// depth bias: the parked cars measure the bias's spread, and the driving cars' 2D boxes
+/// then tell each one's.
+#[test]
+fn a_moving_cars_depth_bias_is_taken_out_by_its_2d_boxes() {
+    let mut cars = parked_kerbs();
+    cars.extend([
+        (-3.0, 18.0, 0.4, 0.07),
+        (3.2, 25.0, 0.3, -0.07),
+        (-3.4, 30.0, 0.2, 0.05),
+    ]);
+    let truth = |c: usize, f: u32| scene_truth(&cars[c], f);
+    let input = biased_scene(&cars);
     // The mean distance from the truth of the moving tracks' detected and refined boxes.
     let errors = |cfg: &RefineConfig| {
         let r = refine_sequence(&input, cfg).unwrap();
@@ -645,4 +662,49 @@ fn a_moving_cars_depth_bias_is_taken_out_by_its_2d_boxes() {
     assert!(before > 1.0, "{before}");
     assert!(without > 0.7 * before, "{without} against {before}");
     assert!(on < 0.5 * without, "{on} against {without} m");
+}
+
+/// A parked car whose depth bias (18 %) lies beyond the allowance slides at 1.8 m/s behind
+/// the camera's 10 m/s and is called moving; judged at the depth its 2D boxes tell, it is
+/// static and placed where it stands.
+#[test]
+fn a_parked_car_biased_beyond_the_allowance_is_judged_at_its_2d_boxes_depth() {
+    let mut cars = parked_kerbs();
+    let far = (-3.0, 45.0, -1.0, 0.18);
+    cars.push(far);
+    let input = biased_scene(&cars);
+    // The far car's track: the one whose first box lies nearest its detection in frame 0.
+    let far_track = |cfg: &RefineConfig| {
+        let r = refine_sequence(&input, cfg).unwrap();
+        let at = scene_truth(&far, 0).location * (1.0 + far.3);
+        let t = r
+            .report
+            .tracks
+            .iter()
+            .min_by(|a, b| {
+                let d = |t: &TrackReport| (t.observations[0].initial.unwrap().location - at).norm();
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap()
+            .clone();
+        assert!(t.observations.len() >= 30, "{t:?}");
+        t
+    };
+    let off = RefineConfig {
+        box2d_depth_scale: false,
+        ..RefineConfig::default()
+    };
+    let without = far_track(&off);
+    assert_eq!(without.state, MotionState::Moving, "{:?}", without.evidence);
+    let with = far_track(&RefineConfig::default());
+    assert_eq!(with.state, MotionState::Static, "{:?}", with.evidence);
+    for o in with.observations.iter().filter(|o| !o.propagated) {
+        let want = scene_truth(&far, o.frame.0).location;
+        assert!(
+            (o.refined.location - want).norm() < 0.5,
+            "frame {}: {:?} against {want:?}",
+            o.frame.0,
+            o.refined.location
+        );
+    }
 }
