@@ -335,6 +335,11 @@ pub fn within_run_velocity(
     let dof = (2 * n).checked_sub(2 * runs + 2).filter(|&d| d > 0)? as f64;
     let t0 = obs[0].t;
     let info = information(obs, cfg);
+    // Observation k's squared Mahalanobis residual from the runs' fit.
+    let mahalanobis2 = |k: usize, offsets: &[Vector2<f64>], v: Vector2<f64>| {
+        let res = obs[k].p.coords - offsets[run[k]] - v * (obs[k].t - t0);
+        (res.transpose() * info[k] * res)[(0, 0)]
+    };
     let mut huber = vec![1.0; n];
     let mut v = Vector2::zeros();
     let mut jinv = Matrix2::identity();
@@ -368,19 +373,13 @@ pub fn within_run_velocity(
         for g in 0..runs {
             offsets[g] = ainv[g] * (c[g] - b[g] * v);
         }
-        for (k, o) in obs.iter().enumerate() {
-            let res = o.p.coords - offsets[run[k]] - v * (o.t - t0);
-            let m = (res.transpose() * info[k] * res)[(0, 0)].max(0.0).sqrt();
-            huber[k] = if m <= 2.5 { 1.0 } else { 2.5 / m };
+        for (k, h) in huber.iter_mut().enumerate() {
+            let m = mahalanobis2(k, &offsets, v).max(0.0).sqrt();
+            *h = if m <= 2.5 { 1.0 } else { 2.5 / m };
         }
     }
-    let chi2: f64 = obs
-        .iter()
-        .enumerate()
-        .map(|(k, o)| {
-            let res = o.p.coords - offsets[run[k]] - v * (o.t - t0);
-            huber[k] * (res.transpose() * info[k] * res)[(0, 0)]
-        })
+    let chi2: f64 = (0..n)
+        .map(|k| huber[k] * mahalanobis2(k, &offsets, v))
         .sum();
     Some((v, jinv * (chi2 / dof).max(1.0)))
 }

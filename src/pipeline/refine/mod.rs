@@ -500,10 +500,7 @@ fn run(
     // bias is beyond the allowance slides like a slow car otherwise); the survey measures
     // the cars' own scales as the first classification leaves them.
     if !survey {
-        let spread = cfg
-            .static_depth_scale_spread
-            .unwrap_or_else(|| own_scale_spread(&scales, cfg));
-        let all: BTreeMap<u32, f64> = box2d_factors(&logs, spread, |_| true);
+        let all = box2d_factors(&logs, detector_spread(&scales, cfg), |_| true);
         if !all.is_empty() {
             evidence = classify_all(&all);
             scales = static_scale_fits(&tracks, &evidence, &world, cfg);
@@ -520,10 +517,7 @@ fn run(
                 .collect(),
         }));
     }
-    // The detector's spread where it was measured over many sequences, else this one's.
-    let spread = cfg
-        .static_depth_scale_spread
-        .unwrap_or_else(|| own_scale_spread(&scales, cfg));
+    let spread = detector_spread(&scales, cfg);
     // The scale the run's sequences with these poses share, where it was measured.
     let run_common = cfg
         .static_depth_scale_common
@@ -771,6 +765,13 @@ fn sequence_scale_of(
 fn common_without(fits: &[(u32, (f64, f64))], id: u32, max: f64) -> f64 {
     let others: Vec<(f64, f64)> = fits.iter().filter(|f| f.0 != id).map(|f| f.1).collect();
     super::temporal::common_depth_scale(&others, max)
+}
+
+/// The detector's spread of per-car depth scales where it was measured over many
+/// sequences (`static_depth_scale_spread`), else the spread of this sequence's `fits`.
+fn detector_spread(fits: &[(u32, (f64, f64))], cfg: &RefineConfig) -> f64 {
+    cfg.static_depth_scale_spread
+        .unwrap_or_else(|| own_scale_spread(fits, cfg))
 }
 
 /// How far the static cars' own depth scales spread ([`super::temporal::own_scale_spread`]),
